@@ -1,0 +1,146 @@
+"""Named task streams: ordered scenes, each with train / val / test records.
+
+A synthetic benchmark is rendered on first use into a cache folder (``$RAGSTEREO_CACHE`` or
+``~/.cache/ragstereo``; or the ``data_root`` given) and read back through the DrivingStereo
+layout. A real benchmark reads ``data_root``; the cross-dataset stream expects one sub-folder
+per dataset under it (``kitti-stereo/``, ``drivingstereo/``, ``kitti-raw/``, ``cityscapes/``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+from ragstereo.data.layouts import get_layout
+from ragstereo.data.records import StereoRecord, seeded_split
+from ragstereo.data.synthetic import SceneSpec, is_complete, write_scenes
+from ragstereo.presets import get_preset
+
+
+@dataclass(frozen=True)
+class SceneRef:
+    """Scene ``scene`` of dataset layout ``layout``, read from ``<data_root>/<subdir>``."""
+
+    name: str
+    layout: str
+    scene: str
+    subdir: str = ""
+
+
+@dataclass(frozen=True)
+class BenchmarkSpec:
+    name: str
+    description: str
+    scenes: tuple[SceneRef, ...]
+    synthetic: tuple[SceneSpec, ...] | None = None  # rendered on first use when set
+
+
+@dataclass
+class Scene:
+    """One task of a stream. ``val`` is held out of the dataset's training split, never test."""
+
+    name: str
+    train: list[StereoRecord]
+    val: list[StereoRecord]
+    test: list[StereoRecord]
+    meta: dict = field(default_factory=dict)
+
+
+TaskStream = list[Scene]
+
+_MIXED_ROADS = ("open-road", "city", "residential", "campus")
+_WEATHERS = ("cloudy", "foggy", "rainy", "sunny")
+
+
+def _ds(names, layout, subdir=""):
+    return tuple(SceneRef(n, layout, n, subdir) for n in names)
+
+
+BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
+    BenchmarkSpec("synthetic-weather", "procedural driving, weather changes: cloudy -> foggy -> rainy -> sunny",
+                  _ds(_WEATHERS, "drivingstereo"),
+                  tuple(SceneSpec(w, w, _MIXED_ROADS) for w in _WEATHERS)),
+    BenchmarkSpec("synthetic-roads", "procedural driving, road type changes: open road -> city -> residential "
+                  "-> campus (clear weather)",
+                  tuple(SceneRef(r, "drivingstereo", r) for r in _MIXED_ROADS),
+                  tuple(SceneSpec(r, "neutral", (r,)) for r in _MIXED_ROADS)),
+    BenchmarkSpec("synthetic-proxy", "procedural driving in neutral style with ground truth (the proxy source "
+                  "for self-supervised growth, like SceneFlow Driving)",
+                  (SceneRef("proxy", "drivingstereo", "proxy"),),
+                  (SceneSpec("proxy", "neutral", _MIXED_ROADS),)),
+    BenchmarkSpec("drivingstereo-weather", "DrivingStereo: cloudy -> foggy -> rainy -> sunny",
+                  _ds(_WEATHERS, "drivingstereo")),
+    BenchmarkSpec("kitti-raw-roads", "KITTI raw: residential -> city -> road -> campus",
+                  _ds(("residential", "city", "road", "campus"), "kitti-raw")),
+    BenchmarkSpec("vkitti2-scenes", "Virtual KITTI 2: scene01 -> scene02 -> scene06 -> scene18 -> scene20",
+                  _ds(("scene01", "scene02", "scene06", "scene18", "scene20"), "vkitti2")),
+    BenchmarkSpec("cityscapes-cities", "CityScapes: bremen -> dusseldorf -> hamburg -> strasbourg",
+                  _ds(("bremen", "dusseldorf", "hamburg", "strasbourg"), "cityscapes")),
+    BenchmarkSpec("cross-dataset", "KITTI 2012/2015 -> DrivingStereo cloudy -> KITTI raw campus -> "
+                  "CityScapes bremen (the paper's cross-dataset stream)",
+                  (SceneRef("kitti", "kitti-stereo", "kitti", "kitti-stereo"),
+                   SceneRef("drivingstereo-cloudy", "drivingstereo", "cloudy", "drivingstereo"),
+                   SceneRef("kitti-raw-campus", "kitti-raw", "campus", "kitti-raw"),
+                   SceneRef("cityscapes-bremen", "cityscapes", "bremen", "cityscapes"))),
+)}
+
+
+def get_benchmark(name: str) -> BenchmarkSpec:
+    try:
+        return BENCHMARKS[name]
+    except KeyError:
+        raise ValueError(f"unknown benchmark {name!r}; known: {sorted(BENCHMARKS)}") from None
+
+
+def cache_dir() -> Path:
+    return Path(os.environ.get("RAGSTEREO_CACHE", Path.home() / ".cache" / "ragstereo"))
+
+
+def synthetic_root(name: str, preset: str, seed: int) -> Path:
+    return cache_dir() / "synthetic" / f"{name}-{preset}-seed{seed}"
+
+
+def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,
+                     progress: bool = True) -> Path:
+    """Render the synthetic benchmark unless a complete copy is already there; return its root.
+
+    A ``data_root`` that already holds a rendered benchmark (``benchmark.json``) is used as it
+    is; otherwise the benchmark is rendered there (or into the cache) at the preset's size.
+    """
+    spec = get_benchmark(name)
+    if spec.synthetic is None:
+        raise ValueError(f"benchmark {name!r} is not synthetic; pass --data-root")
+    if data_root is not None and (Path(data_root) / "benchmark.json").is_file():
+        return Path(data_root)  # rendered before, perhaps with its own --size/--pairs: read it as it is
+    root = Path(data_root) if data_root else synthetic_root(name, preset, seed)
+    size = get_preset(preset).synthetic
+    if not is_complete(root, spec.synthetic, size, seed):
+        write_scenes(root, spec.synthetic, size, seed, progress=progress)
+    return root
+
+
+def load_benchmark(name: str, data_root: str | os.PathLike | None = None, preset: str = "cpu", seed: int = 0,
+                   val_fraction: float = 0.1, progress: bool = True) -> TaskStream:
+    """The task stream of benchmark ``name``: one :class:`Scene` per scene, in order.
+
+    ``val`` is a deterministic ``val_fraction`` (at least one pair) of the dataset's training
+    split, removed from ``train``.
+    """
+    spec = get_benchmark(name)
+    if spec.synthetic is not None:
+        data_root = ensure_synthetic(name, preset, seed, data_root, progress)
+    elif data_root is None:
+        raise ValueError(f"benchmark {name!r} reads a real dataset: pass its --data-root")
+    stream = []
+    for ref in spec.scenes:
+        split = get_layout(ref.layout).scene_split(Path(data_root) / ref.subdir, ref.scene, seed)
+        if ref.name != ref.scene:  # records carry the stream's scene name
+            split.train[:] = [replace(r, scene=ref.name) for r in split.train]
+            split.test[:] = [replace(r, scene=ref.name) for r in split.test]
+        if len(split.train) > 1:
+            val, train = seeded_split(split.train, val_fraction, seed, f"{ref.name}/val")
+        else:
+            train, val = split.train, []
+        stream.append(Scene(ref.name, train, val, split.test, {"layout": ref.layout, "root": str(data_root)}))
+    return stream

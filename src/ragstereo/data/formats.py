@@ -1,0 +1,313 @@
+"""Readers and writers for disparity maps and stereo images.
+
+Every disparity reader returns ``(disparity, valid)``: ``disparity`` is a float32 array of shape
+(H, W) in pixels of the image it belongs to (positive, left view), ``valid`` a bool array of the
+same shape. Invalid pixels hold 0 in ``disparity``. Every writer is atomic: the file appears
+complete or not at all (a temporary file in the same folder is renamed into place).
+
+Bad input raises :class:`FormatError`, whose message names the file.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+# Virtual KITTI 2 camera (all scenes and variants share it).
+VKITTI2_FOCAL = 725.0087
+VKITTI2_BASELINE = 0.532725
+
+_PNG16_MODES = ("I;16", "I;16B", "I;16L", "I")
+
+
+class FormatError(ValueError):
+    """A file is missing, truncated, corrupt, or not of the expected kind."""
+
+    def __init__(self, path: str | os.PathLike, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path = Path(path)
+        self.reason = reason
+
+
+@contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        if tmp_path.exists():
+            tmp_path.unlink()
+
+
+def _open_image(path: str | os.PathLike) -> Image.Image:
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "no such file")
+    try:
+        img = Image.open(path)
+        img.load()
+    except UnidentifiedImageError as exc:
+        raise FormatError(path, "not an image file (corrupt or unknown format)") from exc
+    except (OSError, SyntaxError, ValueError) as exc:
+        raise FormatError(path, f"cannot decode image ({exc})") from exc
+    return img
+
+
+# ----------------------------------------------------------------------------------------------
+# Stereo images
+
+
+def read_image(path: str | os.PathLike) -> np.ndarray:
+    """Read a PNG/JPEG colour image as float32 (H, W, 3) in [0, 1]."""
+    img = _open_image(path)
+    if img.mode in _PNG16_MODES:
+        arr = np.asarray(img, dtype=np.float32) / 65535.0
+        return np.repeat(arr[..., None], 3, axis=2)
+    return np.asarray(img.convert("RGB"), dtype=np.float32) / 255.0
+
+
+def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write a float (H, W, 3) image in [0, 1] as 8-bit PNG or JPEG (by suffix)."""
+    arr = np.clip(np.round(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) image, got shape {arr.shape}")
+    with atomic_path(path) as tmp:
+        fmt = "JPEG" if Path(path).suffix.lower() in (".jpg", ".jpeg") else "PNG"
+        Image.fromarray(arr, "RGB").save(tmp, format=fmt, quality=95)
+
+
+# ----------------------------------------------------------------------------------------------
+# 16-bit PNG disparity (KITTI, DrivingStereo, KITTI-raw projected) and CityScapes
+
+
+def _read_png16(path: str | os.PathLike, what: str) -> np.ndarray:
+    img = _open_image(path)
+    if img.mode not in _PNG16_MODES:
+        raise FormatError(path, f"expected a 16-bit greyscale PNG ({what}), got mode {img.mode}")
+    return np.asarray(img).astype(np.int64)
+
+
+def read_kitti_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """KITTI-style uint16 PNG: d = p / 256, p = 0 invalid."""
+    p = _read_png16(path, "KITTI disparity")
+    valid = p > 0
+    return (p / 256.0).astype(np.float32), valid
+
+
+def write_kitti_disparity(path: str | os.PathLike, disparity: np.ndarray,
+                          valid: np.ndarray | None = None) -> None:
+    """Write p = round(d * 256) as uint16 PNG; invalid pixels (and d <= 0) become 0.
+
+    Valid disparities below 1/512 px would round to the invalid code 0; they are stored as 1.
+    Disparities above 65535/256 px cannot be represented and raise ``ValueError``.
+    """
+    d = np.asarray(disparity, dtype=np.float64)
+    if d.ndim != 2:
+        raise ValueError(f"expected an (H, W) disparity, got shape {d.shape}")
+    ok = np.isfinite(d) & (d > 0)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    if np.any(d[ok] > 65535 / 256.0):
+        raise ValueError("disparity above 255.996 px does not fit a KITTI PNG")
+    p = np.zeros(d.shape, dtype=np.uint16)
+    p[ok] = np.clip(np.round(d[ok] * 256.0), 1, 65535).astype(np.uint16)
+    with atomic_path(path) as tmp:
+        Image.fromarray(p).save(tmp, format="PNG")
+
+
+def read_cityscapes_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """CityScapes uint16 PNG: d = (p - 1) / 256 for p > 0, p = 0 invalid."""
+    p = _read_png16(path, "CityScapes disparity")
+    valid = p > 0
+    d = np.where(valid, (p - 1) / 256.0, 0.0).astype(np.float32)
+    return d, valid & (d > 0)
+
+
+def read_vkitti2_disparity(path: str | os.PathLike, focal: float = VKITTI2_FOCAL,
+                           baseline: float = VKITTI2_BASELINE) -> tuple[np.ndarray, np.ndarray]:
+    """Virtual KITTI 2 depth PNG (uint16, centimetres) to disparity d = f * B / z.
+
+    Depth 0 is invalid. The far plane (65535 cm, sky) stays valid with its small disparity.
+    """
+    p = _read_png16(path, "Virtual KITTI 2 depth")
+    valid = p > 0
+    depth_m = np.where(valid, p / 100.0, 1.0)
+    d = np.where(valid, focal * baseline / depth_m, 0.0).astype(np.float32)
+    return d, valid
+
+
+# ----------------------------------------------------------------------------------------------
+# PFM (SceneFlow)
+
+_PFM_HEADER = re.compile(rb"^(PF|Pf)\s+(\d+)\s+(\d+)\s+(\S+)\s", re.S)
+
+
+def read_pfm(path: str | os.PathLike) -> np.ndarray:
+    """Read a PFM file, grey ("Pf", (H, W)) or colour ("PF", (H, W, 3)), top row first.
+
+    The scale's sign gives the byte order (negative = little-endian); rows are stored bottom-up.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "no such file")
+    raw = path.read_bytes()
+    match = _PFM_HEADER.match(raw[:256])
+    if match is None:
+        raise FormatError(path, "not a PFM file (bad header)")
+    kind, width, height, scale_txt = match.groups()
+    try:
+        scale = float(scale_txt)
+    except ValueError as exc:
+        raise FormatError(path, f"bad PFM scale {scale_txt!r}") from exc
+    if scale == 0:
+        raise FormatError(path, "PFM scale must be non-zero")
+    channels = 3 if kind == b"PF" else 1
+    w, h = int(width), int(height)
+    count = w * h * channels
+    data = raw[match.end():]
+    if len(data) < 4 * count:
+        raise FormatError(path, f"truncated PFM: {len(data)} bytes of data, need {4 * count}")
+    dtype = np.dtype("<f4" if scale < 0 else ">f4")
+    arr = np.frombuffer(data, dtype=dtype, count=count).astype(np.float32)
+    shape = (h, w, 3) if channels == 3 else (h, w)
+    return np.ascontiguousarray(np.flipud(arr.reshape(shape)))
+
+
+def write_pfm(path: str | os.PathLike, array: np.ndarray, little_endian: bool = True) -> None:
+    """Write an (H, W) or (H, W, 3) float array as PFM (bottom row first)."""
+    arr = np.asarray(array, dtype=np.float32)
+    if arr.ndim == 2:
+        kind = b"Pf"
+    elif arr.ndim == 3 and arr.shape[2] == 3:
+        kind = b"PF"
+    else:
+        raise ValueError(f"PFM holds (H, W) or (H, W, 3) arrays, got shape {arr.shape}")
+    h, w = arr.shape[:2]
+    dtype = np.dtype("<f4" if little_endian else ">f4")
+    scale = b"-1.0" if little_endian else b"1.0"
+    header = kind + b"\n" + f"{w} {h}".encode() + b"\n" + scale + b"\n"
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(header + np.flipud(arr).astype(dtype).tobytes())
+
+
+def read_pfm_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """SceneFlow disparity PFM; non-finite or non-positive values are invalid."""
+    arr = read_pfm(path)
+    if arr.ndim != 2:
+        raise FormatError(path, "expected a greyscale (Pf) disparity PFM, got a colour one")
+    valid = np.isfinite(arr) & (arr > 0)
+    return np.where(valid, arr, 0.0).astype(np.float32), valid
+
+
+# ----------------------------------------------------------------------------------------------
+# .npy
+
+
+def write_npy(path: str | os.PathLike, disparity: np.ndarray, valid: np.ndarray | None = None) -> None:
+    """Write float32 disparity as .npy; invalid pixels are stored as NaN."""
+    d = np.asarray(disparity, dtype=np.float32).copy()
+    if valid is not None:
+        d[~np.asarray(valid, dtype=bool)] = np.nan
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, d, allow_pickle=False)
+
+
+def read_npy_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a float (H, W) .npy disparity; NaN, inf and d <= 0 are invalid. Never unpickles."""
+    path = Path(path)
+    if not path.is_file():
+        raise FormatError(path, "no such file")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise FormatError(path, f"not a readable .npy array ({exc})") from exc
+    if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.floating):
+        raise FormatError(path, f"expected a float (H, W) array, got {arr.dtype} {arr.shape}")
+    valid = np.isfinite(arr) & (arr > 0)
+    return np.where(valid, arr, 0.0).astype(np.float32), valid
+
+
+# ----------------------------------------------------------------------------------------------
+# Colourised disparity for people to look at (the KITTI devkit's colour map)
+
+_KITTI_MAP = np.array([
+    [0, 0, 0, 114], [0, 0, 1, 185], [1, 0, 0, 114], [1, 0, 1, 174],
+    [0, 1, 0, 114], [0, 1, 1, 185], [1, 1, 0, 114], [1, 1, 1, 0],
+], dtype=np.float64)
+
+
+def colorize_disparity(disparity: np.ndarray, valid: np.ndarray | None = None,
+                       max_disp: float | None = None) -> np.ndarray:
+    """Map disparity to an RGB uint8 image (near = warm, far = dark blue, invalid = black)."""
+    d = np.asarray(disparity, dtype=np.float64)
+    ok = np.isfinite(d) & (d > 0) if valid is None else np.asarray(valid, bool) & np.isfinite(d)
+    if max_disp is None:
+        max_disp = float(d[ok].max()) if ok.any() else 1.0
+    x = np.clip(np.where(ok, d, 0.0) / max(max_disp, 1e-6), 0.0, 1.0)
+    bins = _KITTI_MAP[:-1, 3]
+    cum = np.concatenate([[0.0], np.cumsum(bins / bins.sum())])
+    idx = np.clip(np.searchsorted(cum, x, side="right") - 1, 0, len(bins) - 1)
+    w = (x - cum[idx]) / (cum[idx + 1] - cum[idx])
+    rgb = (1 - w)[..., None] * _KITTI_MAP[idx, :3] + w[..., None] * _KITTI_MAP[idx + 1, :3]
+    rgb[~ok] = 0.0
+    return np.round(rgb * 255).astype(np.uint8)
+
+
+def write_color_disparity(path: str | os.PathLike, disparity: np.ndarray,
+                          valid: np.ndarray | None = None, max_disp: float | None = None) -> None:
+    """Write the colourised disparity as an 8-bit RGB PNG."""
+    rgb = colorize_disparity(disparity, valid, max_disp)
+    with atomic_path(path) as tmp:
+        Image.fromarray(rgb, "RGB").save(tmp, format="PNG")
+
+
+# ----------------------------------------------------------------------------------------------
+# Dispatch by name, for the layouts and the CLI
+
+DISPARITY_READERS = {
+    "kitti": read_kitti_disparity,
+    "cityscapes": read_cityscapes_disparity,
+    "vkitti2": read_vkitti2_disparity,
+    "pfm": read_pfm_disparity,
+    "npy": read_npy_disparity,
+}
+
+
+def read_disparity(path: str | os.PathLike, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a disparity map with the reader registered as ``kind``."""
+    try:
+        reader = DISPARITY_READERS[kind]
+    except KeyError:
+        raise ValueError(f"unknown disparity format {kind!r}; known: {sorted(DISPARITY_READERS)}")
+    return reader(path)
+
+
+def write_disparity(path: str | os.PathLike, disparity: np.ndarray, valid: np.ndarray | None = None,
+                    fmt: str | None = None) -> None:
+    """Write disparity as KITTI PNG, PFM or .npy, chosen by ``fmt`` or the file suffix."""
+    fmt = (fmt or Path(path).suffix.lstrip(".")).lower()
+    if fmt == "png":
+        write_kitti_disparity(path, disparity, valid)
+    elif fmt == "pfm":
+        d = np.asarray(disparity, dtype=np.float32)
+        if valid is not None:
+            d = np.where(valid, d, np.inf).astype(np.float32)
+        write_pfm(path, d)
+    elif fmt == "npy":
+        write_npy(path, disparity, valid)
+    else:
+        raise ValueError(f"unknown disparity output format {fmt!r}; use png, pfm or npy")

@@ -1,0 +1,185 @@
+"""The embedded default: procedural multi-scene stereo with exact ground truth.
+
+A scene is a weather style and a mix of road types. Each pair is rendered from its own seed
+(derived from the benchmark seed, the scene and the pair index), so a pair is the same whatever
+else is generated. :func:`write_scenes` stores the scenes in the DrivingStereo folder layout
+with split lists, so the default benchmark goes through the real loader.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+import zlib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from ragstereo.data import formats
+from ragstereo.data.records import write_split_list
+from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
+from ragstereo.data.synthetic.weather import get_weather
+from ragstereo.data.synthetic.worlds import build_world
+
+log = logging.getLogger(__name__)
+
+GENERATOR_VERSION = 1
+LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A synthetic scene: its name, weather style and the road types its pairs are drawn from."""
+
+    name: str
+    weather: str
+    road_types: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class RenderSize:
+    """Image size and pairs per scene. Focal length scales with the width (DrivingStereo-like)."""
+
+    height: int
+    width: int
+    train: int
+    test: int
+
+    def camera(self) -> Camera:
+        return Camera(height=self.height, width=self.width, focal=0.57 * self.width, baseline=0.54)
+
+
+def _pair_seed(seed: int, scene: str, index: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([seed, zlib.crc32(scene.encode()), index])
+
+
+def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> dict[str, np.ndarray]:
+    """Render pair ``index`` of a scene.
+
+    Returns ``left``/``right`` (styled, (H, W, 3) in [0, 1]), ``left_clean``/``right_clean``
+    (before styling), ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right``
+    of the right view (for occlusion tests), and ``depth`` of the left view.
+    """
+    seq = _pair_seed(seed, spec.name, index)
+    world_rng, style_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(4))
+    road = spec.road_types[int(world_rng.integers(len(spec.road_types)))]
+    camera_x = float(world_rng.uniform(-1.5, 1.5))
+    world = build_world(road, world_rng, camera_x)
+    style = get_weather(spec.weather)
+    params = style.sample(style_rng)
+    light = params["lighting"]
+    world.ambient, world.diffuse = light["ambient"], light["diffuse"]
+    world.light, world.sky = light["light"], light["sky"]
+    left, right = render_pair(world, cam, camera_x)
+    disp, valid = disparity_from_depth(left.depth, cam)
+    disp_r, valid_r = disparity_from_depth(right.depth, cam)
+    return {
+        "left": np.clip(style.apply(left.image, left.depth, params, left_rng), 0.0, 1.0),
+        "right": np.clip(style.apply(right.image, right.depth, params, right_rng), 0.0, 1.0),
+        "left_clean": left.image, "right_clean": right.image,
+        "disparity": disp, "valid": valid, "disparity_right": disp_r, "valid_right": valid_r,
+        "depth": left.depth, "road_type": road,
+    }
+
+
+def _meta(specs: Sequence[SceneSpec], size: RenderSize, seed: int) -> dict:
+    return {"generator_version": GENERATOR_VERSION, "seed": seed, "size": asdict(size),
+            "scenes": [asdict(s) for s in specs], "layout": "drivingstereo"}
+
+
+def is_complete(out: Path, specs: Sequence[SceneSpec], size: RenderSize, seed: int) -> bool:
+    """True when ``out`` holds exactly this benchmark (``benchmark.json`` is written last)."""
+    meta_path = Path(out) / "benchmark.json"
+    if not meta_path.is_file():
+        return False
+    try:
+        meta = json.loads(meta_path.read_text())
+    except json.JSONDecodeError:
+        return False
+    want = json.loads(json.dumps(_meta(specs, size, seed)))
+    return all(meta.get(k) == v for k, v in want.items())
+
+
+def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: RenderSize, seed: int = 0,
+                 progress: bool = True) -> Path:
+    """Render every scene into ``out`` in the DrivingStereo layout and return ``out``.
+
+    Layout: ``<out>/<scene>/{left-image-half-size,right-image-half-size,disparity-map-half-size}/
+    NNNNNN.png`` and ``<out>/splits/<scene>_{train,test}.txt``; ``benchmark.json`` records the
+    parameters. The scenes are written into a temporary sibling folder that is renamed into
+    place at the end, so an interrupted run leaves nothing half-written at ``out``. An existing
+    complete copy with the same parameters is kept as it is.
+    """
+    out = Path(out)
+    if is_complete(out, specs, size, seed):
+        log.info("synthetic benchmark already at %s", out)
+        return out
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} exists and does not hold this benchmark; choose an empty folder")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    cam = size.camera()
+    stats: dict[str, dict] = {}
+    total = len(specs) * (size.train + size.test)
+    start = time.perf_counter()
+    try:
+        with tqdm(total=total, desc="make-synthetic", unit="pair", disable=not progress) as bar:
+            for spec in specs:
+                stats[spec.name] = _write_scene(tmp, spec, cam, size, seed, bar)
+        meta = _meta(specs, size, seed)
+        meta["statistics"] = stats
+        meta["seconds"] = round(time.perf_counter() - start, 2)
+        (tmp / "benchmark.json").write_text(json.dumps(meta, indent=2))
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def _write_scene(root: Path, spec: SceneSpec, cam: Camera, size: RenderSize, seed: int, bar) -> dict:
+    names = []
+    acc = {"disparity": [], "occluded": [], "brightness": [], "contrast": [], "sky": []}
+    for i in range(size.train + size.test):
+        pair = render_stereo_pair(spec, cam, seed, i)
+        name = f"{i:06d}.png"
+        formats.write_image(root / spec.name / LEFT_DIR / name, pair["left"])
+        formats.write_image(root / spec.name / RIGHT_DIR / name, pair["right"])
+        formats.write_kitti_disparity(root / spec.name / DISP_DIR / name, pair["disparity"], pair["valid"])
+        names.append(f"{spec.name}/{LEFT_DIR}/{name}")
+        occ = occlusion_mask(pair["disparity"], pair["valid"], pair["disparity_right"])
+        luma = pair["left"] @ np.array([0.299, 0.587, 0.114])
+        acc["disparity"].append(float(pair["disparity"][pair["valid"]].mean()))
+        acc["occluded"].append(float(occ[pair["valid"]].mean()))
+        acc["brightness"].append(float(luma.mean()))
+        acc["contrast"].append(float(luma.std()))
+        acc["sky"].append(float(1.0 - pair["valid"].mean()))
+        bar.update(1)
+    write_split_list(root / "splits" / f"{spec.name}_train.txt", names[: size.train])
+    write_split_list(root / "splits" / f"{spec.name}_test.txt", names[size.train:])
+    return {f"mean_{k}": round(float(np.mean(v)), 4) for k, v in acc.items()}
+
+
+def occlusion_mask(disp_left: np.ndarray, valid_left: np.ndarray, disp_right: np.ndarray,
+                   tolerance: float = 0.5) -> np.ndarray:
+    """Left pixels whose match x - d in the right view is hidden or out of the image.
+
+    A left pixel is occluded when the right view, at the matching column, sees a surface nearer
+    than the pixel's own (its disparity there exceeds the pixel's by more than ``tolerance``).
+    """
+    h, w = disp_left.shape
+    xs = np.arange(w)[None, :] - disp_left
+    inside = (xs >= 0) & (xs <= w - 1)
+    x0 = np.clip(np.floor(xs).astype(np.int64), 0, w - 1)
+    x1 = np.clip(x0 + 1, 0, w - 1)
+    rows = np.arange(h)[:, None]
+    seen = np.maximum(disp_right[rows, x0], disp_right[rows, x1])
+    return valid_left & (~inside | (seen > disp_left + tolerance))

@@ -1,0 +1,189 @@
+"""Exact ray casting of a world of planes and axis-aligned boxes into a rectified stereo pair.
+
+World frame: X right, Y down, Z forward (metres). The left camera sits at the origin, the right
+camera at (baseline, 0, 0); both look along +Z with the same pinhole intrinsics, so a point at
+depth Z has disparity d = focal * baseline / Z in both views. Each view is rendered with its own
+depth test, so occlusions and disocclusions are exact.
+
+Textures are functions of the 3D surface point, not of the pixel, so a surface point has the
+same colour in both views. Each texture is low-passed by the pixel's footprint on the surface
+(octaves and patterns finer than the sampling rate fade to their mean), which keeps point
+sampling alias-free and the two views photometrically consistent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ragstereo.data.synthetic.textures import Material, albedo, shade, sky_color
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Rectified pinhole stereo rig. ``horizon`` is the principal row as a share of the height."""
+
+    height: int
+    width: int
+    focal: float
+    baseline: float
+    cam_height: float = 1.65
+    horizon: float = 0.45
+
+    @property
+    def cx(self) -> float:
+        return (self.width - 1) / 2.0
+
+    @property
+    def cy(self) -> float:
+        return self.horizon * (self.height - 1)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An axis-aligned box [lo, hi] (metres, world frame) with one material on every face."""
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    material: Material
+
+
+@dataclass
+class World:
+    """A ground plane (Y = cam_height) whose material depends on X, boxes, and a sky at infinity.
+
+    ``ground`` lists (x_min, x_max, material) bands; the first band whose range holds X wins.
+    """
+
+    ground: list[tuple[float, float, Material]]
+    boxes: list[Box] = field(default_factory=list)
+    sky: dict = field(default_factory=dict)
+    light: tuple[float, float, float] = (0.4, -0.8, 0.45)
+    ambient: float = 0.45
+    diffuse: float = 0.6
+
+
+@dataclass
+class View:
+    """One rendered view: linear RGB (H, W, 3), depth (H, W, inf for sky), surface normals."""
+
+    image: np.ndarray
+    depth: np.ndarray
+    sky: np.ndarray
+
+
+def _ray_grid(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+    v, u = np.mgrid[0:cam.height, 0:cam.width].astype(np.float64)
+    return (u - cam.cx) / cam.focal, (v - cam.cy) / cam.focal
+
+
+def _intersect_box(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
+    """Slab test for rays o + t (a, b, 1). Returns t of entry (inf on miss) and the entry axis."""
+    lo, hi = box.lo, box.hi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tx1, tx2 = (lo[0] - ox) / a, (hi[0] - ox) / a
+        ty1, ty2 = lo[1] / b, hi[1] / b
+    tx_min, tx_max = np.fmin(tx1, tx2), np.fmax(tx1, tx2)
+    ty_min, ty_max = np.fmin(ty1, ty2), np.fmax(ty1, ty2)
+    # a ray parallel to a slab is inside it for all t, or never
+    inside_x = (ox >= lo[0]) & (ox <= hi[0])
+    inside_y = (0.0 >= lo[1]) & (0.0 <= hi[1])
+    tx_min = np.where(a == 0, -np.inf if inside_x else np.inf, tx_min)
+    tx_max = np.where(a == 0, np.inf if inside_x else -np.inf, tx_max)
+    ty_min = np.where(b == 0, -np.inf if inside_y else np.inf, ty_min)
+    ty_max = np.where(b == 0, np.inf if inside_y else -np.inf, ty_max)
+    entries = np.stack([tx_min, ty_min, np.full_like(a, lo[2])])
+    t_near = entries.max(axis=0)
+    t_far = np.minimum(np.minimum(tx_max, ty_max), hi[2])
+    axis = entries.argmax(axis=0)
+    hit = (t_near <= t_far) & (t_near > 1e-6)
+    return np.where(hit, t_near, np.inf), axis
+
+
+def render_view(world: World, cam: Camera, origin_x: float) -> View:
+    """Render the view of a camera at (origin_x, 0, 0)."""
+    a, b = _ray_grid(cam)
+    h, w = a.shape
+    depth = np.full((h, w), np.inf)
+    surface = np.full((h, w), -1, dtype=np.int64)  # -1 sky, 0 ground, k+1 box k
+    axis = np.zeros((h, w), dtype=np.int64)
+
+    with np.errstate(divide="ignore"):
+        t_ground = np.where(b > 1e-9, cam.cam_height / b, np.inf)
+    depth = np.where(t_ground < depth, t_ground, depth)
+    surface[np.isfinite(depth)] = 0
+    axis[np.isfinite(depth)] = 1
+    for k, box in enumerate(world.boxes):
+        t, ax = _intersect_box(origin_x, a, b, box)
+        closer = t < depth
+        depth = np.where(closer, t, depth)
+        surface[closer] = k + 1
+        axis[closer] = ax[closer]
+
+    image = np.zeros((h, w, 3))
+    sky = surface < 0
+    image[sky] = sky_color(a[sky], b[sky], world.sky)
+    light = np.asarray(world.light, dtype=np.float64)
+    light /= np.linalg.norm(light)
+
+    ground = surface == 0
+    if ground.any():
+        t = depth[ground]
+        px = origin_x + t * a[ground]
+        fp_u, fp_v = _footprints(t, a[ground], b[ground], np.ones_like(t, dtype=np.int64), cam.focal)
+        col = np.zeros((t.size, 3))
+        assigned = np.zeros(t.size, dtype=bool)
+        for x_min, x_max, mat in world.ground:
+            sel = (~assigned) & (px >= x_min) & (px < x_max)
+            if sel.any():
+                col[sel] = albedo(mat, px[sel], t[sel], fp_u[sel], fp_v[sel])
+                assigned |= sel
+        image[ground] = shade(col, np.array([0.0, -1.0, 0.0]), light, world.ambient, world.diffuse)
+
+    for k, box in enumerate(world.boxes):
+        sel = surface == k + 1
+        if not sel.any():
+            continue
+        t, ax = depth[sel], axis[sel]
+        p = np.stack([origin_x + t * a[sel], t * b[sel], t], axis=1)
+        dirs = np.stack([a[sel], b[sel], np.ones_like(t)], axis=1)
+        # texture coordinates on the face hit: the two world axes spanning it
+        u = np.where(ax == 0, p[:, 2], p[:, 0])
+        v = np.where(ax == 1, p[:, 2], p[:, 1])
+        fp_u, fp_v = _footprints(t, a[sel], b[sel], ax, cam.focal)
+        normals = np.zeros_like(p)
+        normals[np.arange(t.size), ax] = -np.sign(dirs[np.arange(t.size), ax])
+        col = albedo(box.material, u, v, fp_u, fp_v)
+        image[sel] = shade(col, normals, light, world.ambient, world.diffuse)
+    return View(image=image, depth=depth, sky=sky)
+
+
+def _footprints(t: np.ndarray, a: np.ndarray, b: np.ndarray, axis: np.ndarray,
+                focal: float) -> tuple[np.ndarray, np.ndarray]:
+    """World size of one pixel along the face's texture axes (u, v).
+
+    Across the line of sight a pixel spans t |dir| / focal; along the depth axis lying in the
+    face it is stretched by 1 / |cos| of the incidence angle. Texture u is Z on X-faces, v is Z
+    on Y-faces (the ground); Z-faces face the camera and are treated as frontal.
+    """
+    dirs = np.stack([a, b, np.ones_like(t)], axis=-1)
+    norm = np.linalg.norm(dirs, axis=-1)
+    across = t * norm / focal
+    cos = np.clip(np.abs(np.take_along_axis(dirs, axis[:, None], axis=1)[:, 0]) / norm, 0.02, 1.0)
+    along = across / cos
+    fp_u = np.where(axis == 0, along, across)
+    fp_v = np.where(axis == 1, along, across)
+    return fp_u, fp_v
+
+
+def render_pair(world: World, cam: Camera, camera_x: float = 0.0) -> tuple[View, View]:
+    """Render the left and right views of the rig whose left camera sits at (camera_x, 0, 0)."""
+    return render_view(world, cam, camera_x), render_view(world, cam, camera_x + cam.baseline)
+
+
+def disparity_from_depth(depth: np.ndarray, cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """d = f B / Z; sky (Z = inf) is invalid, as it is for LiDAR ground truth."""
+    valid = np.isfinite(depth)
+    disp = np.where(valid, cam.focal * cam.baseline / np.where(valid, depth, 1.0), 0.0)
+    return disp.astype(np.float32), valid

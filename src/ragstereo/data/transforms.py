@@ -1,0 +1,77 @@
+"""Sample transforms on dicts of tensors: resizing, random crops, colour augmentation.
+
+A sample holds ``left``/``right`` (3, H, W) float in [0, 1] and, when labelled, ``disparity``
+(H, W) in pixels and ``valid`` (H, W) bool. Every transform keeps the two views consistent:
+the same crop window and the same colour change for both.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+Sample = dict
+
+
+def resize_disparity(disp: torch.Tensor, valid: torch.Tensor, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Resize (H, W) disparity to ``size`` without blending invalid zeros into valid pixels.
+
+    Values are a validity-weighted area average (only valid pixels contribute), scaled by the
+    width ratio because disparity is measured in pixels of the image it belongs to. A target
+    pixel is valid when at least half of its source area was valid.
+    """
+    h, w = disp.shape
+    scale = size[1] / w
+    weight = valid.to(torch.float32)[None, None]
+    num = F.interpolate((disp * valid)[None, None].float(), size=size, mode="area")
+    den = F.interpolate(weight, size=size, mode="area")
+    if size[0] > h or size[1] > w:  # upsampling: area falls back to nearest, keep it exact
+        num = F.interpolate((disp * valid)[None, None].float(), size=size, mode="nearest")
+        den = F.interpolate(weight, size=size, mode="nearest")
+    out_valid = den[0, 0] >= 0.5
+    out = torch.where(out_valid, num[0, 0] / den[0, 0].clamp_min(1e-6) * scale, torch.zeros(()))
+    return out, out_valid
+
+
+def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
+    """Resize both views (bilinear, antialiased) and the disparity (see :func:`resize_disparity`)."""
+    out = dict(sample)
+    for key in ("left", "right"):
+        out[key] = F.interpolate(sample[key][None], size=size, mode="bilinear", align_corners=False,
+                                 antialias=True)[0].clamp(0, 1)
+    if "disparity" in sample:
+        out["disparity"], out["valid"] = resize_disparity(sample["disparity"], sample["valid"], size)
+    return out
+
+
+def random_crop(sample: Sample, size: tuple[int, int], generator: torch.Generator) -> Sample:
+    """The same random (h, w) window from every image of the sample; pads nothing."""
+    _, h, w = sample["left"].shape
+    ch, cw = size
+    if ch > h or cw > w:
+        raise ValueError(f"crop {size} is larger than the image ({h}, {w})")
+    y = int(torch.randint(0, h - ch + 1, (1,), generator=generator))
+    x = int(torch.randint(0, w - cw + 1, (1,), generator=generator))
+    out = dict(sample)
+    for key in ("left", "right"):
+        out[key] = sample[key][:, y:y + ch, x:x + cw]
+    for key in ("disparity", "valid"):
+        if key in sample:
+            out[key] = sample[key][y:y + ch, x:x + cw]
+    return out
+
+
+def color_augment(sample: Sample, generator: torch.Generator, brightness: float = 0.2,
+                  contrast: float = 0.2, gamma: float = 0.15, hue_gain: float = 0.05) -> Sample:
+    """Random brightness, contrast, gamma and per-channel gain, identical for both views."""
+    def draw(spread: float, n: int = 1) -> torch.Tensor:
+        return 1.0 + (torch.rand(n, generator=generator) * 2 - 1) * spread
+
+    b, c, g, gains = draw(brightness), draw(contrast), draw(gamma), draw(hue_gain, 3)
+    out = dict(sample)
+    for key in ("left", "right"):
+        img = sample[key]
+        mean = img.mean()
+        img = ((img - mean) * c + mean) * b * gains[:, None, None]
+        out[key] = img.clamp(0, 1) ** g
+    return out

@@ -1,0 +1,146 @@
+"""Stereo and continual-learning metrics, as pure functions.
+
+Per-pixel error e = d_pred - d_true over valid pixels only (``valid`` true and d_true > 0).
+
+Image-level metrics take tensors or arrays of shape (H, W) or (B, H, W) and average *per image,
+then over images* (the paper's protocol, ``reduction="image"``); ``reduction="pooled"`` averages
+over all valid pixels of the batch at once. Images with no valid pixel are skipped in the
+per-image mean (and the result is NaN if no image has one).
+
+Result-matrix metrics take ``E[i][j]``: the error on scene j after learning scene i (a float
+NaN above the diagonal, where j > i). These are *errors*, so lower is better and a positive
+backward transfer means forgetting.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+import torch
+
+Array = torch.Tensor | np.ndarray
+
+
+def _as_batch(pred: Array, target: Array, valid: Array | None):
+    pred_t = torch.as_tensor(pred, dtype=torch.float64)
+    target_t = torch.as_tensor(target, dtype=torch.float64)
+    if pred_t.shape != target_t.shape:
+        raise ValueError(f"prediction {tuple(pred_t.shape)} and target {tuple(target_t.shape)} differ")
+    mask = target_t > 0
+    if valid is not None:
+        mask = mask & torch.as_tensor(valid, dtype=torch.bool)
+    if pred_t.dim() == 2:
+        pred_t, target_t, mask = pred_t[None], target_t[None], mask[None]
+    if pred_t.dim() != 3:
+        raise ValueError(f"expected (H, W) or (B, H, W), got {tuple(pred_t.shape)}")
+    return pred_t, target_t, mask
+
+
+def _reduce(per_pixel: torch.Tensor, mask: torch.Tensor, reduction: str) -> float:
+    if reduction == "pooled":
+        n = mask.sum()
+        return float((per_pixel * mask).sum() / n) if n > 0 else math.nan
+    if reduction != "image":
+        raise ValueError(f"reduction must be 'image' or 'pooled', got {reduction!r}")
+    counts = mask.flatten(1).sum(1)
+    sums = (per_pixel * mask).flatten(1).sum(1)
+    has = counts > 0
+    if not has.any():
+        return math.nan
+    return float((sums[has] / counts[has]).mean())
+
+
+def epe(pred: Array, target: Array, valid: Array | None = None, reduction: str = "image") -> float:
+    """End-point error: mean |d_pred - d_true| over valid pixels, in pixels."""
+    p, t, m = _as_batch(pred, target, valid)
+    return _reduce((p - t).abs(), m, reduction)
+
+
+def bad_n(pred: Array, target: Array, valid: Array | None = None, n: float = 3.0,
+          reduction: str = "image") -> float:
+    """Share (in [0, 1]) of valid pixels with |d_pred - d_true| > n px."""
+    p, t, m = _as_batch(pred, target, valid)
+    return _reduce(((p - t).abs() > n).double(), m, reduction)
+
+
+def d1_all(pred: Array, target: Array, valid: Array | None = None, reduction: str = "image") -> float:
+    """KITTI D1-all: share (in [0, 1]) of valid pixels with |e| > 3 px and |e| > 5 % of d_true."""
+    p, t, m = _as_batch(pred, target, valid)
+    err = (p - t).abs()
+    outlier = (err > 3.0) & (err > 0.05 * t)
+    return _reduce(outlier.double(), m, reduction)
+
+
+def stereo_metrics(pred: Array, target: Array, valid: Array | None = None,
+                   reduction: str = "image") -> dict[str, float]:
+    """EPE, D1-all and bad-1/2/3 together, under one reduction."""
+    out = {"epe": epe(pred, target, valid, reduction), "d1": d1_all(pred, target, valid, reduction)}
+    for n in (1, 2, 3):
+        out[f"bad{n}"] = bad_n(pred, target, valid, float(n), reduction)
+    return out
+
+
+class StereoMeter:
+    """Accumulates per-image EPE and D1 over batches (the paper's per-image protocol)."""
+
+    def __init__(self) -> None:
+        self.epe: list[float] = []
+        self.d1: list[float] = []
+
+    def update(self, pred: Array, target: Array, valid: Array | None = None) -> None:
+        p, t, m = _as_batch(pred, target, valid)
+        for i in range(p.shape[0]):
+            if m[i].any():
+                self.epe.append(epe(p[i], t[i], m[i]))
+                self.d1.append(d1_all(p[i], t[i], m[i]))
+
+    def result(self) -> dict[str, float]:
+        if not self.epe:
+            return {"epe": math.nan, "d1": math.nan, "images": 0}
+        return {"epe": float(np.mean(self.epe)), "d1": float(np.mean(self.d1)), "images": len(self.epe)}
+
+
+# ----------------------------------------------------------------------------------------------
+# Result-matrix metrics
+
+
+def _matrix(errors: Sequence[Sequence[float]]) -> np.ndarray:
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim != 2 or e.shape[0] != e.shape[1] or e.shape[0] == 0:
+        raise ValueError(f"expected a square N x N result matrix, got shape {e.shape}")
+    return e
+
+
+def final_average_error(errors: Sequence[Sequence[float]]) -> float:
+    """FAE = (1/N) sum_j E[N][j]: mean error of the final model over all N scenes."""
+    e = _matrix(errors)
+    return float(np.mean(e[-1]))
+
+
+def backward_transfer(errors: Sequence[Sequence[float]]) -> float:
+    """BWT = (1/(N-1)) sum_{j<N} (E[N][j] - E[j][j]). Positive = forgetting (errors grew).
+
+    Defined as 0.0 for a single scene (nothing to forget).
+    """
+    e = _matrix(errors)
+    n = e.shape[0]
+    if n == 1:
+        return 0.0
+    return float(np.mean([e[-1, j] - e[j, j] for j in range(n - 1)]))
+
+
+def average_reuse_rate(reused_params: Sequence[int], path_params: Sequence[int]) -> float:
+    """ARR = mean over scenes 2..N of reused_params[i] / path_params[i].
+
+    ``reused_params[i]`` is the number of parameters of scene i's path that belong to units
+    learned on earlier scenes; ``path_params[i]`` the parameters of the whole path. The first
+    scene reuses nothing by definition and is excluded; a single scene gives 0.0.
+    """
+    if len(reused_params) != len(path_params):
+        raise ValueError("reused_params and path_params must have one entry per scene")
+    if len(path_params) < 2:
+        return 0.0
+    rates = [r / p for r, p in zip(reused_params[1:], path_params[1:])]
+    return float(np.mean(rates))

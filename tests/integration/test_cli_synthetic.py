@@ -1,0 +1,70 @@
+"""make-synthetic and benchmark loading through the real CLI and DrivingStereo loader."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from PIL import Image
+
+from ragstereo.cli import main
+from ragstereo.data.benchmarks import load_benchmark
+from ragstereo.data.dataset import SceneDataset
+
+
+def test_make_synthetic_writes_scenes_the_loader_reads(tmp_path, capsys):
+    out = tmp_path / "sw"
+    assert main(["make-synthetic", "--benchmark", "synthetic-weather", "--out", str(out), "--preset", "smoke",
+                 "--pairs", "5", "--size", "36x72", "--seed", "3"]) == 0
+    assert "wrote 4 scenes" in capsys.readouterr().out
+    meta = json.loads((out / "benchmark.json").read_text())
+    assert [s["name"] for s in meta["scenes"]] == ["cloudy", "foggy", "rainy", "sunny"]
+    img = Image.open(out / "cloudy" / "left-image-half-size" / "000000.png")
+    assert img.size == (72, 36) and img.mode == "RGB"
+    stream = load_benchmark("synthetic-weather", data_root=out, preset="smoke", seed=3)
+    assert [s.name for s in stream] == ["cloudy", "foggy", "rainy", "sunny"]
+    assert all(len(s.train) + len(s.val) == 4 and len(s.test) == 1 for s in stream)
+    assert SceneDataset(stream[2].test)[0]["left"].shape == (3, 36, 72)
+
+
+def test_load_benchmark_renders_on_first_use_and_reuses():
+    stream = load_benchmark("synthetic-weather", preset="smoke", progress=False)
+    scene = stream[0]
+    assert scene.name == "cloudy"
+    assert len(scene.train) + len(scene.val) == 8 and len(scene.test) == 4 and len(scene.val) >= 1
+    assert not {r.left for r in scene.val} & {r.left for r in scene.train}
+    sample = SceneDataset(scene.test)[0]
+    assert sample["left"].shape == (3, 48, 96) and sample["valid"].any()
+    meta = Path(scene.meta["root"]) / "benchmark.json"
+    mtime = meta.stat().st_mtime_ns
+    load_benchmark("synthetic-weather", preset="smoke", progress=False)  # must not render again
+    assert meta.stat().st_mtime_ns == mtime
+
+
+def test_non_empty_out_is_refused_and_left_alone(tmp_path, capsys):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    assert main(["make-synthetic", "--out", str(out), "--preset", "smoke"]) == 2
+    assert "does not hold this benchmark" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]  # no partial folder left behind
+    assert [p.name for p in out.iterdir()] == ["keep.txt"]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["make-synthetic", "--out", "x", "--benchmark", "kitti-raw-roads"], "real dataset"),
+    (["make-synthetic", "--out", "x", "--benchmark", "nope"], "unknown benchmark"),
+    (["make-synthetic", "--out", "x", "--pairs", "1"], "at least 2"),
+])
+def test_bad_arguments_exit_non_zero(argv, message, capsys):
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_console_script_lists_benchmarks():
+    res = subprocess.run([sys.executable, "-m", "ragstereo.cli", "benchmarks", "--json"], capture_output=True,
+                         text=True, check=True)
+    names = json.loads(res.stdout)
+    assert names["synthetic-weather"]["scenes"] == ["cloudy", "foggy", "rainy", "sunny"]
+    assert names["cross-dataset"]["synthetic"] is False

@@ -1,0 +1,89 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from ragstereo import metrics
+
+
+def test_epe_and_d1_hand_computed():
+    target = torch.tensor([[10.0, 100.0, 50.0, 0.0]])
+    pred = torch.tensor([[14.0, 104.0, 50.5, 7.0]])
+    # pixel 3 is invalid (d = 0); errors 4, 4, 0.5
+    assert metrics.epe(pred, target) == pytest.approx((4 + 4 + 0.5) / 3)
+    # 4 > 3 and 4 > 0.5 (5 % of 10): outlier; 4 > 3 but 4 < 5 (5 % of 100): not; 0.5: not
+    assert metrics.d1_all(pred, target) == pytest.approx(1 / 3)
+    assert metrics.bad_n(pred, target, n=1.0) == pytest.approx(2 / 3)
+
+
+def test_valid_mask_is_respected():
+    target = torch.ones(2, 2) * 5
+    pred = torch.tensor([[5.0, 15.0], [5.0, 5.0]])
+    valid = torch.tensor([[True, False], [True, True]])
+    assert metrics.epe(pred, target, valid) == 0.0
+    assert metrics.epe(pred, target) == pytest.approx(2.5)
+
+
+def test_per_image_versus_pooled_averaging():
+    target = torch.zeros(2, 1, 4)
+    target[0, 0, :1] = 10  # image 0: one valid pixel, error 8
+    target[1, 0, :] = 10   # image 1: four valid pixels, error 0
+    pred = target.clone()
+    pred[0, 0, 0] = 18
+    assert metrics.epe(pred, target, reduction="image") == pytest.approx((8 + 0) / 2)
+    assert metrics.epe(pred, target, reduction="pooled") == pytest.approx(8 / 5)
+
+
+def test_images_without_valid_pixels_are_skipped():
+    target = torch.zeros(2, 2, 2)
+    target[1] = 4
+    pred = target + 1
+    assert metrics.epe(pred, target) == pytest.approx(1.0)
+    assert math.isnan(metrics.epe(pred[:1], target[:1]))
+
+
+def test_meter_matches_per_image_mean():
+    rng = np.random.default_rng(0)
+    t = torch.tensor(rng.uniform(1, 50, (5, 6, 7)))
+    p = t + torch.tensor(rng.normal(0, 3, (5, 6, 7)))
+    meter = metrics.StereoMeter()
+    meter.update(p[:2], t[:2])
+    meter.update(p[2:], t[2:])
+    res = meter.result()
+    assert res["images"] == 5
+    assert res["epe"] == pytest.approx(metrics.epe(p, t))
+    assert res["d1"] == pytest.approx(metrics.d1_all(p, t))
+
+
+def test_shape_mismatch_raises():
+    with pytest.raises(ValueError, match="differ"):
+        metrics.epe(torch.zeros(2, 3), torch.zeros(3, 2))
+
+
+def test_fae_bwt_hand_computed():
+    nan = float("nan")
+    e = [[1.0, nan, nan],
+         [1.5, 2.0, nan],
+         [2.0, 2.5, 3.0]]
+    assert metrics.final_average_error(e) == pytest.approx((2.0 + 2.5 + 3.0) / 3)
+    # forgetting: (2.0 - 1.0) + (2.5 - 2.0) over two scenes
+    assert metrics.backward_transfer(e) == pytest.approx(0.75)
+
+
+def test_bwt_is_zero_without_forgetting_and_negative_with_improvement():
+    assert metrics.backward_transfer([[1.0, 0], [1.0, 2.0]]) == 0.0
+    assert metrics.backward_transfer([[1.0, 0], [0.5, 2.0]]) == pytest.approx(-0.5)
+    assert metrics.backward_transfer([[3.0]]) == 0.0
+
+
+def test_arr_excludes_first_scene():
+    assert metrics.average_reuse_rate([0, 50, 90], [100, 100, 100]) == pytest.approx((0.5 + 0.9) / 2)
+    assert metrics.average_reuse_rate([0], [100]) == 0.0
+    with pytest.raises(ValueError):
+        metrics.average_reuse_rate([0, 1], [1])
+
+
+def test_result_matrix_must_be_square():
+    with pytest.raises(ValueError, match="square"):
+        metrics.final_average_error([[1.0, 2.0]])
