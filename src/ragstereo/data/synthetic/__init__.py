@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import os
 import shutil
 import time
@@ -107,14 +108,15 @@ def is_complete(out: Path, specs: Sequence[SceneSpec], size: RenderSize, seed: i
 
 
 def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: RenderSize, seed: int = 0,
-                 progress: bool = True) -> Path:
+                 progress: bool = True, workers: int | None = None) -> Path:
     """Render every scene into ``out`` in the DrivingStereo layout and return ``out``.
 
     Layout: ``<out>/<scene>/{left-image-half-size,right-image-half-size,disparity-map-half-size}/
     NNNNNN.png`` and ``<out>/splits/<scene>_{train,test}.txt``; ``benchmark.json`` records the
-    parameters. The scenes are written into a temporary sibling folder that is renamed into
-    place at the end, so an interrupted run leaves nothing half-written at ``out``. An existing
-    complete copy with the same parameters is kept as it is.
+    parameters and per-scene statistics. The scenes are written into a temporary sibling folder
+    that is renamed into place at the end, so an interrupted run leaves nothing half-written at
+    ``out``. An existing complete copy with the same parameters is kept as it is. Pairs render
+    in ``workers`` processes (default: one per core); the result does not depend on it.
     """
     out = Path(out)
     if is_complete(out, specs, size, seed):
@@ -125,14 +127,28 @@ def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    cam = size.camera()
-    stats: dict[str, dict] = {}
-    total = len(specs) * (size.train + size.test)
+    jobs = [(tmp, spec, size, seed, i) for spec in specs for i in range(size.train + size.test)]
+    workers = workers or min(os.cpu_count() or 1, 8)
     start = time.perf_counter()
     try:
-        with tqdm(total=total, desc="make-synthetic", unit="pair", disable=not progress) as bar:
-            for spec in specs:
-                stats[spec.name] = _write_scene(tmp, spec, cam, size, seed, bar)
+        with tqdm(total=len(jobs), desc="make-synthetic", unit="pair", disable=not progress) as bar:
+            rows = []
+            if workers > 1:
+                with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                    for row in pool.imap(_write_pair, jobs, chunksize=4):
+                        rows.append(row)
+                        bar.update(1)
+            else:
+                for job in jobs:
+                    rows.append(_write_pair(job))
+                    bar.update(1)
+        stats = {}
+        for spec in specs:
+            mine = [r for r in rows if r["scene"] == spec.name]
+            names = [r["name"] for r in mine]
+            write_split_list(tmp / "splits" / f"{spec.name}_train.txt", names[: size.train])
+            write_split_list(tmp / "splits" / f"{spec.name}_test.txt", names[size.train:])
+            stats[spec.name] = {f"mean_{k}": round(float(np.mean([r[k] for r in mine])), 4) for k in _STATS}
         meta = _meta(specs, size, seed)
         meta["statistics"] = stats
         meta["seconds"] = round(time.perf_counter() - start, 2)
@@ -145,27 +161,22 @@ def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
     return out
 
 
-def _write_scene(root: Path, spec: SceneSpec, cam: Camera, size: RenderSize, seed: int, bar) -> dict:
-    names = []
-    acc = {"disparity": [], "occluded": [], "brightness": [], "contrast": [], "sky": []}
-    for i in range(size.train + size.test):
-        pair = render_stereo_pair(spec, cam, seed, i)
-        name = f"{i:06d}.png"
-        formats.write_image(root / spec.name / LEFT_DIR / name, pair["left"])
-        formats.write_image(root / spec.name / RIGHT_DIR / name, pair["right"])
-        formats.write_kitti_disparity(root / spec.name / DISP_DIR / name, pair["disparity"], pair["valid"])
-        names.append(f"{spec.name}/{LEFT_DIR}/{name}")
-        occ = occlusion_mask(pair["disparity"], pair["valid"], pair["disparity_right"])
-        luma = pair["left"] @ np.array([0.299, 0.587, 0.114])
-        acc["disparity"].append(float(pair["disparity"][pair["valid"]].mean()))
-        acc["occluded"].append(float(occ[pair["valid"]].mean()))
-        acc["brightness"].append(float(luma.mean()))
-        acc["contrast"].append(float(luma.std()))
-        acc["sky"].append(float(1.0 - pair["valid"].mean()))
-        bar.update(1)
-    write_split_list(root / "splits" / f"{spec.name}_train.txt", names[: size.train])
-    write_split_list(root / "splits" / f"{spec.name}_test.txt", names[size.train:])
-    return {f"mean_{k}": round(float(np.mean(v)), 4) for k, v in acc.items()}
+_STATS = ("disparity", "occluded", "brightness", "contrast", "sky")
+
+
+def _write_pair(job) -> dict:
+    root, spec, size, seed, index = job
+    pair = render_stereo_pair(spec, size.camera(), seed, index)
+    name = f"{index:06d}.png"
+    formats.write_image(root / spec.name / LEFT_DIR / name, pair["left"])
+    formats.write_image(root / spec.name / RIGHT_DIR / name, pair["right"])
+    formats.write_kitti_disparity(root / spec.name / DISP_DIR / name, pair["disparity"], pair["valid"])
+    occ = occlusion_mask(pair["disparity"], pair["valid"], pair["disparity_right"])
+    luma = pair["left"] @ np.array([0.299, 0.587, 0.114])
+    valid = pair["valid"]
+    return {"scene": spec.name, "name": f"{spec.name}/{LEFT_DIR}/{name}",
+            "disparity": float(pair["disparity"][valid].mean()), "occluded": float(occ[valid].mean()),
+            "brightness": float(luma.mean()), "contrast": float(luma.std()), "sky": float(1.0 - valid.mean())}
 
 
 def occlusion_mask(disp_left: np.ndarray, valid_left: np.ndarray, disp_right: np.ndarray,

@@ -93,12 +93,32 @@ def _intersect_box(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
     tx_max = np.where(a == 0, np.inf if inside_x else -np.inf, tx_max)
     ty_min = np.where(b == 0, -np.inf if inside_y else np.inf, ty_min)
     ty_max = np.where(b == 0, np.inf if inside_y else -np.inf, ty_max)
-    entries = np.stack([tx_min, ty_min, np.full_like(a, lo[2])])
-    t_near = entries.max(axis=0)
+    t_near = np.maximum(np.maximum(tx_min, ty_min), lo[2])
     t_far = np.minimum(np.minimum(tx_max, ty_max), hi[2])
-    axis = entries.argmax(axis=0)
+    axis = np.where(t_near == tx_min, 0, np.where(t_near == ty_min, 1, 2))
     hit = (t_near <= t_far) & (t_near > 1e-6)
     return np.where(hit, t_near, np.inf), axis
+
+
+def _screen_window(box: Box, cam: Camera, origin_x: float):
+    """The pixel rectangle (row and column slices) that can see ``box``; None if none can.
+
+    Boxes reaching behind the image plane may project anywhere and get the whole image.
+    """
+    if box.hi[2] <= 1e-6:
+        return None
+    if box.lo[2] <= 0.05:
+        return np.s_[:, :]
+    xs = np.array([box.lo[0], box.hi[0]]) - origin_x
+    ys = np.array([box.lo[1], box.hi[1]])
+    zs = np.array([box.lo[2], box.hi[2]])
+    us = (cam.focal * xs[:, None] / zs[None, :] + cam.cx).ravel()
+    vs = (cam.focal * ys[:, None] / zs[None, :] + cam.cy).ravel()
+    u0, u1 = max(int(np.floor(us.min())) - 1, 0), min(int(np.ceil(us.max())) + 2, cam.width)
+    v0, v1 = max(int(np.floor(vs.min())) - 1, 0), min(int(np.ceil(vs.max())) + 2, cam.height)
+    if u0 >= u1 or v0 >= v1:
+        return None
+    return np.s_[v0:v1, u0:u1]
 
 
 def render_view(world: World, cam: Camera, origin_x: float) -> View:
@@ -115,11 +135,14 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
     surface[np.isfinite(depth)] = 0
     axis[np.isfinite(depth)] = 1
     for k, box in enumerate(world.boxes):
-        t, ax = _intersect_box(origin_x, a, b, box)
-        closer = t < depth
-        depth = np.where(closer, t, depth)
-        surface[closer] = k + 1
-        axis[closer] = ax[closer]
+        win = _screen_window(box, cam, origin_x)
+        if win is None:
+            continue
+        t, ax = _intersect_box(origin_x, a[win], b[win], box)
+        closer = t < depth[win]
+        depth[win] = np.where(closer, t, depth[win])
+        surface[win][closer] = k + 1
+        axis[win][closer] = ax[closer]
 
     image = np.zeros((h, w, 3))
     sky = surface < 0
