@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Callable
 
 from ragstereo.data.formats import FormatError
+from ragstereo.checkpoint import CheckpointError
 from ragstereo.data.records import LayoutError
 
 COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
@@ -107,6 +108,169 @@ def _all_benchmarks():
 
 
 # ----------------------------------------------------------------------------------------------
+# Training, inference and the classical reference
+
+
+def resolve_device(name: str):
+    import torch
+
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda asked for, but no CUDA device is available")
+    return torch.device(name)
+
+
+def _seed_everything(seed: int) -> None:
+    import random
+
+    import numpy as np
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def _scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--scene", help="scene name (default: the benchmark's first)")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--data-root", type=Path, help="dataset folder (real benchmarks; synthetic: where to render)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _pick_scene(args):
+    from ragstereo.data.benchmarks import load_benchmark
+
+    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    if args.scene is None:
+        return stream[0]
+    for scene in stream:
+        if scene.name == args.scene:
+            return scene
+    raise ValueError(f"benchmark {args.benchmark} has no scene {args.scene!r}; scenes: {[s.name for s in stream]}")
+
+
+def _train_options(p: argparse.ArgumentParser) -> None:
+    _scene_options(p)
+    p.add_argument("--out", type=Path, required=True, help="run folder (model/, metrics.jsonl, config.yaml)")
+    p.add_argument("--steps", type=int, help="training iterations (default: the preset's)")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
+
+
+@command("train", "train one model on one scene of a benchmark")(_train_options)
+def cmd_train(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    import torch
+    import yaml
+
+    from ragstereo.classical import mean_disparity_baseline
+    from ragstereo.models import save_stereonet
+    from ragstereo.nn.network import StereoNet, count_parameters
+    from ragstereo.presets import get_preset
+    from ragstereo.training import JsonlLog, evaluate, fit
+
+    if (args.out / "model" / "manifest.json").exists() and not args.overwrite:
+        raise FileExistsError(f"{args.out / 'model'} holds a model already; pass --overwrite to replace it")
+    if args.steps is not None and args.steps < 1:
+        raise ValueError("--steps must be at least 1")
+    _seed_everything(args.seed)
+    device = resolve_device(args.device)
+    preset = get_preset(args.preset)
+    config = replace(preset.train, steps=args.steps) if args.steps else preset.train
+    scene = _pick_scene(args)
+    net = StereoNet(preset.net).to(device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    metrics_path = args.out / "metrics.jsonl"
+    if metrics_path.exists():
+        metrics_path.unlink()
+    resolved = {"command": "train", "benchmark": args.benchmark, "scene": scene.name, "preset": args.preset,
+                "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict()}
+    (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
+          f"{len(scene.test)} test pairs; {count_parameters(net):,} parameters; {config.steps} steps on {device}")
+    history = fit(net, net, net.parameters(), scene.train, scene.val, config, preset.net.maxdisp, device,
+                  seed=args.seed, logger=JsonlLog(metrics_path, scene=scene.name), desc=f"train {scene.name}")
+    test = evaluate(net, scene.test, device, desc=f"test {scene.name}", module=net)
+    baseline = mean_disparity_baseline(scene.train, scene.test)
+    result = {"scene": scene.name, "test": test, "val": history["val"], "mean_disparity_baseline": baseline,
+              "seconds": round(history["seconds"], 1), "parameters": count_parameters(net)}
+    save_stereonet(args.out / "model", net, {"scenes": [scene.name], "benchmark": args.benchmark,
+                                             "preset": args.preset, "test": test})
+    (args.out / "results.json").write_text(json.dumps(result, indent=2))
+    print(f"test {scene.name}: EPE {test['epe']:.3f} px, D1 {100 * test['d1']:.2f} % over {test['images']} pairs "
+          f"(mean-disparity predictor: EPE {baseline['epe']:.3f} px, D1 {100 * baseline['d1']:.2f} %); "
+          f"{history['seconds']:.0f} s of training; model in {args.out / 'model'}")
+    return 0
+
+
+def _predict_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--left", type=Path, required=True)
+    p.add_argument("--right", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
+    p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+def model_dir(path: Path) -> Path:
+    return path / "model" if (path / "model" / "manifest.json").is_file() else path
+
+
+@command("predict", "disparity of one stereo pair")(_predict_options)
+def cmd_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from ragstereo.data import formats
+    from ragstereo.models import load_model
+
+    device = resolve_device(args.device)
+    left, right = formats.read_image(args.left), formats.read_image(args.right)
+    if left.shape != right.shape:
+        raise ValueError(f"left {left.shape[1]}x{left.shape[0]} and right {right.shape[1]}x{right.shape[0]} "
+                         "images differ in size")
+    fmt = args.format or (args.out.suffix.lstrip(".").lower() if args.out.suffix.lower() in (".png", ".pfm", ".npy")
+                          else "png")
+    out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
+    model, manifest = load_model(model_dir(args.model), device)
+    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
+    start = time.perf_counter()
+    with torch.inference_mode():
+        disp = model(to_t(left), to_t(right))[0].float().cpu().numpy()
+    seconds = time.perf_counter() - start
+    disp = np.clip(disp, 0.0, None)
+    formats.write_disparity(out, disp, fmt=fmt)
+    colour = out.with_name(out.stem + "_color.png")
+    formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
+    print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
+          f"{seconds * 1000:.0f} ms on {device})")
+    return 0
+
+
+def _sgbm_options(p: argparse.ArgumentParser) -> None:
+    _scene_options(p)
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--block", type=int, default=5, help="SGBM block size (odd)")
+
+
+@command("sgbm", "evaluate OpenCV StereoSGBM on a scene with the same metrics")(_sgbm_options)
+def cmd_sgbm(args: argparse.Namespace) -> int:
+    from ragstereo.classical import evaluate_sgbm
+    from ragstereo.presets import get_preset
+
+    scene = _pick_scene(args)
+    maxdisp = get_preset(args.preset).net.maxdisp
+    res = evaluate_sgbm(getattr(scene, args.split), maxdisp, args.block)
+    print(f"SGBM on {args.benchmark}/{scene.name} {args.split}: EPE {res['epe']:.3f} px, D1 {100 * res['d1']:.2f} % "
+          f"over {res['images']} pairs ({res['ms_per_pair']:.0f} ms per pair)")
+    return 0
+
+
+# ----------------------------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -133,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
     _, _, run = COMMANDS[args.command]
     try:
         return run(args)
-    except (FormatError, LayoutError, FileExistsError, ValueError) as exc:
+    except (FormatError, LayoutError, CheckpointError, FileExistsError, ValueError, RuntimeError) as exc:
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

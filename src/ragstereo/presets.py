@@ -1,8 +1,8 @@
 """Named presets: the sizes of everything that scales between a smoke test and the paper.
 
 ``smoke`` runs in seconds on 2 CPU cores (tests and CI), ``cpu`` is the default of the CLI
-(the embedded benchmark end to end in minutes), ``paper`` follows the paper's settings for
-real data on a GPU.
+(the embedded benchmark on a laptop-class CPU), ``paper`` follows the paper's settings for real
+data on a GPU (crop 384 x 192, maxdisp 192).
 """
 
 from __future__ import annotations
@@ -10,18 +10,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ragstereo.data.synthetic import RenderSize
+from ragstereo.nn.network import NetConfig
+from ragstereo.training import TrainConfig
 
 
 @dataclass(frozen=True)
 class Preset:
     name: str
-    synthetic: RenderSize  # image size and pairs per scene of the procedural benchmarks
+    synthetic: RenderSize   # image size and pairs per scene of the procedural benchmarks
+    net: NetConfig
+    train: TrainConfig
 
 
 PRESETS: dict[str, Preset] = {
-    "smoke": Preset("smoke", RenderSize(height=48, width=96, train=8, test=4)),
-    "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25)),
-    "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100)),
+    "smoke": Preset("smoke", RenderSize(height=48, width=96, train=8, test=4),
+                    NetConfig(maxdisp=24, feature_width=4, matching_width=4),
+                    TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1)),
+    "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
+                  NetConfig(maxdisp=36, feature_width=8, matching_width=8),
+                  TrainConfig(steps=600, batch_size=2, crop=(72, 144), lr=1e-3, val_every=200)),
+    "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100),
+                    NetConfig(maxdisp=192, feature_width=8, matching_width=8),
+                    TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4)),
 }
 
 

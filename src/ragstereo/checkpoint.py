@@ -1,0 +1,80 @@
+"""Self-describing checkpoints: ``<dir>/manifest.json`` plus safetensors weights. Never unpickles.
+
+Saving is atomic: the weights go to a new content-named file first and the manifest naming it
+replaces the old manifest last, so a crash at any point leaves a complete checkpoint (the old
+one or the new one). Weight files no manifest names are removed after a successful save.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors.torch import load_file, save_file
+
+import ragstereo
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint folder is missing, incomplete or of an unknown format."""
+
+
+def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tensor], manifest: dict[str, Any]) -> Path:
+    """Write ``tensors`` and ``manifest`` (plain JSON data) to ``directory`` atomically."""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    flat = {k: v.detach().to("cpu").contiguous() for k, v in tensors.items()}
+    fd, tmp = tempfile.mkstemp(prefix=".weights.", suffix=".safetensors", dir=directory)
+    os.close(fd)
+    try:
+        save_file(flat, tmp)
+        digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()[:16]
+        weights = f"weights-{digest}.safetensors"
+        os.replace(tmp, directory / weights)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    full = {"format_version": FORMAT_VERSION, "package_version": ragstereo.__version__, **manifest, "weights": weights}
+    fd, tmp_manifest = tempfile.mkstemp(prefix=".manifest.", suffix=".json", dir=directory)
+    with os.fdopen(fd, "w") as fh:
+        json.dump(full, fh, indent=2)
+    os.replace(tmp_manifest, directory / MANIFEST)
+    for stale in directory.glob("weights-*.safetensors"):
+        if stale.name != weights:
+            stale.unlink()
+    return directory
+
+
+def read_manifest(directory: str | os.PathLike) -> dict[str, Any]:
+    path = Path(directory) / MANIFEST
+    if not path.is_file():
+        raise CheckpointError(f"{directory}: not a ragstereo model folder (no {MANIFEST})")
+    try:
+        manifest = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise CheckpointError(f"{path}: corrupt manifest ({exc})") from exc
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path}: checkpoint format {manifest.get('format_version')!r}, "
+                              f"this ragstereo reads {FORMAT_VERSION}")
+    return manifest
+
+
+def load_checkpoint(directory: str | os.PathLike) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The manifest and the tensors (on CPU) of a checkpoint folder."""
+    manifest = read_manifest(directory)
+    weights = Path(directory) / manifest.get("weights", "")
+    if not weights.is_file():
+        raise CheckpointError(f"{directory}: manifest names {manifest.get('weights')!r}, which is missing")
+    try:
+        tensors = load_file(weights)
+    except Exception as exc:  # safetensors raises its own error types
+        raise CheckpointError(f"{weights}: unreadable weights ({exc})") from exc
+    return manifest, tensors

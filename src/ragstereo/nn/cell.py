@@ -1,0 +1,138 @@
+"""Searchable cells: a fixed cell built from a genotype, and the weight-sharing supernet cell.
+
+A cell takes the outputs of the two previous layers, ``s0`` (before the previous) and ``s1``
+(previous). ``s1`` is resampled to the cell's level when the network path changes level there
+(``scale`` 0.5 down, 2 up), ``s0`` to the size of the resampled ``s1``; a 1x1 conv + BN + ReLU
+maps each to the cell's width. Intermediate node j is the sum of its incoming edges, each an op
+on an earlier state; the output is the concatenation of the three nodes (3 x width channels).
+
+Edges are keyed by ``"<node>_<input>"``, so each op runs on the edge it was chosen for, whatever
+order the genotype lists it in.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ragstereo.nn.genotype import STEPS, Node, all_edges
+from ragstereo.nn.ops import ConvBNReLU, make_op, op_names
+
+
+def edge_key(node: int, state: int) -> str:
+    return f"{node}_{state}"
+
+
+def _upsample2_axis(x: torch.Tensor, axis: int) -> torch.Tensor:
+    """Linear x2 upsampling along one axis, align_corners=False, edges clamped.
+
+    Output 2i is 0.75 x[i] + 0.25 x[i-1] and 2i+1 is 0.75 x[i] + 0.25 x[i+1]: what
+    ``F.interpolate(scale_factor=2, align_corners=False)`` computes, a few times faster on CPU.
+    """
+    n = x.shape[axis]
+    prev = torch.cat([x.narrow(axis, 0, 1), x.narrow(axis, 0, n - 1)], axis)
+    nxt = torch.cat([x.narrow(axis, 1, n - 1), x.narrow(axis, n - 1, 1)], axis)
+    even, odd = 0.75 * x + 0.25 * prev, 0.75 * x + 0.25 * nxt
+    out = torch.stack([even, odd], axis + 1)
+    return out.flatten(axis, axis + 1)
+
+
+def resample(x: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
+    """Bilinear / trilinear resampling of the spatial dims to ``size`` (align_corners=False).
+
+    Exact halving is 2x average pooling and exact doubling separable linear upsampling, which
+    equal the interpolation and run faster on CPU; other sizes use ``F.interpolate``.
+    """
+    have = tuple(x.shape[2:])
+    size = tuple(size)
+    if have == size:
+        return x
+    if all(s * 2 == h for s, h in zip(size, have)):
+        return (F.avg_pool2d if x.dim() == 4 else F.avg_pool3d)(x, 2)
+    if all(s == 2 * h for s, h in zip(size, have)) and min(have) > 1:
+        for axis in range(2, x.dim()):
+            x = _upsample2_axis(x, axis)
+        return x
+    mode = "bilinear" if x.dim() == 4 else "trilinear"
+    return F.interpolate(x, size=size, mode=mode, align_corners=False)
+
+
+class _CellBase(nn.Module):
+    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float):
+        super().__init__()
+        dims = 2 if part == "feature" else 3
+        self.part, self.width, self.scale = part, width, scale
+        self.pre0 = ConvBNReLU(c_prev_prev, width, dims, kernel=1)
+        self.pre1 = ConvBNReLU(c_prev, width, dims, kernel=1)
+
+    @property
+    def out_channels(self) -> int:
+        return STEPS * self.width
+
+    def _inputs(self, s0: torch.Tensor, s1: torch.Tensor) -> list[torch.Tensor]:
+        if self.scale != 1:
+            size = tuple(math.ceil(n * self.scale) if self.scale < 1 else n * int(self.scale) for n in s1.shape[2:])
+            s1 = resample(s1, size)
+        s0 = resample(s0, tuple(s1.shape[2:]))
+        return [self.pre0(s0), self.pre1(s1)]
+
+    def _edge(self, node: int, state: int, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _inputs_of(self, node: int) -> list[int]:
+        raise NotImplementedError
+
+    def forward(self, s0: torch.Tensor, s1: torch.Tensor) -> torch.Tensor:
+        states = self._inputs(s0, s1)
+        for j in range(STEPS):
+            states.append(sum(self._edge(j, i, states[i]) for i in self._inputs_of(j)))
+        return torch.cat(states[2:], dim=1)
+
+
+class Cell(_CellBase):
+    """A cell with the structure of one part of a genotype."""
+
+    def __init__(self, part: str, nodes: tuple[Node, ...], c_prev_prev: int, c_prev: int, width: int,
+                 scale: float = 1.0):
+        super().__init__(part, c_prev_prev, c_prev, width, scale)
+        self.nodes = nodes
+        self.edges = nn.ModuleDict({edge_key(j, s): make_op(part, op, width)
+                                    for j, node in enumerate(nodes) for s, op in node})
+
+    def _inputs_of(self, node: int) -> list[int]:
+        return [s for s, _ in self.nodes[node]]
+
+    def _edge(self, node, state, x):
+        return self.edges[edge_key(node, state)](x)
+
+
+class SuperCell(_CellBase):
+    """Every edge of the full DAG holds every candidate op; one sampled op per edge runs.
+
+    :meth:`sample` switches the ops in place (weight sharing): nothing is allocated.
+    """
+
+    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float = 1.0):
+        super().__init__(part, c_prev_prev, c_prev, width, scale)
+        self.edges = nn.ModuleDict({edge_key(j, i): nn.ModuleDict({op: make_op(part, op, width)
+                                                                   for op in op_names(part)})
+                                    for j, i in all_edges()})
+        self.choice = {edge_key(j, i): op_names(part)[0] for j, i in all_edges()}
+
+    def sample(self, choice: Mapping[tuple[int, int], str]) -> None:
+        """Choose the op of every edge: ``{(node, input_state): op}``."""
+        for (j, i), op in choice.items():
+            if op not in op_names(self.part):
+                raise ValueError(f"unknown op {op!r} for the {self.part} net")
+            self.choice[edge_key(j, i)] = op
+
+    def _inputs_of(self, node: int) -> list[int]:
+        return list(range(node + 2))
+
+    def _edge(self, node, state, x):
+        key = edge_key(node, state)
+        return self.edges[key][self.choice[key]](x)

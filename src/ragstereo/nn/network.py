@@ -1,0 +1,239 @@
+"""LEAStereo-lite: Feature Net, concatenation cost volume, Matching Net, soft-argmin.
+
+The network is a sequence of named layers, each holding one *unit* (a stem, a cell or the head):
+
+    feature_stem0 (3x3, stride 1), feature_stem1 (3x3, stride 3), feature_stem2 (3x3, stride 1),
+    feature_cell0..3 along ``feature_path`` over the 1/3 and 1/6 levels, ending at 1/3;
+    concatenation cost volume at 1/3 over maxdisp / 3 disparities;
+    matching_stem0, matching_stem1 (3x3x3), matching_cell0..7 along ``matching_path`` over
+    1/3, 1/6, 1/12; matching_head (3x3x3 to one channel, upsampled to 1/3 when needed);
+    trilinear upsampling to (maxdisp, H, W) and soft-argmin over disparities 0 .. maxdisp - 1.
+
+:func:`forward_units` runs any mapping of layer name -> unit, so a growing model can run a
+scene's path through the same code. The cost volume's three spatial axes are stored in the
+order ``volume_layout`` names: PyTorch's CPU conv3d sends small batch-1 volumes whose dims 2
+and 3 are small to a slow native path, and putting the two largest dims first avoids it. All
+3D ops are symmetric in the three axes, so a layout is a relabelling of the same network (a
+test permutes the kernels and checks the outputs agree).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Mapping
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from ragstereo.nn.cell import Cell, SuperCell, resample
+from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype
+from ragstereo.nn.ops import ConvBNReLU
+
+LAYOUTS = {"dhw": (2, 3, 4), "whd": (4, 3, 2), "hwd": (3, 4, 2)}  # axes of (B, C, D, H, W) kept, in order
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """Architecture hyperparameters; the defaults are the paper's lite model."""
+
+    maxdisp: int = 192
+    feature_width: int = 8      # node width of a Feature Net cell at 1/3 (doubles per level)
+    matching_width: int = 8     # node width of a Matching Net cell at 1/3 (doubles per level)
+    feature_path: tuple[int, ...] = (0, 1, 1, 0)
+    matching_path: tuple[int, ...] = (0, 1, 2, 2, 1, 1, 0, 0)
+    volume_layout: str = "whd"
+
+    def __post_init__(self):
+        if self.maxdisp % 12 or self.maxdisp <= 0:
+            raise ValueError(f"maxdisp must be a positive multiple of 12, got {self.maxdisp}")
+        if not self.feature_path or self.feature_path[-1] != 0 or max(self.feature_path) > 1:
+            raise ValueError(f"feature_path must use levels 0 (1/3) and 1 (1/6) and end at 0, got {self.feature_path}")
+        if not self.matching_path or max(self.matching_path) > 2 or min(self.matching_path) < 0:
+            raise ValueError(f"matching_path must use levels 0..2, got {self.matching_path}")
+        for path in (self.feature_path, self.matching_path):
+            if any(abs(b - a) > 1 for a, b in zip((0,) + tuple(path), path)):
+                raise ValueError(f"a path moves at most one level per layer, got {path}")
+        if self.volume_layout not in LAYOUTS:
+            raise ValueError(f"volume_layout must be one of {sorted(LAYOUTS)}")
+
+    @property
+    def stride(self) -> int:
+        """Input sizes are padded to a multiple of this (1/3 times the deepest level)."""
+        return 3 * 2 ** max(max(self.feature_path), max(self.matching_path))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "NetConfig":
+        data = dict(data)
+        for key in ("feature_path", "matching_path"):
+            if key in data:
+                data[key] = tuple(data[key])
+        return cls(**data)
+
+
+def layer_names(config: NetConfig) -> list[str]:
+    """Every layer holding a unit, in forward order."""
+    return (["feature_stem0", "feature_stem1", "feature_stem2"]
+            + [f"feature_cell{k}" for k in range(len(config.feature_path))]
+            + ["matching_stem0", "matching_stem1"]
+            + [f"matching_cell{k}" for k in range(len(config.matching_path))]
+            + ["matching_head"])
+
+
+def _channels(config: NetConfig) -> dict[str, tuple[int, int, int, float]]:
+    """Per cell layer: (c_prev_prev, c_prev, width, scale of the previous output)."""
+    out = {}
+    cf, cm = config.feature_width, config.matching_width
+    prev_prev, prev, level = 4 * cf, 4 * cf, 0
+    for k, lv in enumerate(config.feature_path):
+        width = cf * 2**lv
+        out[f"feature_cell{k}"] = (prev_prev, prev, width, 2.0 ** (level - lv))
+        prev_prev, prev, level = prev, STEPS * width, lv
+    prev_prev, prev, level = STEPS * cm, STEPS * cm, 0
+    for k, lv in enumerate(config.matching_path):
+        width = cm * 2**lv
+        out[f"matching_cell{k}"] = (prev_prev, prev, width, 2.0 ** (level - lv))
+        prev_prev, prev, level = prev, STEPS * width, lv
+    out["matching_head"] = (prev, prev, 1, 2.0**level)
+    return out
+
+
+class Head(nn.Module):
+    """Last Matching Net output -> one score channel at 1/3 resolution."""
+
+    def __init__(self, c_in: int, upscale: float):
+        super().__init__()
+        self.upscale = int(upscale)
+        self.conv = ConvBNReLU(c_in, 1, 3, bn=False, relu=False)
+
+    def forward(self, s0, s1):
+        if self.upscale > 1:
+            s1 = resample(s1, tuple(n * self.upscale for n in s1.shape[2:]))
+        return self.conv(s1)
+
+
+class Stem(nn.Module):
+    """A stem: one conv + BN + ReLU on the previous layer's output (``s0`` is ignored)."""
+
+    def __init__(self, c_in: int, c_out: int, dims: int, stride: int = 1):
+        super().__init__()
+        self.conv = ConvBNReLU(c_in, c_out, dims, stride=stride)
+
+    def forward(self, s0, s1):
+        return self.conv(s1)
+
+
+def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, supernet: bool = False) -> nn.Module:
+    """The unit for ``layer``: stems and head are fixed; cells follow the genotype (or are supernet cells)."""
+    cf, cm = config.feature_width, config.matching_width
+    stems = {"feature_stem0": (3, 2 * cf, 2, 1), "feature_stem1": (2 * cf, 4 * cf, 2, 3),
+             "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (2 * STEPS * cf, STEPS * cm, 3, 1),
+             "matching_stem1": (STEPS * cm, STEPS * cm, 3, 1)}
+    if layer in stems:
+        c_in, c_out, dims, stride = stems[layer]
+        return Stem(c_in, c_out, dims, stride)
+    c_pp, c_p, width, scale = _channels(config)[layer]
+    if layer == "matching_head":
+        return Head(c_p, scale)
+    part = layer.split("_")[0]
+    if supernet:
+        return SuperCell(part, c_pp, c_p, width, scale)
+    genotype = genotype or BASE_GENOTYPE
+    return Cell(part, genotype.part(part), c_pp, c_p, width, scale)
+
+
+def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: str = "dhw") -> torch.Tensor:
+    """Concatenation cost volume, built with views (no loop over shifts).
+
+    ``left``, ``right``: (B, C, H, W). Returns (B, 2C, *axes) with the axes of (D, H, W) in the
+    order of ``layout``; entry d at column w holds left[w] and right[w - d], zero where w < d.
+    """
+    b, c, h, w = left.shape
+    padded = F.pad(right, (levels - 1, 0))
+    shifted = padded.unfold(3, w, 1).flip(3)                  # (B, C, H, D, W): right[w - d]
+    mask = (torch.arange(w, device=left.device)[None, :] >= torch.arange(levels, device=left.device)[:, None])
+    left_vol = left[:, :, :, None, :] * mask.to(left.dtype)   # (B, C, H, D, W)
+    vol = torch.cat([left_vol, shifted], dim=1).permute(0, 1, 3, 2, 4)  # (B, 2C, D, H, W)
+    return to_layout(vol, layout)
+
+
+def to_layout(vol: torch.Tensor, layout: str) -> torch.Tensor:
+    """(B, C, D, H, W) -> the axes order of ``layout``, stored channels-last (faster 3D convs on CPU)."""
+    return vol.permute(0, 1, *LAYOUTS[layout]).contiguous(memory_format=torch.channels_last_3d)
+
+
+def from_layout(vol: torch.Tensor, layout: str) -> torch.Tensor:
+    """Inverse of :func:`to_layout`."""
+    order = LAYOUTS[layout]
+    inverse = [order.index(axis) + 2 for axis in (2, 3, 4)]
+    return vol.permute(0, 1, *inverse)
+
+
+def soft_argmin(score: torch.Tensor, maxdisp: int, size: tuple[int, int]) -> torch.Tensor:
+    """(B, 1, D/3, H/3, W/3) scores -> (B, H, W) disparity: expectation under softmax over 0..maxdisp-1."""
+    score = F.interpolate(score, size=(maxdisp, *size), mode="trilinear", align_corners=False)[:, 0]
+    prob = F.softmax(score, dim=1)
+    disps = torch.arange(maxdisp, device=score.device, dtype=prob.dtype).view(1, maxdisp, 1, 1)
+    return (prob * disps).sum(1)
+
+
+def _run_chain(units: Mapping[str, nn.Module], names: list[str], s0, s1):
+    for name in names:
+        s0, s1 = s1, units[name](s0, s1)
+    return s1
+
+
+def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor,
+                  right: torch.Tensor) -> torch.Tensor:
+    """Disparity (B, H, W) of the pair (B, 3, H, W) through the given unit per layer.
+
+    Inputs of any size are padded (replicate) to the network's stride and the result cropped.
+    """
+    if left.shape != right.shape:
+        raise ValueError(f"left {tuple(left.shape)} and right {tuple(right.shape)} differ")
+    h, w = left.shape[2:]
+    s = config.stride
+    ph, pw = (-h) % s, (-w) % s
+    x = torch.cat([left, right], 0)
+    if ph or pw:
+        x = F.pad(x, (0, pw, 0, ph), mode="replicate")
+    names = layer_names(config)
+    feat = names[: 3 + len(config.feature_path)]
+    match = names[3 + len(config.feature_path):]
+    s = units[feat[0]](None, x)
+    f = _run_chain(units, feat[1:], x, s)
+    fl, fr = f.chunk(2, dim=0)
+    vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout)
+    score = _run_chain(units, match, vol, vol)
+    disp = soft_argmin(from_layout(score, config.volume_layout), config.maxdisp, (h + ph, w + pw))
+    return disp[:, :h, :w]
+
+
+class StereoNet(nn.Module):
+    """One path of units, built from a genotype (or as the weight-sharing supernet)."""
+
+    def __init__(self, config: NetConfig = NetConfig(), genotype: Genotype | None = None, supernet: bool = False):
+        super().__init__()
+        self.config = config
+        self.genotype = None if supernet else (genotype or BASE_GENOTYPE)
+        self.supernet = supernet
+        self.units = nn.ModuleDict({n: build_unit(config, n, self.genotype, supernet) for n in layer_names(config)})
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return forward_units(self.units, self.config, left, right)
+
+    def sample(self, choice: Mapping[str, Mapping[tuple[int, int], str]]) -> None:
+        """Supernet only: ``{part: {(node, input_state): op}}`` for every cell of that part."""
+        if not self.supernet:
+            raise RuntimeError("sample() is for the supernet")
+        for name, unit in self.units.items():
+            if isinstance(unit, SuperCell):
+                unit.sample(choice[unit.part])
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())

@@ -1,0 +1,53 @@
+"""Candidate operations of the searchable cells, in a registry per network part.
+
+Feature Net cells work on 2D feature maps (B, C, H, W); Matching Net cells on 4D cost volumes
+(B, C, S1, S2, S3), whose three spatial axes may be in any order (see ``network.py``). Every op
+keeps its input's channels and size.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import torch
+import torch.nn as nn
+
+
+class ConvBNReLU(nn.Sequential):
+    """k x k (x k) convolution, BatchNorm, ReLU. ``dims`` is 2 or 3."""
+
+    def __init__(self, c_in: int, c_out: int, dims: int, kernel: int = 3, stride: int = 1,
+                 bn: bool = True, relu: bool = True):
+        conv = (nn.Conv2d if dims == 2 else nn.Conv3d)(c_in, c_out, kernel, stride, kernel // 2, bias=not bn)
+        if dims == 3:  # channels-last kernels: CPU conv3d backward is about 2x faster with them
+            conv.weight.data = conv.weight.data.contiguous(memory_format=torch.channels_last_3d)
+        layers: list[nn.Module] = [conv]
+        if bn:
+            layers.append((nn.BatchNorm2d if dims == 2 else nn.BatchNorm3d)(c_out))
+        if relu:
+            layers.append(nn.ReLU(inplace=False))
+        super().__init__(*layers)
+
+
+def _conv(dims: int) -> Callable[[int], nn.Module]:
+    return lambda c: ConvBNReLU(c, c, dims)
+
+
+# part -> op name -> factory(channels) -> module
+OPS: dict[str, dict[str, Callable[[int], nn.Module]]] = {
+    "feature": {"conv": _conv(2), "skip": lambda c: nn.Identity()},
+    "matching": {"conv": _conv(3), "skip": lambda c: nn.Identity()},
+}
+
+PARTS = tuple(OPS)
+
+
+def op_names(part: str) -> tuple[str, ...]:
+    return tuple(OPS[part])
+
+
+def make_op(part: str, name: str, channels: int) -> nn.Module:
+    try:
+        return OPS[part][name](channels)
+    except KeyError:
+        raise ValueError(f"unknown op {name!r} for the {part} net; known: {sorted(OPS.get(part, {}))}") from None

@@ -1,0 +1,86 @@
+"""train -> predict through the CLI on the smoke preset."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from ragstereo.cli import main
+from ragstereo.data import formats
+from ragstereo.models import load_model
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    assert main(["train", "--preset", "smoke", "--out", str(out), "--steps", "3", "--device", "cpu"]) == 0
+    return out
+
+
+def test_train_writes_a_run_folder(trained):
+    for name in ("config.yaml", "metrics.jsonl", "results.json", "model/manifest.json"):
+        assert (trained / name).is_file(), name
+    lines = [json.loads(l) for l in (trained / "metrics.jsonl").read_text().splitlines()]
+    assert [l["step"] for l in lines if l["event"] == "step"] == [0, 1, 2]
+    assert any(l["event"] == "val" for l in lines)
+    result = json.loads((trained / "results.json").read_text())
+    assert result["test"]["images"] == 4 and np.isfinite(result["test"]["epe"])
+
+
+def test_train_refuses_to_overwrite_a_model(trained, capsys):
+    assert main(["train", "--preset", "smoke", "--out", str(trained), "--steps", "1"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+
+
+def _pair(tmp_path, h, w):
+    rng = np.random.default_rng(0)
+    img = rng.random((h, w, 3))
+    formats.write_image(tmp_path / "l.png", img)
+    formats.write_image(tmp_path / "r.png", np.roll(img, -2, axis=1))
+    return tmp_path / "l.png", tmp_path / "r.png"
+
+
+def test_predict_any_size_png_reads_back_within_quantisation(trained, tmp_path):
+    left, right = _pair(tmp_path, 41, 67)
+    out = tmp_path / "disp.png"
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right),
+                 "--out", str(out)]) == 0
+    disp, _ = formats.read_kitti_disparity(out)
+    assert disp.shape == (41, 67)
+    assert Image.open(tmp_path / "disp_color.png").mode == "RGB"
+    model, _ = load_model(trained / "model")
+    to_t = lambda p: torch.from_numpy(formats.read_image(p).transpose(2, 0, 1).copy())[None]
+    with torch.no_grad():
+        direct = model(to_t(left), to_t(right))[0].numpy()
+    assert np.abs(disp - direct).max() <= 1 / 256
+
+
+@pytest.mark.parametrize("fmt", ["pfm", "npy"])
+def test_predict_other_formats(trained, tmp_path, fmt):
+    left, right = _pair(tmp_path, 24, 40)
+    assert main(["predict", "--model", str(trained / "model"), "--left", str(left), "--right", str(right),
+                 "--out", str(tmp_path / "d"), "--format", fmt]) == 0
+    disp, _ = formats.read_disparity(tmp_path / f"d.{fmt}", fmt)
+    assert disp.shape == (24, 40)
+
+
+def test_predict_bad_inputs(trained, tmp_path, capsys):
+    left, _ = _pair(tmp_path, 24, 40)
+    formats.write_image(tmp_path / "small.png", np.zeros((20, 40, 3)))
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(tmp_path / "small.png"),
+                 "--out", str(tmp_path / "x.png")]) == 2
+    assert "differ in size" in capsys.readouterr().err
+    (tmp_path / "broken.png").write_bytes(b"\x89PNG\r\n")
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(tmp_path / "broken.png"),
+                 "--out", str(tmp_path / "x.png")]) == 2
+    assert "broken.png" in capsys.readouterr().err
+    assert main(["predict", "--model", str(tmp_path), "--left", str(left), "--right", str(left),
+                 "--out", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_sgbm_command(capsys):
+    assert main(["sgbm", "--preset", "smoke", "--scene", "sunny"]) == 0
+    assert "SGBM on synthetic-weather/sunny test: EPE" in capsys.readouterr().out

@@ -1,0 +1,74 @@
+import json
+
+import pytest
+import torch
+
+from ragstereo import checkpoint
+from ragstereo.checkpoint import CheckpointError
+from ragstereo.models import load_model, save_stereonet
+from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.network import NetConfig, StereoNet
+
+CFG = NetConfig(maxdisp=24, feature_width=2, matching_width=2)
+GENO = Genotype(feature=(((1, "skip"), (0, "conv")), ((2, "conv"), (0, "skip")), ((3, "conv"), (1, "conv"))),
+                matching=(((0, "conv"), (1, "skip")), ((2, "conv"), (1, "conv")), ((0, "skip"), (3, "conv"))))
+
+
+def _trained_net():
+    torch.manual_seed(0)
+    net = StereoNet(CFG, GENO)
+    net.train()
+    with torch.no_grad():  # move BatchNorm statistics away from their initial values
+        net(torch.rand(2, 3, 24, 48), torch.rand(2, 3, 24, 48))
+    return net.eval()
+
+
+def test_round_trip_is_bit_identical(tmp_path):
+    net = _trained_net()
+    save_stereonet(tmp_path / "model", net)
+    loaded, manifest = load_model(tmp_path / "model")
+    assert manifest["model"]["genotype"] == GENO.to_dict()
+    left, right = torch.rand(1, 3, 30, 50), torch.rand(1, 3, 30, 50)
+    with torch.no_grad():
+        assert torch.equal(net(left, right), loaded(left, right))
+
+
+def test_crash_mid_save_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    net = _trained_net()
+    save_stereonet(tmp_path / "m", net)
+    before = (tmp_path / "m" / "manifest.json").read_text()
+
+    def explode(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(checkpoint, "save_file", explode)
+    with pytest.raises(OSError):
+        save_stereonet(tmp_path / "m", StereoNet(CFG))
+    assert (tmp_path / "m" / "manifest.json").read_text() == before
+    loaded, _ = load_model(tmp_path / "m")
+    x = torch.rand(1, 3, 24, 24)
+    with torch.no_grad():
+        assert torch.equal(loaded(x, x), net(x, x))
+    assert sorted(p.name for p in (tmp_path / "m").iterdir() if p.name.startswith(".")) == []
+
+
+def test_resave_removes_stale_weights(tmp_path):
+    save_stereonet(tmp_path / "m", _trained_net())
+    save_stereonet(tmp_path / "m", StereoNet(CFG))
+    assert len(list((tmp_path / "m").glob("weights-*.safetensors"))) == 1
+
+
+def test_bad_checkpoints(tmp_path):
+    with pytest.raises(CheckpointError, match="no manifest.json"):
+        load_model(tmp_path)
+    (tmp_path / "manifest.json").write_text("{not json")
+    with pytest.raises(CheckpointError, match="corrupt manifest"):
+        load_model(tmp_path)
+    (tmp_path / "manifest.json").write_text(json.dumps({"format_version": 99}))
+    with pytest.raises(CheckpointError, match="format"):
+        load_model(tmp_path)
+    save_stereonet(tmp_path / "ok", _trained_net())
+    for w in (tmp_path / "ok").glob("weights-*"):
+        w.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="unreadable"):
+        load_model(tmp_path / "ok")

@@ -1,0 +1,149 @@
+import pytest
+import torch
+
+from ragstereo.nn.cell import Cell, SuperCell, resample
+from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, all_edges
+from ragstereo.nn.network import (LAYOUTS, NetConfig, StereoNet, cost_volume, count_parameters, from_layout,
+                                  soft_argmin, to_layout)
+from ragstereo.nn.ops import ConvBNReLU
+
+TINY = NetConfig(maxdisp=24, feature_width=2, matching_width=2)
+
+
+def test_genotype_json_round_trip():
+    g = Genotype(feature=(((1, "skip"), (0, "conv")), ((2, "conv"), (0, "skip")), ((3, "conv"), (1, "conv"))),
+                 matching=BASE_GENOTYPE.matching)
+    assert Genotype.from_json(g.to_json()) == g
+
+
+@pytest.mark.parametrize("bad", [
+    {"feature": [[[0, "conv"], [0, "conv"]]] * 3, "matching": BASE_GENOTYPE.to_dict()["matching"]},
+    {"feature": [[[0, "conv"], [2, "conv"]]] * 3, "matching": BASE_GENOTYPE.to_dict()["matching"]},
+    {"feature": [[[0, "pool"], [1, "conv"]]] * 3, "matching": BASE_GENOTYPE.to_dict()["matching"]},
+    {"feature": []},
+])
+def test_invalid_genotypes_are_refused(bad):
+    with pytest.raises(ValueError):
+        Genotype.from_dict(bad)
+
+
+def test_each_op_runs_on_the_edge_it_was_chosen_for():
+    # node 0 lists its skip edge (from state 1) before its conv edge (from state 0)
+    nodes = (((1, "skip"), (0, "conv")), ((2, "conv"), (1, "conv")), ((3, "conv"), (2, "conv")))
+    torch.manual_seed(0)
+    cell = Cell("feature", nodes, 3, 3, 4).eval()
+    assert isinstance(cell.edges["0_0"], ConvBNReLU)
+    assert isinstance(cell.edges["0_1"], torch.nn.Identity)
+    s0, s1 = torch.randn(1, 3, 6, 6), torch.randn(1, 3, 6, 6)
+    with torch.no_grad():
+        p0, p1 = cell.pre0(s0), cell.pre1(s1)
+        node0 = cell.edges["0_0"](p0) + p1  # conv on state 0, identity on state 1
+        out = cell(s0, s1)
+    assert torch.allclose(out[:, :4], node0)
+    # listing the pairs the other way round builds the same cell
+    swapped = tuple((b, a) for a, b in nodes)
+    other = Cell("feature", swapped, 3, 3, 4).eval()
+    other.load_state_dict(cell.state_dict())
+    with torch.no_grad():
+        assert torch.equal(other(s0, s1), out)
+
+
+@pytest.mark.parametrize("scale, size", [(0.5, (3, 4)), (2.0, (12, 16)), (1.0, (6, 8))])
+def test_cell_resamples_previous_output_to_its_level(scale, size):
+    cell = Cell("matching", BASE_GENOTYPE.matching, 5, 7, 3, scale)
+    out = cell(torch.randn(2, 5, 6, 8, 4), torch.randn(2, 7, 6, 8, 4))
+    assert out.shape[:2] == (2, 9)
+    assert out.shape[2:4] == size
+
+
+def test_fast_resampling_equals_interpolation():
+    x = torch.randn(2, 3, 6, 8, 4)
+    for size in [(12, 16, 8), (3, 4, 2)]:
+        ref = torch.nn.functional.interpolate(x, size=size, mode="trilinear", align_corners=False)
+        assert torch.allclose(resample(x, size), ref, atol=1e-6)
+
+
+@pytest.mark.parametrize("hw", [(37, 61), (24, 48), (13, 29)])
+def test_any_input_size_gives_a_full_size_disparity(hw):
+    net = StereoNet(TINY).eval()
+    left, right = torch.rand(1, 3, *hw), torch.rand(1, 3, *hw)
+    with torch.no_grad():
+        disp = net(left, right)
+    assert disp.shape == (1, *hw)
+    assert torch.all(disp >= 0) and torch.all(disp <= TINY.maxdisp - 1)
+
+
+def test_cost_volume_known_entries():
+    left = torch.arange(1, 6, dtype=torch.float32).view(1, 1, 1, 5)
+    right = 10 * left
+    vol = cost_volume(left, right, levels=3, layout="dhw")  # (1, 2, D=3, H=1, W=5)
+    assert vol.shape == (1, 2, 3, 1, 5)
+    # d = 2 at column w holds left[w] and right[w - 2]; zero where w < d
+    assert vol[0, 0, 2, 0].tolist() == [0, 0, 3, 4, 5]
+    assert vol[0, 1, 2, 0].tolist() == [0, 0, 10, 20, 30]
+    assert vol[0, 1, 0, 0].tolist() == [10, 20, 30, 40, 50]
+
+
+def test_layouts_round_trip():
+    vol = torch.randn(1, 2, 3, 4, 5)
+    for layout in LAYOUTS:
+        assert torch.equal(from_layout(to_layout(vol, layout), layout), vol)
+
+
+def test_volume_layouts_give_the_same_network_once_kernels_are_permuted():
+    torch.manual_seed(0)
+    ref = StereoNet(NetConfig(maxdisp=24, feature_width=2, matching_width=2, volume_layout="dhw")).eval()
+    fast = StereoNet(NetConfig(maxdisp=24, feature_width=2, matching_width=2, volume_layout="whd")).eval()
+    order = LAYOUTS["whd"]  # axes (D, H, W) = (2, 3, 4) of the volume, in the stored order
+    state = {}
+    for key, value in ref.state_dict().items():
+        if value.dim() == 5:  # a 3D kernel (O, I, kD, kH, kW) -> the same axes order as the volume
+            value = value.permute(0, 1, *order)
+        state[key] = value
+    fast.load_state_dict(state)
+    left, right = torch.rand(1, 3, 24, 48), torch.rand(1, 3, 24, 48)
+    with torch.no_grad():
+        a, b = ref(left, right), fast(left, right)
+    assert torch.allclose(a, b, atol=1e-4)
+
+
+def test_soft_argmin_of_a_sharp_peak():
+    score = torch.full((1, 1, 4, 2, 2), -50.0)
+    score[:, :, 2] = 50.0  # level 2 of 4 at 1/3 resolution
+    disp = soft_argmin(score, maxdisp=12, size=(6, 6))
+    # level 2 of 4 sits at disparity (2 + 0.5) * 3 - 0.5 = 7 after align_corners=False upsampling
+    assert torch.allclose(disp, torch.full_like(disp, 7.0), atol=0.6)
+
+
+def test_supernet_sampling_switches_ops_without_allocating():
+    torch.manual_seed(0)
+    net = StereoNet(TINY, supernet=True).eval()
+    ids = {id(p) for p in net.parameters()}
+    n = count_parameters(net)
+    left = torch.rand(1, 3, 24, 48)
+    conv = {part: {e: "conv" for e in all_edges()} for part in ("feature", "matching")}
+    skip = {part: {e: "skip" for e in all_edges()} for part in ("feature", "matching")}
+    with torch.no_grad():
+        net.sample(conv)
+        a = net(left, left)
+        net.sample(skip)
+        b = net(left, left)
+        net.sample(conv)
+        c = net(left, left)
+    assert {id(p) for p in net.parameters()} == ids and count_parameters(net) == n
+    assert not torch.equal(a, b)
+    assert torch.equal(a, c)
+
+
+def test_base_parameter_count_matches_the_paper_scale():
+    # the paper quotes 0.61 M for its lite base model; ours, all-conv, at the default widths
+    assert 0.55e6 < count_parameters(StereoNet(NetConfig())) < 0.65e6
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="multiple of 12"):
+        NetConfig(maxdisp=40)
+    with pytest.raises(ValueError, match="end at 0"):
+        NetConfig(feature_path=(0, 1, 1, 1))
+    with pytest.raises(ValueError, match="one level"):
+        NetConfig(matching_path=(0, 2, 2, 2, 1, 1, 0, 0))
