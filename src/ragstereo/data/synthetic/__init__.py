@@ -24,13 +24,14 @@ from tqdm import tqdm
 
 from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
+from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
 
 
@@ -63,12 +64,13 @@ def _pair_seed(seed: int, scene: str, index: int) -> np.random.SeedSequence:
 def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> dict[str, np.ndarray]:
     """Render pair ``index`` of a scene.
 
-    Returns ``left``/``right`` (styled, (H, W, 3) in [0, 1]), ``left_clean``/``right_clean``
-    (before styling), ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right``
-    of the right view (for occlusion tests), and ``depth`` of the left view.
+    Returns ``left``/``right`` (styled, then through each camera's lens and sensor, (H, W, 3) in
+    [0, 1]), ``left_clean``/``right_clean`` (as rendered, before weather and camera),
+    ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right`` of the right
+    view (for occlusion tests), and ``depth`` of the left view.
     """
     seq = _pair_seed(seed, spec.name, index)
-    world_rng, style_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(4))
+    world_rng, style_rng, left_rng, right_rng, camera_rng = (np.random.default_rng(s) for s in seq.spawn(5))
     road = spec.road_types[int(world_rng.integers(len(spec.road_types)))]
     camera_x = float(world_rng.uniform(-1.5, 1.5))
     world = build_world(road, world_rng, camera_x)
@@ -80,9 +82,11 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> d
     left, right = render_pair(world, cam, camera_x)
     disp, valid = disparity_from_depth(left.depth, cam)
     disp_r, valid_r = disparity_from_depth(right.depth, cam)
+    camera = sample_camera(camera_rng)
+    styled = [apply_camera(style.apply(view.image, view.depth, params, rng), camera, i, rng)
+              for i, (view, rng) in enumerate(((left, left_rng), (right, right_rng)))]
     return {
-        "left": np.clip(style.apply(left.image, left.depth, params, left_rng), 0.0, 1.0),
-        "right": np.clip(style.apply(right.image, right.depth, params, right_rng), 0.0, 1.0),
+        "left": np.clip(styled[0], 0.0, 1.0), "right": np.clip(styled[1], 0.0, 1.0),
         "left_clean": left.image, "right_clean": right.image,
         "disparity": disp, "valid": valid, "disparity_right": disp_r, "valid_right": valid_r,
         "depth": left.depth, "road_type": road,
