@@ -207,6 +207,72 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--method", default="rag", help="rag (default), finetune")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
+                   "an interrupted run there is resumed")
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
+    p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
+    p.add_argument("--c0", type=float, help="growth: iteration record of old units")
+    p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
+    p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
+    p.add_argument("--phi-ratio", type=float, help="growth: target reused parameters / base parameters")
+
+
+def resolve_preset(args):
+    """The preset with the command line's overrides applied (unset options keep the preset's values)."""
+    from dataclasses import replace
+
+    from ragstereo.presets import get_preset
+
+    preset = get_preset(args.preset)
+    if getattr(args, "steps", None):
+        preset = replace(preset, train=replace(preset.train, steps=args.steps))
+    if getattr(args, "search_epochs", None) is not None:
+        preset = replace(preset, search=replace(preset.search, epochs=args.search_epochs))
+    growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
+                                               ("score", "score"), ("phi_ratio", "phi_ratio"))
+              if getattr(args, a, None) is not None}
+    if growth:
+        preset = replace(preset, growth=replace(preset.growth, **growth))
+    return preset
+
+
+@command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
+def cmd_run(args: argparse.Namespace) -> int:
+    import yaml
+    from dataclasses import asdict
+
+    from ragstereo.continual.runner import format_results, run_stream
+    from ragstereo.continual.strategies import StrategyContext, get_strategy
+    from ragstereo.data.benchmarks import load_benchmark
+    from ragstereo.training import JsonlLog
+
+    strategy_cls = get_strategy(args.method)
+    preset = resolve_preset(args)
+    out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}"
+    _seed_everything(args.seed)
+    device = resolve_device(args.device)
+    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = {"command": "run", "benchmark": args.benchmark, "method": args.method, "preset": args.preset,
+                "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
+                "settings": json.loads(json.dumps(asdict(preset)))}
+    (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=args.method))
+    print(f"{args.method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
+          f"preset {args.preset}, {device}; run folder {out}")
+    results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed)
+    print(format_results(results))
+    return 0
+
+
 def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
     p.add_argument("--left", type=Path, required=True)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from ragstereo.data.synthetic import RenderSize
 from ragstereo.nn.network import NetConfig
+from ragstereo.search.cells import SearchConfig
+from ragstereo.search.growth import GrowthConfig
 from ragstereo.training import TrainConfig
 
 
@@ -19,19 +21,27 @@ class Preset:
     name: str
     synthetic: RenderSize   # image size and pairs per scene of the procedural benchmarks
     net: NetConfig
-    train: TrainConfig
+    train: TrainConfig      # per scene
+    search: SearchConfig    # cell-level search per scene
+    growth: GrowthConfig    # network-level growth per scene (from the second)
 
 
 PRESETS: dict[str, Preset] = {
     "smoke": Preset("smoke", RenderSize(height=48, width=96, train=8, test=4),
                     NetConfig(maxdisp=24, feature_width=4, matching_width=4),
-                    TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1)),
+                    TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
+                    SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1),
+                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1)),
     "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
-                  TrainConfig(steps=600, batch_size=2, crop=(72, 144), lr=1e-3, val_every=200)),
+                  TrainConfig(steps=600, batch_size=2, crop=(72, 144), lr=1e-3, val_every=200),
+                  SearchConfig(epochs=12, steps_per_epoch=10, val_pairs=4),
+                  GrowthConfig(epochs=12, steps_per_epoch=10, val_pairs=4)),
     "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100),
                     NetConfig(maxdisp=192, feature_width=8, matching_width=8),
-                    TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4)),
+                    TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4),
+                    SearchConfig(epochs=100, steps_per_epoch=200, val_pairs=200),
+                    GrowthConfig(epochs=100, steps_per_epoch=200, val_pairs=200)),
 }
 
 

@@ -12,7 +12,7 @@ import json
 import logging
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
@@ -119,47 +119,75 @@ class JsonlLog:
             fh.write(json.dumps({**self.context, **record, "time": round(time.time(), 3)}) + "\n")
 
 
+class Trainer:
+    """Trains ``params`` of ``model`` through ``predict(left, right)`` on ``train`` records.
+
+    One optimizer, schedule and shuffled batch stream for the whole life of the trainer, so a
+    phase may run in several chunks (the searches train one "epoch" per sampled architecture).
+    ``total_steps`` sets the schedule's length (default ``config.steps``). ``set_train_mode`` puts
+    the model in training mode (default ``model.train()``); growth uses it to keep frozen units
+    in eval mode.
+    """
+
+    def __init__(self, model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
+                 train: Sequence[StereoRecord], config: TrainConfig, maxdisp: int, device: torch.device,
+                 seed: int = 0, logger: JsonlLog | None = None, set_train_mode: Callable[[], None] | None = None,
+                 total_steps: int | None = None):
+        self.model, self.predict, self.config, self.maxdisp, self.device = model, predict, config, maxdisp, device
+        self.params = [p for p in params if p.requires_grad]
+        if not self.params:
+            raise ValueError("nothing to train: no parameter requires a gradient")
+        schedule = replace(config, steps=total_steps or config.steps)
+        self.optimizer = torch.optim.Adam(self.params, lr=config.lr, weight_decay=config.weight_decay)
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda s: lr_factor(s, schedule))
+        self.batches = _batches(train, config, seed, config.supervision == "supervised")
+        self.logger = logger or JsonlLog(None)
+        self.set_train_mode = set_train_mode or model.train
+        self.step, self.running = 0, None
+
+    def run(self, steps: int, desc: str = "train", progress: bool = True, val: Sequence[StereoRecord] = (),
+            val_every: int | None = None) -> dict:
+        """Train ``steps`` more iterations; validate on ``val`` every ``val_every`` and at the end."""
+        start, last_val = time.perf_counter(), {}
+        self.set_train_mode()
+        bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress, dynamic_ncols=True, leave=False)
+        for i in bar:
+            batch = to_device(next(self.batches), self.device)
+            loss = stereo_loss(self.predict(batch["left"], batch["right"]), batch, self.config, self.maxdisp)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
+            self.optimizer.step()
+            self.scheduler.step()
+            value = float(loss.detach())
+            self.running = value if self.running is None else 0.9 * self.running + 0.1 * value
+            pairs_per_s = (i + 1) * self.config.batch_size / (time.perf_counter() - start)
+            bar.set_postfix(loss=f"{self.running:.3f}", pairs_s=f"{pairs_per_s:.2f}")
+            self.logger(event="step", phase=desc, step=self.step, loss=value, grad_norm=float(grad_norm),
+                        lr=self.scheduler.get_last_lr()[0])
+            self.step += 1
+            if val and val_every and (i + 1) % val_every == 0 and i + 1 < steps:
+                last_val = self.validate(val, desc)
+        bar.close()
+        if val:
+            last_val = self.validate(val, desc)
+        return {"val": last_val, "seconds": time.perf_counter() - start, "final_loss": self.running}
+
+    def validate(self, records: Sequence[StereoRecord], desc: str = "val") -> dict:
+        self.model.eval()
+        result = evaluate(self.predict, records, self.device, progress=False)
+        self.logger(event="val", phase=desc, step=self.step, **result)
+        self.set_train_mode()
+        return result
+
+
 def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
         train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, maxdisp: int,
         device: torch.device, seed: int = 0, logger: JsonlLog | None = None, desc: str = "train",
         progress: bool = True, set_train_mode: Callable[[], None] | None = None) -> dict:
-    """Train ``params`` of ``model`` through ``predict(left, right)`` on ``train`` records.
-
-    ``set_train_mode`` puts the model in training mode (default ``model.train()``); growth uses
-    it to keep frozen units in eval mode. Returns the last validation metrics and timings.
-    """
-    logger = logger or JsonlLog(None)
-    params = [p for p in params if p.requires_grad]
-    if not params:
-        raise ValueError("nothing to train: no parameter requires a gradient")
-    optimizer = torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
-    scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, lambda s: lr_factor(s, config))
-    with_labels = config.supervision == "supervised"
-    batches = _batches(train, config, seed, with_labels)
-    (set_train_mode or model.train)()
-    start, last_val, running = time.perf_counter(), {}, None
-    bar = tqdm(range(config.steps), desc=desc, unit="step", disable=not progress, dynamic_ncols=True)
-    for step in bar:
-        batch = to_device(next(batches), device)
-        pred = predict(batch["left"], batch["right"])
-        loss = stereo_loss(pred, batch, config, maxdisp)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(params, config.grad_clip)
-        optimizer.step()
-        scheduler.step()
-        value = float(loss.detach())
-        running = value if running is None else 0.9 * running + 0.1 * value
-        pairs_per_s = (step + 1) * config.batch_size / (time.perf_counter() - start)
-        bar.set_postfix(loss=f"{running:.3f}", pairs_s=f"{pairs_per_s:.2f}")
-        logger(event="step", step=step, loss=value, grad_norm=float(grad_norm), lr=scheduler.get_last_lr()[0])
-        if val and ((step + 1) % config.val_every == 0 or step + 1 == config.steps):
-            model.eval()
-            last_val = evaluate(predict, val, device, progress=False)
-            logger(event="val", step=step, **last_val)
-            (set_train_mode or model.train)()
-    bar.close()
-    return {"val": last_val, "seconds": time.perf_counter() - start, "final_loss": running}
+    """Train for ``config.steps`` iterations, validating every ``config.val_every``; see :class:`Trainer`."""
+    trainer = Trainer(model, predict, params, train, config, maxdisp, device, seed, logger, set_train_mode)
+    return trainer.run(config.steps, desc, progress, val, config.val_every)
 
 
 @torch.no_grad()

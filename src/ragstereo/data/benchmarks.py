@@ -9,6 +9,7 @@ per dataset under it (``kitti-stereo/``, ``drivingstereo/``, ``kitti-raw/``, ``c
 from __future__ import annotations
 
 import os
+import shutil
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -116,6 +117,8 @@ def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: s
     root = Path(data_root) if data_root else synthetic_root(name, preset, seed)
     size = get_preset(preset).synthetic
     if not is_complete(root, spec.synthetic, size, seed):
+        if data_root is None and root.exists():  # a stale or partial cache entry: ours to replace
+            shutil.rmtree(root)
         write_scenes(root, spec.synthetic, size, seed, progress=progress)
     return root
 

@@ -1,0 +1,123 @@
+"""The continual runner: learn the scenes of a stream in order, evaluate every scene seen so far
+after each one, and write the run folder.
+
+Run folder: ``config.yaml`` (resolved settings), ``metrics.jsonl`` (every step and validation),
+``model/`` (checkpoint after every scene; its manifest also holds the result rows so far, so the
+two can never disagree), ``results.json`` at the end. A run started again on the same folder
+continues after the last completed scene; since every scene's randomness is seeded from the run
+seed and the scene's index alone, the results equal those of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from pathlib import Path
+
+import torch
+
+from ragstereo.checkpoint import load_checkpoint, read_manifest, save_checkpoint
+from ragstereo.continual.strategies.base import Strategy
+from ragstereo.data.benchmarks import TaskStream
+from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.training import evaluate
+
+log = logging.getLogger(__name__)
+
+
+def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
+    return [row + [math.nan] * (n - len(row)) for row in rows]
+
+
+def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
+              d1: list[list[float]], params: dict, seconds: dict, routing: dict | None = None) -> dict:
+    """The ``results.json`` document (see DESIGN): matrices are errors, D1 a share in [0, 1]."""
+    n = len(scenes)
+    epe_m, d1_m = _matrix(epe, n), _matrix(d1, n)
+    return {
+        "benchmark": benchmark, "method": method, "preset": preset, "scenes": scenes,
+        "epe": epe_m, "d1": d1_m,
+        "fae": {"epe": final_average_error(epe_m), "d1": final_average_error(d1_m)},
+        "bwt": {"epe": backward_transfer(epe_m), "d1": backward_transfer(d1_m)},
+        "arr": average_reuse_rate(params["reused"], params["per_scene"]),
+        "params": {"total": params["total"], "per_scene": params["per_scene"], "reused": params["reused"]},
+        "routing": routing, "seconds": seconds,
+    }
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str, preset: str,
+               seed: int = 0, progress: bool = True, stop_after: int | None = None) -> dict | None:
+    """Learn ``stream`` with ``strategy``, resuming from ``out/model`` when it holds an earlier part.
+
+    ``stop_after`` ends the run after that many scenes (for tests of resuming); then no
+    ``results.json`` is written and None is returned.
+    """
+    out.mkdir(parents=True, exist_ok=True)
+    names = [s.name for s in stream]
+    epe, d1, seconds = [], [], {"learn": [], "evaluate": []}
+    done = 0
+    if (out / "model" / "manifest.json").is_file():
+        manifest, tensors = load_checkpoint(out / "model")
+        run = manifest.get("run", {})
+        if run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed:
+            raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
+        strategy.load_state(manifest["model"], tensors)
+        epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
+        log.info("resuming %s after %d of %d scenes", out, done, len(stream))
+    for i in range(done, len(stream)):
+        if stop_after is not None and i >= stop_after:
+            return None
+        scene = stream[i]
+        torch.manual_seed(seed * 1000 + i)
+        start = time.perf_counter()
+        strategy.learn(scene, i)
+        seconds["learn"].append(round(time.perf_counter() - start, 2))
+        start = time.perf_counter()
+        row_epe, row_d1 = [], []
+        with torch.inference_mode():
+            for j in range(i + 1):
+                res = evaluate(lambda l, r: strategy.predict(l, r, j), stream[j].test, strategy.context.device,
+                               progress, f"after {scene.name}: test {stream[j].name}")
+                row_epe.append(res["epe"])
+                row_d1.append(res["d1"])
+        seconds["evaluate"].append(round(time.perf_counter() - start, 2))
+        epe.append(row_epe)
+        d1.append(row_d1)
+        strategy.context.logger(event="scene", scene=scene.name, index=i, epe=row_epe, d1=row_d1)
+        description, tensors = strategy.state()
+        run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
+               "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds}
+        save_checkpoint(out / "model", tensors, {"model": description, "run": run})
+    seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
+    results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds)
+    _write_json(out / "results.json", results)
+    return results
+
+
+def format_results(results: dict) -> str:
+    """The per-scene table (rows: after learning scene i; columns: test scene j) and the summary."""
+    scenes = results["scenes"]
+    width = max(12, max(len(s) for s in scenes) + 2)
+    lines = [f"{results['method']} on {results['benchmark']} ({results['preset']}): EPE px / D1 %",
+             "after".ljust(width) + "".join(s.rjust(width) for s in scenes)]
+    for i, name in enumerate(scenes):
+        cells = []
+        for j in range(len(scenes)):
+            e, d = results["epe"][i][j], results["d1"][i][j]
+            cells.append(("" if math.isnan(e) else f"{e:.3f}/{100 * d:.1f}").rjust(width))
+        lines.append(name.ljust(width) + "".join(cells))
+    p = results["params"]
+    lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   "
+                 f"BWT EPE {results['bwt']['epe']:+.3f} px, D1 {100 * results['bwt']['d1']:+.2f} %   "
+                 f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
+                 f"{results['seconds']['total']:.0f} s")
+    return "\n".join(lines)

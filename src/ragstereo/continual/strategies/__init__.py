@@ -1,0 +1,18 @@
+"""Continual-learning strategies, one module each, registered by name.
+
+Every strategy has the same small interface (see :class:`~ragstereo.continual.strategies.base.Strategy`):
+learn a scene, predict a batch (with or without a scene hint), and its state to save and load.
+"""
+
+from ragstereo.continual.strategies.base import Strategy, StrategyContext
+from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.continual.strategies.rag import RAG
+
+STRATEGIES: dict[str, type[Strategy]] = {cls.name: cls for cls in (RAG, Finetune)}
+
+
+def get_strategy(name: str) -> type[Strategy]:
+    try:
+        return STRATEGIES[name]
+    except KeyError:
+        raise ValueError(f"unknown method {name!r}; known: {sorted(STRATEGIES)}") from None

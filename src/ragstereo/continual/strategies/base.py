@@ -1,0 +1,52 @@
+"""The strategy interface shared by RAG and every baseline."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from ragstereo.data.benchmarks import Scene
+from ragstereo.presets import Preset
+from ragstereo.training import JsonlLog
+
+
+@dataclass
+class StrategyContext:
+    """What every strategy gets: the preset's sizes, the device, the run's seed and its log."""
+
+    preset: Preset
+    device: torch.device
+    seed: int = 0
+    logger: JsonlLog = field(default_factory=lambda: JsonlLog(None))
+    progress: bool = True
+    options: dict = field(default_factory=dict)
+
+
+class Strategy:
+    """Learns scenes one after another; predicts with or without knowing the scene."""
+
+    name = "strategy"
+
+    def __init__(self, context: StrategyContext):
+        self.context = context
+        self.scenes: list[str] = []
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        """Learn scene number ``index`` of the stream; returns facts for the log."""
+        raise NotImplementedError
+
+    def predict(self, left: torch.Tensor, right: torch.Tensor, scene: int | None = None) -> torch.Tensor:
+        """Disparity (B, H, W); ``scene`` is the index of the scene the pair comes from, if known."""
+        raise NotImplementedError
+
+    def state(self) -> tuple[dict, dict[str, torch.Tensor]]:
+        """Plain-data description and tensors, enough for :meth:`load_state` to rebuild it."""
+        raise NotImplementedError
+
+    def load_state(self, description: dict, tensors: dict[str, torch.Tensor]) -> None:
+        raise NotImplementedError
+
+    def parameter_counts(self) -> dict:
+        """``total``, ``per_scene`` (parameters of each scene's model) and ``reused`` per scene."""
+        raise NotImplementedError

@@ -1,0 +1,46 @@
+"""Incremental fine-tuning: one base network trained on each scene in turn (forgets)."""
+
+from __future__ import annotations
+
+import torch
+
+from ragstereo.continual.strategies.base import Strategy, StrategyContext
+from ragstereo.data.benchmarks import Scene
+from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
+from ragstereo.training import fit
+
+
+class Finetune(Strategy):
+    name = "finetune"
+
+    def __init__(self, context: StrategyContext):
+        super().__init__(context)
+        self.net = StereoNet(context.preset.net).to(context.device)
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        ctx = self.context
+        result = fit(self.net, self.net, self.net.parameters(), scene.train, scene.val, ctx.preset.train,
+                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
+                     desc=f"train {scene.name}", progress=ctx.progress)
+        self.scenes.append(scene.name)
+        self.net.eval()
+        return {"val": result["val"]}
+
+    def predict(self, left, right, scene=None):
+        return self.net(left, right)
+
+    def state(self):
+        return ({"type": "stereonet", "config": self.net.config.to_dict(), "genotype": self.net.genotype.to_dict(),
+                 "scenes": self.scenes}, self.net.state_dict())
+
+    def load_state(self, description, tensors):
+        self.net = StereoNet(NetConfig.from_dict(description["config"]),
+                             Genotype.from_dict(description["genotype"])).to(self.context.device)
+        self.net.load_state_dict(tensors)
+        self.net.eval()
+        self.scenes = list(description["scenes"])
+
+    def parameter_counts(self):
+        n = count_parameters(self.net)
+        return {"total": n, "per_scene": [n] * len(self.scenes), "reused": [0] + [n] * (len(self.scenes) - 1)}

@@ -1,0 +1,127 @@
+"""Network-level growth (paper section 4.3.2, equations 5, 8 and 9).
+
+Every layer holding a unit is a choice point whose candidates are the frozen units of earlier
+scenes plus one new unit built from the new scene's genotype. Old units start with iteration
+record ``c0`` and ``gamma`` times the new unit's probability; the new unit with record 0. Each
+growth epoch samples a path, trains the new units on it, validates, and scores it:
+
+- ``error``  (eq. 5): 1 - sigma
+- ``linear`` (eq. 8): mu sqrt(1 - sigma) + (1 - mu) log(phi_m / phi + 1)
+- ``reuse``  (eq. 9, default): sqrt(1 - sigma) log(phi_m / phi + 1)
+
+with sigma the validation D1, phi_m the parameters of the sampled path that come from reused
+(old) units, counted from the real units, and phi the target (``phi_ratio`` times the base
+model's parameters: 1/2 supervised, 1 self-supervised). Finally the most probable unit of each
+layer is kept and the new units that lost are deleted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import torch
+
+from ragstereo.data.records import StereoRecord
+from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.growing import GrowingNet
+from ragstereo.search.mdenas import MultinomialSearch
+from ragstereo.training import JsonlLog, TrainConfig, Trainer
+
+SCORES = ("error", "linear", "reuse")
+
+
+@dataclass(frozen=True)
+class GrowthConfig:
+    epochs: int = 20
+    steps_per_epoch: int = 20
+    val_pairs: int = 8
+    c0: float = 10.0
+    gamma: float = 2.0
+    score: str = "reuse"
+    mu: float = 0.9
+    phi_ratio: float = 0.5
+    alpha: float = 0.01
+    update: str = "sampled"
+
+    def __post_init__(self):
+        if self.score not in SCORES:
+            raise ValueError(f"growth score must be one of {SCORES}, got {self.score!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: float = 0.9) -> float:
+    """The growth score of a sampled path with validation D1 ``sigma`` (a share in [0, 1])."""
+    accuracy = 1.0 - sigma
+    if kind == "error":
+        return accuracy
+    reuse = math.log(phi_m / phi + 1.0)
+    if kind == "linear":
+        return mu * math.sqrt(accuracy) + (1.0 - mu) * reuse
+    if kind == "reuse":
+        return math.sqrt(accuracy) * reuse
+    raise ValueError(f"unknown growth score {kind!r}; known: {SCORES}")
+
+
+def initial_state(num_old: Sequence[int], c0: float, gamma: float) -> tuple[list[list[float]], list[list[float]]]:
+    """Per layer: probabilities (old units gamma times the new one, normalised) and records."""
+    probs, counts = [], []
+    for n in num_old:
+        new = 1.0 / (gamma * n + 1.0)
+        probs.append([gamma * new] * n + [new])
+        counts.append([c0] * n + [0.0])
+    return probs, counts
+
+
+def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[StereoRecord],
+         val: Sequence[StereoRecord], train_config: TrainConfig, config: GrowthConfig, base_params: int,
+         device: torch.device, seed: int, logger: JsonlLog | None = None, progress: bool = True,
+         desc: str = "growth") -> tuple[list[int], dict]:
+    """Grow ``model`` for scene ``scene``; returns the scene's path and the growth log.
+
+    Every unit already in ``model`` must be frozen. On return the chosen new units are in the
+    banks (trained during growth) and the losing ones are gone.
+    """
+    if not val:
+        raise ValueError("growth needs held-out validation pairs")
+    num_old = [len(model.banks[name]) for name in model.layers]
+    new_units = model.new_units(genotype)
+    genotype_index = len(model.scene_genotypes) - 1
+    for name, unit in new_units.items():
+        model.add_unit(name, unit.to(device), scene, genotype_index)
+    probs, counts = initial_state(num_old, config.c0, config.gamma)
+    search = MultinomialSearch([n + 1 for n in num_old], torch.Generator().manual_seed(seed), config.alpha,
+                               probs, counts, config.update)
+    phi = config.phi_ratio * base_params
+    state = {"path": [n for n in num_old]}  # the sampled path the trainer's predictor runs
+
+    def predict(left, right):
+        return model.forward_path(state["path"], left, right)
+
+    def train_mode():
+        model.train_only([model.banks[name][i] for name, i in zip(model.layers, state["path"])
+                          if model.owners[name][i] == scene])
+
+    params = [p for unit in new_units.values() for p in unit.parameters()]
+    trainer = Trainer(model, predict, params, train, train_config, model.config.maxdisp, device, seed, logger,
+                      train_mode, total_steps=config.epochs * config.steps_per_epoch)
+    history = []
+    for epoch in range(config.epochs):
+        state["path"] = search.sample()
+        if any(model.owners[name][i] == scene for name, i in zip(model.layers, state["path"])):
+            trainer.run(config.steps_per_epoch, f"{desc} {epoch + 1}/{config.epochs}", progress)
+        sigma = trainer.validate(list(val)[: config.val_pairs], desc)["d1"]
+        _, phi_m = model.path_parameters(state["path"], scene)
+        score = validation_score(config.score, sigma, phi_m, phi, config.mu)
+        search.update(state["path"], score)
+        history.append({"epoch": epoch, "path": list(state["path"]), "val_d1": sigma, "phi_m": phi_m,
+                        "score": score, "probs": [p.tolist() for p in search.probs]})
+    path = search.best()
+    for name, k, n in zip(model.layers, path, num_old):
+        if k != n:  # the new unit of this layer lost: delete it
+            model.remove_unit(name, n)
+    return path, {"config": config.to_dict(), "phi": phi, "epochs": history, "path": path,
+                  "reused_layers": [name for name, k, n in zip(model.layers, path, num_old) if k < n]}

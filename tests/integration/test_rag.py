@@ -1,0 +1,85 @@
+"""RAG end to end on the smoke preset: zero forgetting bit for bit, resume, the CLI."""
+
+import hashlib
+import json
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ragstereo.cli import main
+from ragstereo.continual.runner import run_stream
+from ragstereo.continual.strategies import RAG, StrategyContext
+from ragstereo.data.benchmarks import load_benchmark
+from ragstereo.presets import get_preset
+
+SMOKE = get_preset("smoke")
+
+
+@pytest.fixture(scope="module")
+def stream():
+    return load_benchmark("synthetic-weather", preset="smoke", progress=False)
+
+
+def _hashes(module):
+    return {k: hashlib.sha256(v.detach().contiguous().numpy().tobytes()).hexdigest()
+            for k, v in module.state_dict().items()}
+
+
+def test_learning_a_new_scene_never_changes_an_old_one(stream):
+    # growth that mixes reused and new units (checked below), so gradients pass through frozen units
+    preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=4, c0=0.0, gamma=1.0, score="error"),
+                     search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=3, progress=False))
+    rag.learn(stream[0], 0)
+    x = torch.rand(2, 3, 48, 96)
+    with torch.no_grad():
+        before = rag.predict(x, x, 0)
+    old = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
+    info = rag.learn(stream[1], 1)
+    path = rag.model.paths[1]
+    owners = [rag.model.owners[n][i] for n, i in zip(rag.model.layers, path)]
+    assert 0 in owners and 1 in owners, f"growth should mix old and new units here, got {owners}"
+    assert info["reused_layers"]
+    with torch.no_grad():
+        after = rag.predict(x, x, 0)
+    assert torch.equal(before, after)
+    now = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
+    for key, hashes in old.items():
+        assert now[key] == hashes, f"unit {key} of scene 1 changed"
+    # the new units did train
+    assert any(rag.model.owners[n][i] == 1 for n, i in zip(rag.model.layers, path))
+
+
+def test_resume_equals_an_uninterrupted_run(stream, tmp_path):
+    short = stream[:3]
+    preset = replace(SMOKE, search=replace(SMOKE.search, epochs=1))
+    make = lambda: RAG(StrategyContext(preset, torch.device("cpu"), seed=1, progress=False))
+    full = run_stream(make(), short, tmp_path / "full", "synthetic-weather", "smoke", seed=1, progress=False)
+    assert run_stream(make(), short, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False,
+                      stop_after=1) is None
+    assert json.loads((tmp_path / "cut" / "model" / "manifest.json").read_text())["run"]["completed"] == 1
+    resumed = run_stream(make(), short, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False)
+    assert resumed["epe"] == full["epe"] or all(
+        (math.isnan(a) and math.isnan(b)) or a == b for ra, rb in zip(resumed["epe"], full["epe"]) for a, b in zip(ra, rb))
+    assert resumed["params"] == full["params"]
+    with pytest.raises(ValueError, match="another stream"):
+        run_stream(make(), stream, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False)
+
+
+def test_cli_run_smoke_end_to_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
+    printed = capsys.readouterr().out
+    assert "FAE EPE" in printed and "BWT EPE +0.000" in printed
+    res = json.loads((out / "results.json").read_text())
+    assert set(res) >= {"benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "bwt", "arr", "params",
+                        "routing", "seconds"}
+    assert res["scenes"] == ["cloudy", "foggy", "rainy", "sunny"]
+    assert res["bwt"] == {"epe": 0.0, "d1": 0.0}
+    assert math.isnan(res["epe"][0][1]) and not math.isnan(res["epe"][3][0])
+    assert len(res["params"]["per_scene"]) == 4 and res["params"]["total"] >= res["params"]["per_scene"][0]
+    assert 0.0 <= res["arr"] <= 1.0
+    for name in ("config.yaml", "metrics.jsonl", "model/manifest.json"):
+        assert (out / name).is_file()

@@ -1,0 +1,69 @@
+import math
+
+import pytest
+import torch
+
+from ragstereo.nn.genotype import BASE_GENOTYPE
+from ragstereo.nn.growing import GrowingNet
+from ragstereo.nn.network import NetConfig, count_parameters
+from ragstereo.search.cells import CHOICES, derive_genotype
+from ragstereo.search.growth import initial_state, validation_score
+from ragstereo.search.mdenas import MultinomialSearch
+
+TINY = NetConfig(maxdisp=24, feature_width=2, matching_width=2)
+
+
+def test_initial_state_matches_the_paper():
+    probs, counts = initial_state([1, 3], c0=10, gamma=2)
+    # t - 1 = 3 old units: old = gamma / (gamma (t - 1) + 1) = 2 / 7, new = 1 / 7
+    assert probs[1] == pytest.approx([2 / 7, 2 / 7, 2 / 7, 1 / 7])
+    assert probs[0] == pytest.approx([2 / 3, 1 / 3])
+    assert counts[1] == [10, 10, 10, 0]
+
+
+def test_validation_scores():
+    assert validation_score("error", 0.2, 0, 100) == pytest.approx(0.8)
+    assert validation_score("reuse", 0.19, 50, 100) == pytest.approx(0.9 * math.log(1.5))
+    assert validation_score("linear", 0.19, 50, 100, mu=0.9) == pytest.approx(0.9 * 0.9 + 0.1 * math.log(1.5))
+    # an all-new path reuses nothing and scores 0 under the reuse score
+    assert validation_score("reuse", 0.0, 0, 100) == 0.0
+    with pytest.raises(ValueError):
+        validation_score("other", 0.1, 1, 1)
+
+
+def test_derive_genotype_ranks_edges_by_their_best_op_including_skip():
+    search = MultinomialSearch([2] * len(CHOICES), torch.Generator())
+    for k, (part, (node, state)) in enumerate(CHOICES):
+        if part == "feature" and node == 2:
+            # node 2: states 3 and 0 have the most confident choices; state 3 prefers skip
+            best = {3: [0.1, 0.9], 0: [0.8, 0.2], 1: [0.6, 0.4], 2: [0.55, 0.45]}[state]
+            search.probs[k] = torch.tensor(best, dtype=torch.float64)
+    genotype = derive_genotype(search)
+    assert genotype.feature[2] == ((0, "conv"), (3, "skip"))
+
+
+def test_growing_net_paths_owners_and_accounting():
+    net = GrowingNet(TINY)
+    first = [net.add_unit(n, u, 0, 0) for n, u in net.new_units(BASE_GENOTYPE).items()]
+    net.scene_genotypes.append(BASE_GENOTYPE)
+    net.paths.append(first)
+    net.freeze_all()
+    for name, unit in net.new_units(BASE_GENOTYPE).items():
+        net.add_unit(name, unit, 1, 0)
+    second = [1 if i % 2 else 0 for i in range(len(net.layers))]
+    for name, k in zip(net.layers, second):
+        if k == 0:
+            net.remove_unit(name, 1)  # the new unit lost: delete it
+    net.paths.append(second)
+    total, reused = net.path_parameters(second, 1)
+    assert total == net.path_parameters(first, 0)[0]
+    assert reused == sum(count_parameters(net.banks[n][0]) for n, k in zip(net.layers, second) if k == 0)
+    assert all(len(net.banks[n]) == 1 + k for n, k in zip(net.layers, second))
+    with pytest.raises(ValueError, match="stored path"):
+        net.remove_unit(net.layers[0], 0)
+    rebuilt = GrowingNet.from_structure(net.structure())
+    rebuilt.load_state_dict(net.state_dict())
+    x = torch.rand(1, 3, 24, 48)
+    net.eval(), rebuilt.eval()
+    with torch.no_grad():
+        assert torch.equal(net.forward_scene(1, x, x), rebuilt.forward_scene(1, x, x))
