@@ -317,6 +317,38 @@ def cmd_predict(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from ragstereo.data.benchmarks import load_benchmark
+    from ragstereo.models import load_model
+    from ragstereo.training import evaluate
+
+    device = resolve_device(args.device)
+    model, manifest = load_model(model_dir(args.model), device)
+    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    rows = {}
+    with torch.inference_mode():
+        for scene in stream:
+            rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}")
+    trained = manifest.get("scenes", [])
+    print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
+    for name, r in rows.items():
+        print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+    return 0
+
+
 def _sgbm_options(p: argparse.ArgumentParser) -> None:
     _scene_options(p)
     p.add_argument("--split", default="test", choices=["train", "val", "test"])

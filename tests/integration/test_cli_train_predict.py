@@ -84,3 +84,11 @@ def test_predict_bad_inputs(trained, tmp_path, capsys):
 def test_sgbm_command(capsys):
     assert main(["sgbm", "--preset", "smoke", "--scene", "sunny"]) == 0
     assert "SGBM on synthetic-weather/sunny test: EPE" in capsys.readouterr().out
+
+
+def test_evaluate_command_covers_every_scene(trained, capsys):
+    assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu"]) == 0
+    out = capsys.readouterr().out
+    assert "trained on cloudy" in out
+    for scene in ("cloudy", "foggy", "rainy", "sunny"):
+        assert f"\n{scene}" in out or out.startswith(scene)
