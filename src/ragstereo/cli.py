@@ -279,6 +279,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--right", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
     p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
+    p.add_argument("--scene", help="continual models: the scene whose path to run (default: the last learned)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
@@ -303,6 +304,13 @@ def cmd_predict(args: argparse.Namespace) -> int:
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     model, manifest = load_model(model_dir(args.model), device)
+    note = ""
+    if hasattr(model, "select"):
+        if args.scene:
+            model.select(args.scene)
+        note = f", path of scene {model.scenes[model.scene]}"
+    elif args.scene:
+        raise ValueError("--scene applies to continual models with one path per scene; this model has one")
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     start = time.perf_counter()
     with torch.inference_mode():
@@ -313,7 +321,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     colour = out.with_name(out.stem + "_color.png")
     formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
-          f"{seconds * 1000:.0f} ms on {device})")
+          f"{seconds * 1000:.0f} ms on {device}{note})")
     return 0
 
 
@@ -332,17 +340,19 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data.benchmarks import load_benchmark
-    from ragstereo.models import load_model
+    from ragstereo.models import load_model, model_scenes
     from ragstereo.training import evaluate
 
     device = resolve_device(args.device)
     model, manifest = load_model(model_dir(args.model), device)
     stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    trained = model_scenes(manifest)
     rows = {}
     with torch.inference_mode():
         for scene in stream:
+            if hasattr(model, "select") and scene.name in model.scenes:
+                model.select(scene.name)  # a continual model runs each known scene's own path
             rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}")
-    trained = manifest.get("scenes", [])
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
     for name, r in rows.items():
         print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")

@@ -8,6 +8,7 @@ import torch
 
 from ragstereo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import NetConfig, StereoNet
 
 
@@ -27,7 +28,31 @@ def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNe
     return net
 
 
-LOADERS = {"stereonet": load_stereonet}
+class ScenePaths(torch.nn.Module):
+    """A RAG model as a predictor: runs the path of ``scene`` (a name; default the last scene)."""
+
+    def __init__(self, net: GrowingNet, scenes: list[str]):
+        super().__init__()
+        self.net, self.scenes = net, list(scenes)
+        self.scene = len(scenes) - 1
+
+    def select(self, name: str) -> None:
+        if name not in self.scenes:
+            raise ValueError(f"the model knows the scenes {self.scenes}, not {name!r}")
+        self.scene = self.scenes.index(name)
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.net.forward_scene(self.scene, left, right)
+
+
+def load_growing(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths:
+    spec = manifest["model"]
+    net = GrowingNet.from_structure(spec)
+    net.load_state_dict(tensors)
+    return ScenePaths(net, spec["scenes"])
+
+
+LOADERS = {"stereonet": load_stereonet, "growing": load_growing}
 
 
 def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu"):
@@ -38,3 +63,8 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
         raise CheckpointError(f"{directory}: unknown model type {kind!r}; known: {sorted(LOADERS)}")
     model = LOADERS[kind](manifest, tensors)
     return model.to(device).eval(), manifest
+
+
+def model_scenes(manifest: dict) -> list[str]:
+    """The scenes a checkpoint's model has learned, in order."""
+    return list(manifest.get("model", {}).get("scenes") or manifest.get("scenes") or [])

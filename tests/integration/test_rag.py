@@ -83,3 +83,23 @@ def test_cli_run_smoke_end_to_end(tmp_path, capsys):
     assert 0.0 <= res["arr"] <= 1.0
     for name in ("config.yaml", "metrics.jsonl", "model/manifest.json"):
         assert (out / name).is_file()
+
+
+def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, capsys, stream):
+    preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
+    run_stream(rag, stream[:2], tmp_path / "run", "synthetic-weather", "smoke", progress=False)
+    left, right = stream[1].test[0].left, stream[1].test[0].right
+    args = ["predict", "--model", str(tmp_path / "run"), "--left", str(left), "--right", str(right)]
+    assert main(args + ["--out", str(tmp_path / "d.npy"), "--scene", "cloudy"]) == 0
+    assert "path of scene cloudy" in capsys.readouterr().out
+    from ragstereo.data import formats
+    from ragstereo.data.dataset import load_record
+
+    got, _ = formats.read_npy_disparity(tmp_path / "d.npy")
+    sample = load_record(stream[1].test[0])
+    with torch.no_grad():
+        want = rag.predict(sample["left"][None], sample["right"][None], 0)[0].clamp_min(0).numpy()
+    assert abs(got - want).max() < 1e-5
+    assert main(args + ["--out", str(tmp_path / "e.npy"), "--scene", "snowy"]) == 2
+    assert "not 'snowy'" in capsys.readouterr().err
