@@ -41,6 +41,10 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream):
     path = rag.model.paths[1]
     owners = [rag.model.owners[n][i] for n, i in zip(rag.model.layers, path)]
     assert 0 in owners and 1 in owners, f"growth should mix old and new units here, got {owners}"
+    # growth kept the new unit where it won and deleted it where an old unit won
+    for name, k, owner in zip(rag.model.layers, path, owners):
+        assert len(rag.model.banks[name]) == (2 if owner == 1 else 1)
+        assert k == len(rag.model.banks[name]) - 1 if owner == 1 else k == 0
     assert info["reused_layers"]
     with torch.no_grad():
         after = rag.predict(x, x, 0)
@@ -83,6 +87,9 @@ def test_cli_run_smoke_end_to_end(tmp_path, capsys):
     assert 0.0 <= res["arr"] <= 1.0
     for name in ("config.yaml", "metrics.jsonl", "model/manifest.json"):
         assert (out / name).is_file()
+    log = json.loads((out / "scenes" / "1-foggy.json").read_text())
+    assert len(log["search"]["epochs"]) == 2 and "probs" in log["search"]["epochs"][0]
+    assert len(log["growth"]["epochs"]) == 3 and len(log["path"]) == 18
 
 
 def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, capsys, stream):

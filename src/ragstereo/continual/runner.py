@@ -2,8 +2,9 @@
 after each one, and write the run folder.
 
 Run folder: ``config.yaml`` (resolved settings), ``metrics.jsonl`` (every step and validation),
-``model/`` (checkpoint after every scene; its manifest also holds the result rows so far, so the
-two can never disagree), ``results.json`` at the end. A run started again on the same folder
+``scenes/<i>-<name>.json`` (what the strategy reports of each scene: RAG's search and growth
+logs, the path and the reused layers), ``model/`` (checkpoint after every scene; its manifest
+also holds the result rows so far, so the two can never disagree), ``results.json`` at the end. A run started again on the same folder
 continues after the last completed scene; since every scene's randomness is seeded from the run
 seed and the scene's index alone, the results equal those of an uninterrupted run.
 """
@@ -79,8 +80,10 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         scene = stream[i]
         torch.manual_seed(seed * 1000 + i)
         start = time.perf_counter()
-        strategy.learn(scene, i)
+        info = strategy.learn(scene, i) or {}
         seconds["learn"].append(round(time.perf_counter() - start, 2))
+        (out / "scenes").mkdir(exist_ok=True)
+        _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
         start = time.perf_counter()
         row_epe, row_d1 = [], []
         with torch.inference_mode():
@@ -92,7 +95,8 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         seconds["evaluate"].append(round(time.perf_counter() - start, 2))
         epe.append(row_epe)
         d1.append(row_d1)
-        strategy.context.logger(event="scene", scene=scene.name, index=i, epe=row_epe, d1=row_d1)
+        strategy.context.logger(event="scene", scene=scene.name, index=i, epe=row_epe, d1=row_d1,
+                                path=info.get("path"), reused_layers=info.get("reused_layers"))
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds}

@@ -42,5 +42,6 @@ class Finetune(Strategy):
         self.scenes = list(description["scenes"])
 
     def parameter_counts(self):
+        # ARR counts frozen units reused intact; fine-tuning overwrites its one network, so none
         n = count_parameters(self.net)
-        return {"total": n, "per_scene": [n] * len(self.scenes), "reused": [0] + [n] * (len(self.scenes) - 1)}
+        return {"total": n, "per_scene": [n] * len(self.scenes), "reused": [0] * len(self.scenes)}

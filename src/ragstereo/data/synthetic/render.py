@@ -66,7 +66,7 @@ class World:
 
 @dataclass
 class View:
-    """One rendered view: linear RGB (H, W, 3), depth (H, W, inf for sky), surface normals."""
+    """One rendered view: RGB (H, W, 3) before styling, depth (H, W; inf for sky), sky mask."""
 
     image: np.ndarray
     depth: np.ndarray
