@@ -71,14 +71,14 @@ def _make_synthetic_options(p: argparse.ArgumentParser) -> None:
 def cmd_make_synthetic(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    from ragstereo.data.benchmarks import get_benchmark
+    from ragstereo.data.benchmarks import BENCHMARKS, get_benchmark
     from ragstereo.data.synthetic import write_scenes
     from ragstereo.presets import get_preset
 
     bench = get_benchmark(args.benchmark)
     if bench.synthetic is None:
         raise ValueError(f"{args.benchmark} is a real dataset; make-synthetic renders only: "
-                         + ", ".join(n for n, b in _all_benchmarks().items() if b.synthetic))
+                         + ", ".join(n for n, b in BENCHMARKS.items() if b.synthetic))
     size = get_preset(args.preset).synthetic
     if args.size:
         size = replace(size, height=args.size[0], width=args.size[1])
@@ -99,12 +99,6 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
             print(f"{scene:12s} {s['mean_disparity']:9.2f} {s['mean_occluded']:9.3f} {s['mean_brightness']:7.3f} "
                   f"{s['mean_contrast']:8.3f} {s['mean_sky']:6.3f}")
     return 0
-
-
-def _all_benchmarks():
-    from ragstereo.data.benchmarks import BENCHMARKS
-
-    return BENCHMARKS
 
 
 # ----------------------------------------------------------------------------------------------

@@ -20,7 +20,7 @@ import torch
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-from ragstereo.data.dataset import SceneDataset
+from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
 from ragstereo.data.transforms import color_augment, random_crop
 from ragstereo.losses import self_supervised_loss, supervised_loss
@@ -198,7 +198,7 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
         module.eval()
     meter = StereoMeter()
     for record in tqdm(records, desc=desc, unit="pair", disable=not progress, leave=False):
-        sample = SceneDataset([record])[0]
+        sample = load_record(record)
         left, right = sample["left"][None].to(device), sample["right"][None].to(device)
         pred = predict(left, right).cpu()
         meter.update(pred, sample["disparity"][None], sample["valid"][None])
