@@ -273,7 +273,8 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--right", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
     p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
-    p.add_argument("--scene", help="continual models: the scene whose path to run (default: the last learned)")
+    p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
+                   "chooses; a model without a router runs the last scene's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
@@ -298,11 +299,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     model, manifest = load_model(model_dir(args.model), device)
-    note = ""
     if hasattr(model, "select"):
         if args.scene:
             model.select(args.scene)
-        note = f", path of scene {model.scenes[model.scene]}"
     elif args.scene:
         raise ValueError("--scene applies to continual models with one path per scene; this model has one")
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
@@ -310,6 +309,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     with torch.inference_mode():
         disp = model(to_t(left), to_t(right))[0].float().cpu().numpy()
     seconds = time.perf_counter() - start
+    note = _path_note(model)
     disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)
     colour = out.with_name(out.stem + "_color.png")
@@ -317,6 +317,22 @@ def cmd_predict(args: argparse.Namespace) -> int:
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
           f"{seconds * 1000:.0f} ms on {device}{note})")
     return 0
+
+
+def _path_note(model) -> str:
+    """How a continual model chose its path for the last frame (empty for a one-path model)."""
+    if not hasattr(model, "select"):
+        return ""
+    route = getattr(model, "last_route", None)
+    if model.scene is not None or route is None:
+        return f", path of scene {model.scenes[model.scene]}"
+    k = int(route.scene[0])
+    errors = ", ".join(f"{name} {float(e):.4f}" for name, e in zip(model.scenes, route.errors[0]))
+    note = f", routed to scene {model.scenes[k]} (reconstruction errors: {errors})"
+    if bool(route.unknown[0]):
+        note += (f"; the frame is unlike every known scene (calibrated error {float(route.z[0, k]):.1f} > "
+                 f"{model.routers[next(iter(model.routers))].config.unknown_z}), answered with the closest path")
+    return note
 
 
 def _evaluate_options(p: argparse.ArgumentParser) -> None:

@@ -9,7 +9,9 @@ import torch
 from ragstereo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
-from ragstereo.nn.network import NetConfig, StereoNet
+from ragstereo.nn.network import NetConfig, StereoNet, feature_layers
+from ragstereo.router.features import SceneFeatures
+from ragstereo.router.router import Route, SceneRouter
 
 
 def save_stereonet(directory: str | os.PathLike, net: StereoNet, extra: dict | None = None) -> None:
@@ -29,27 +31,81 @@ def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNe
 
 
 class ScenePaths(torch.nn.Module):
-    """A RAG model as a predictor: runs the path of ``scene`` (a name; default the last scene)."""
+    """A RAG model as a predictor: one path per learned scene, chosen per frame by a router.
 
-    def __init__(self, net: GrowingNet, scenes: list[str]):
+    ``routers`` maps a name to a :class:`SceneRouter` over the features of the first scene's
+    frozen Feature Net path; the first is the one used. Without a router, or after
+    :meth:`select`, the chosen scene's path runs (default: the last scene's).
+    """
+
+    def __init__(self, net: GrowingNet, scenes: list[str], routers: dict[str, SceneRouter] | None = None):
         super().__init__()
         self.net, self.scenes = net, list(scenes)
-        self.scene = len(scenes) - 1
+        self.routers = torch.nn.ModuleDict(routers or {})
+        self.scene: int | None = None if self.routers else len(scenes) - 1
+        self.last_route: Route | None = None
 
-    def select(self, name: str) -> None:
+    def select(self, name: str | None) -> None:
+        """Force the path of scene ``name``; ``None`` goes back to routing."""
+        if name is None:
+            self.scene = None if self.routers else len(self.scenes) - 1
+            return
         if name not in self.scenes:
             raise ValueError(f"the model knows the scenes {self.scenes}, not {name!r}")
         self.scene = self.scenes.index(name)
 
-    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
-        return self.net.forward_scene(self.scene, left, right)
+    def features(self) -> SceneFeatures:
+        units = self.net.units_of(self.net.paths[0])
+        scale = next(iter(self.routers.values())).config.scale if self.routers else 0.5
+        return SceneFeatures({n: units[n] for n in feature_layers(self.net.config)}, self.net.config, scale)
+
+    def route(self, left: torch.Tensor, router: str | None = None) -> Route:
+        if not self.routers:
+            raise RuntimeError("this model has no scene router")
+        name = router or next(iter(self.routers))
+        return self.routers[name].route(self.features()(left))
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor, scene: int | None = None) -> torch.Tensor:
+        if scene is None and self.scene is None:
+            self.last_route = self.route(left)
+            return run_per_scene(self.net.forward_scene, self.last_route.scene, left, right)
+        return self.net.forward_scene(self.scene if scene is None else scene, left, right)
+
+
+def run_per_scene(forward_scene, scenes: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+    """Run each frame of the batch through the path of its scene (one call per distinct scene)."""
+    if bool((scenes == scenes[0]).all()):
+        return forward_scene(int(scenes[0]), left, right)
+    out = None
+    for k in scenes.unique().tolist():
+        idx = (scenes == k).nonzero()[:, 0]
+        disp = forward_scene(k, left[idx], right[idx])
+        out = disp.new_empty((len(scenes), *disp.shape[1:])) if out is None else out
+        out[idx] = disp
+    return out
+
+
+def router_state(routers: dict[str, SceneRouter]) -> tuple[dict, dict[str, torch.Tensor]]:
+    """Descriptions and tensors (keys ``router.<name>.<param>``) of named routers."""
+    tensors = {f"router.{name}.{k}": v for name, r in routers.items() for k, v in r.state_dict().items()}
+    return {name: r.description() for name, r in routers.items()}, tensors
+
+
+def load_routers(descriptions: dict, tensors: dict[str, torch.Tensor]) -> dict[str, SceneRouter]:
+    routers = {}
+    for name, data in descriptions.items():
+        router = SceneRouter.from_description(data)
+        prefix = f"router.{name}."
+        router.load_state_dict({k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)})
+        routers[name] = router
+    return routers
 
 
 def load_growing(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths:
     spec = manifest["model"]
     net = GrowingNet.from_structure(spec)
-    net.load_state_dict(tensors)
-    return ScenePaths(net, spec["scenes"])
+    net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
+    return ScenePaths(net, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
 
 
 LOADERS = {"stereonet": load_stereonet, "growing": load_growing}

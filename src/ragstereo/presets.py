@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ragstereo.data.synthetic import RenderSize
 from ragstereo.nn.network import NetConfig
+from ragstereo.router.router import RouterConfig
 from ragstereo.search.cells import SearchConfig
 from ragstereo.search.growth import GrowthConfig
 from ragstereo.training import TrainConfig
@@ -24,6 +25,7 @@ class Preset:
     train: TrainConfig      # per scene
     search: SearchConfig    # cell-level search per scene
     growth: GrowthConfig    # network-level growth per scene (from the second)
+    router: RouterConfig = RouterConfig()  # the Scene Router's autoencoders
 
 
 PRESETS: dict[str, Preset] = {
@@ -31,7 +33,7 @@ PRESETS: dict[str, Preset] = {
                     NetConfig(maxdisp=24, feature_width=4, matching_width=4),
                     TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
                     SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1),
-                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1)),
+                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1), RouterConfig(steps=30)),
     "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),

@@ -110,3 +110,33 @@ def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, cap
     assert abs(got - want).max() < 1e-5
     assert main(args + ["--out", str(tmp_path / "e.npy"), "--scene", "snowy"]) == 2
     assert "not 'snowy'" in capsys.readouterr().err
+    # without --scene the router of the checkpoint chooses, as the strategy's own router does
+    assert main(args + ["--out", str(tmp_path / "r.npy")]) == 0
+    with torch.no_grad():
+        chosen = int(rag.routers()["scene-router"](sample["left"][None])[0])
+    assert f"routed to scene {stream[chosen].name} (reconstruction errors: cloudy" in capsys.readouterr().out
+    routed, _ = formats.read_npy_disparity(tmp_path / "r.npy")
+    with torch.no_grad():
+        want = rag.predict(sample["left"][None], sample["right"][None])[0].clamp_min(0).numpy()
+    assert abs(routed - want).max() < 1e-5
+
+
+def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, stream):
+    from ragstereo.models import load_model
+
+    preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
+    res = run_stream(rag, stream[:2], tmp_path / "run", "synthetic-weather", "smoke", progress=False)
+    routing = res["routing"]
+    assert set(routing["routers"]) == {"scene-router", "expert-gate"}
+    for r in routing["routers"].values():
+        assert len(r["confusion"]) == 2 and sum(map(sum, r["confusion"])) == sum(len(s.test) for s in stream[:2])
+        assert r["accuracy"] == sum(r["confusion"][j][j] for j in range(2)) / sum(map(sum, r["confusion"]))
+        assert len(r["epe"]) == 2 and math.isnan(r["epe"][0][1])
+    assert routing["confusion"] == routing["routers"]["scene-router"]["confusion"]
+    assert res["routing"]["routers"]["scene-router"]["epe"][0] == res["epe"][0]  # one scene: routing is exact
+    model, _ = load_model(tmp_path / "run" / "model")
+    x = torch.rand(3, 3, 48, 96)
+    for name, route in rag.routers().items():
+        loaded = model.route(x, name)
+        assert torch.equal(loaded.scene, route(x)) and loaded.errors.shape == (3, 2)

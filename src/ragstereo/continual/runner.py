@@ -21,10 +21,10 @@ from pathlib import Path
 import torch
 
 from ragstereo.checkpoint import load_checkpoint, read_manifest, save_checkpoint
+from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
-from ragstereo.training import evaluate
 
 log = logging.getLogger(__name__)
 
@@ -34,10 +34,25 @@ def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
 
 
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
-              d1: list[list[float]], params: dict, seconds: dict, routing: dict | None = None) -> dict:
-    """The ``results.json`` document (see DESIGN): matrices are errors, D1 a share in [0, 1]."""
+              d1: list[list[float]], params: dict, seconds: dict, routed: dict | None = None) -> dict:
+    """The ``results.json`` document (see DESIGN): matrices are errors, D1 a share in [0, 1].
+
+    ``routed`` maps each router's name to its rows (``epe``, ``d1``) and its ``confusion`` after
+    the last scene; ``routing`` then holds, per router, the accuracy (overall and per scene), the
+    confusion and the routed matrices with their FAE, and on top the first router's accuracy and
+    confusion (the one the strategy predicts with).
+    """
     n = len(scenes)
     epe_m, d1_m = _matrix(epe, n), _matrix(d1, n)
+    routing = None
+    if routed:
+        per_router = {}
+        for name, rows in routed.items():
+            r_epe, r_d1 = _matrix(rows["epe"], n), _matrix(rows["d1"], n)
+            per_router[name] = {**routing_summary(rows["confusion"]), "epe": r_epe, "d1": r_d1,
+                                "fae": {"epe": final_average_error(r_epe), "d1": final_average_error(r_d1)}}
+        first = per_router[next(iter(per_router))]
+        routing = {"accuracy": first["accuracy"], "confusion": first["confusion"], "routers": per_router}
     return {
         "benchmark": benchmark, "method": method, "preset": preset, "scenes": scenes,
         "epe": epe_m, "d1": d1_m,
@@ -64,7 +79,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
     """
     out.mkdir(parents=True, exist_ok=True)
     names = [s.name for s in stream]
-    epe, d1, seconds = [], [], {"learn": [], "evaluate": []}
+    epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": []}, {}
     done = 0
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
@@ -73,6 +88,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
             raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
         strategy.load_state(manifest["model"], tensors)
         epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
+        routed = run.get("routed", {})
         log.info("resuming %s after %d of %d scenes", out, done, len(stream))
     for i in range(done, len(stream)):
         if stop_after is not None and i >= stop_after:
@@ -85,24 +101,25 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
         start = time.perf_counter()
-        row_epe, row_d1 = [], []
-        with torch.inference_mode():
-            for j in range(i + 1):
-                res = evaluate(lambda l, r: strategy.predict(l, r, j), stream[j].test, strategy.context.device,
-                               progress, f"after {scene.name}: test {stream[j].name}")
-                row_epe.append(res["epe"])
-                row_d1.append(res["d1"])
+        rows = evaluate_seen(strategy, stream, i, progress)
         seconds["evaluate"].append(round(time.perf_counter() - start, 2))
+        row_epe, row_d1 = rows["epe"], rows["d1"]
         epe.append(row_epe)
         d1.append(row_d1)
+        for name, res in rows["routers"].items():
+            mine = routed.setdefault(name, {"epe": [], "d1": []})
+            mine["epe"].append(res["epe"])
+            mine["d1"].append(res["d1"])
+            mine["confusion"] = res["confusion"]
         strategy.context.logger(event="scene", scene=scene.name, index=i, epe=row_epe, d1=row_d1,
                                 path=info.get("path"), reused_layers=info.get("reused_layers"))
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
-               "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds}
+               "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed}
         save_checkpoint(out / "model", tensors, {"model": description, "run": run})
     seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
-    results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds)
+    results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
+                        routed)
     _write_json(out / "results.json", results)
     return results
 
@@ -124,4 +141,8 @@ def format_results(results: dict) -> str:
                  f"BWT EPE {results['bwt']['epe']:+.3f} px, D1 {100 * results['bwt']['d1']:+.2f} %   "
                  f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
                  f"{results['seconds']['total']:.0f} s")
+    for name, r in ((results.get("routing") or {}).get("routers") or {}).items():
+        lines.append(f"routed by {name}: accuracy {100 * r['accuracy']:.1f} % (per scene "
+                     + ", ".join(f"{s} {100 * a:.0f} %" for s, a in zip(scenes, r["per_scene"]))
+                     + f"); FAE EPE {r['fae']['epe']:.3f} px, D1 {100 * r['fae']['d1']:.2f} %")
     return "\n".join(lines)

@@ -187,6 +187,24 @@ def _run_chain(units: Mapping[str, nn.Module], names: list[str], s0, s1):
     return s1
 
 
+def feature_layers(config: NetConfig) -> list[str]:
+    """The Feature Net's layers (stems and cells), in forward order."""
+    return layer_names(config)[: 3 + len(config.feature_path)]
+
+
+def pad_to_stride(x: torch.Tensor, stride: int) -> torch.Tensor:
+    """Replicate-pad the bottom and right of (B, C, H, W) to multiples of ``stride``."""
+    ph, pw = (-x.shape[2]) % stride, (-x.shape[3]) % stride
+    return F.pad(x, (0, pw, 0, ph), mode="replicate") if ph or pw else x
+
+
+def forward_features(units: Mapping[str, nn.Module], config: NetConfig, images: torch.Tensor) -> torch.Tensor:
+    """Feature Net output (B, STEPS * feature_width, H/3, W/3) of images already padded to the stride."""
+    names = feature_layers(config)
+    s = units[names[0]](None, images)
+    return _run_chain(units, names[1:], images, s)
+
+
 def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor,
                   right: torch.Tensor) -> torch.Tensor:
     """Disparity (B, H, W) of the pair (B, 3, H, W) through the given unit per layer.
@@ -196,20 +214,13 @@ def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch
     if left.shape != right.shape:
         raise ValueError(f"left {tuple(left.shape)} and right {tuple(right.shape)} differ")
     h, w = left.shape[2:]
-    s = config.stride
-    ph, pw = (-h) % s, (-w) % s
-    x = torch.cat([left, right], 0)
-    if ph or pw:
-        x = F.pad(x, (0, pw, 0, ph), mode="replicate")
-    names = layer_names(config)
-    feat = names[: 3 + len(config.feature_path)]
-    match = names[3 + len(config.feature_path):]
-    s = units[feat[0]](None, x)
-    f = _run_chain(units, feat[1:], x, s)
+    x = pad_to_stride(torch.cat([left, right], 0), config.stride)
+    f = forward_features(units, config, x)
     fl, fr = f.chunk(2, dim=0)
     vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout)
+    match = layer_names(config)[3 + len(config.feature_path):]
     score = _run_chain(units, match, vol, vol)
-    disp = soft_argmin(from_layout(score, config.volume_layout), config.maxdisp, (h + ph, w + pw))
+    disp = soft_argmin(from_layout(score, config.volume_layout), config.maxdisp, tuple(x.shape[2:]))
     return disp[:, :h, :w]
 
 

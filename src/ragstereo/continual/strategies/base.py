@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import torch
 
@@ -39,6 +40,14 @@ class Strategy:
     def predict(self, left: torch.Tensor, right: torch.Tensor, scene: int | None = None) -> torch.Tensor:
         """Disparity (B, H, W); ``scene`` is the index of the scene the pair comes from, if known."""
         raise NotImplementedError
+
+    def routers(self) -> dict[str, Callable[[torch.Tensor], torch.Tensor]]:
+        """Named routers: left images (B, 3, H, W) -> the scene index chosen per frame (B,).
+
+        The first is the one :meth:`predict` uses when the scene is not given; the runner
+        evaluates every one against the oracle (the true scene's path). Default: none.
+        """
+        return {}
 
     def state(self) -> tuple[dict, dict[str, torch.Tensor]]:
         """Plain-data description and tensors, enough for :meth:`load_state` to rebuild it."""

@@ -4,9 +4,15 @@ For scene t: search its cells on the supernet (or take the base genotype when th
 then, from the second scene on, grow the network over the frozen units of earlier scenes, and
 finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
 so their outputs never change (backward transfer exactly 0).
+
+After a scene is learned, its autoencoder is added to two routers over the same frozen
+features (see :mod:`ragstereo.router`): ``scene-router`` (with the scene contrastive loss, used
+by :meth:`RAG.predict`) and ``expert-gate`` (the plain autoencoder, for the comparison).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import torch
 
@@ -17,6 +23,9 @@ from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.search.cells import search_cells
 from ragstereo.search.growth import grow
+from ragstereo.models import ScenePaths, load_routers, router_state
+from ragstereo.router.features import record_features
+from ragstereo.router.router import SceneRouter
 from ragstereo.training import Trainer
 
 
@@ -28,6 +37,7 @@ class RAG(Strategy):
         self.model = GrowingNet(context.preset.net).to(context.device)
         self.base_params = count_parameters(StereoNet(context.preset.net))
         self.logs: list[dict] = []
+        self.scene_routers: dict[str, SceneRouter] = {}
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, preset = self.context, self.context.preset
@@ -61,25 +71,48 @@ class RAG(Strategy):
         self.model.eval()
         self.scenes.append(scene.name)
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
+        router_log = self._add_to_routers(scene, seed)
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
-               "search": search_log, "growth": growth_log, "val": result.get("val")}
+               "search": search_log, "growth": growth_log, "val": result.get("val"), "router": router_log}
         self.logs.append(log)
         return log
 
+    def _add_to_routers(self, scene: Scene, seed: int) -> dict:
+        config = self.context.preset.router
+        if not self.scene_routers:
+            dim = self._paths().features().dim
+            self.scene_routers = {"scene-router": SceneRouter(dim, config),
+                                  "expert-gate": SceneRouter(dim, replace(config, lam=0.0))}
+        features = self._paths().features()
+        with torch.inference_mode():
+            train = record_features(features, scene.train, self.context.device)
+            held_out = record_features(features, scene.val, self.context.device)
+        return {name: router.to(self.context.device).add_scene(train.clone(), held_out.clone(), seed)
+                for name, router in self.scene_routers.items()}
+
+    def _paths(self) -> ScenePaths:
+        return ScenePaths(self.model, self.scenes, self.scene_routers)
+
     def predict(self, left, right, scene=None):
-        if scene is None:
-            scene = len(self.model.paths) - 1  # no router yet: the latest scene's path
-        return self.model.forward_scene(scene, left, right)
+        return self._paths()(left, right, scene)
+
+    def routers(self):
+        paths = self._paths()
+        return {name: (lambda left, name=name: paths.route(left, name).scene) for name in self.scene_routers}
 
     def state(self):
-        return {"type": "growing", **self.model.structure(), "scenes": self.scenes}, self.model.state_dict()
+        routers, router_tensors = router_state(self.scene_routers)
+        return ({"type": "growing", **self.model.structure(), "scenes": self.scenes, "routers": routers},
+                {**self.model.state_dict(), **router_tensors})
 
     def load_state(self, description, tensors):
         self.model = GrowingNet.from_structure(description).to(self.context.device)
-        self.model.load_state_dict(tensors)
+        self.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
         self.model.freeze_all()
         self.model.eval()
         self.scenes = list(description["scenes"])
+        self.scene_routers = {name: r.to(self.context.device)
+                              for name, r in load_routers(description.get("routers", {}), tensors).items()}
 
     def parameter_counts(self):
         per_scene, reused = [], []
