@@ -65,6 +65,9 @@ def _make_synthetic_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pairs", type=int, help="pairs per scene (split 80/20 into train/test)")
     p.add_argument("--size", type=_size, help="image size HxW")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--stream-frames", type=int, help="frames of the scene-switching test stream written to "
+                   "OUT/stream (0: none; default 8 for smoke, 40 for cpu, 200 for paper)")
+    p.add_argument("--switch-every", type=int, default=5, help="stream frames per scene before it switches")
 
 
 @command("make-synthetic", "render a procedural benchmark in the DrivingStereo layout")(_make_synthetic_options)
@@ -72,7 +75,7 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from ragstereo.data.benchmarks import BENCHMARKS, get_benchmark
-    from ragstereo.data.synthetic import write_scenes
+    from ragstereo.data.synthetic import write_scenes, write_stream
     from ragstereo.presets import get_preset
 
     bench = get_benchmark(args.benchmark)
@@ -87,8 +90,16 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
             raise ValueError("--pairs must be at least 2 (one train and one test pair)")
         train = max(1, round(0.8 * args.pairs))
         size = replace(size, train=min(train, args.pairs - 1), test=args.pairs - min(train, args.pairs - 1))
+    if args.stream_frames is None:
+        args.stream_frames = {"smoke": 8, "cpu": 40}.get(args.preset, 200)
+    if args.stream_frames < 0 or args.switch_every < 1:
+        raise ValueError("--stream-frames must be 0 or more and --switch-every at least 1")
     start = time.perf_counter()
     out = write_scenes(args.out, bench.synthetic, size, args.seed)
+    if args.stream_frames:
+        stream = write_stream(out, bench.synthetic, size, args.seed, args.stream_frames, args.switch_every)
+        print(f"wrote a {args.stream_frames}-frame test stream switching scene every {args.switch_every} frames "
+              f"to {stream} (frames.txt lists left, right, disparity, scene)")
     meta = json.loads((out / "benchmark.json").read_text())
     print(f"wrote {len(bench.synthetic)} scenes x {size.train}+{size.test} pairs of {size.height}x{size.width} "
           f"to {out} in {time.perf_counter() - start:.1f} s")
@@ -333,6 +344,48 @@ def _path_note(model) -> str:
         note += (f"; the frame is unlike every known scene (calibrated error {float(route.z[0, k]):.1f} > "
                  f"{model.routers[next(iter(model.routers))].config.unknown_z}), answered with the closest path")
     return note
+
+
+def _stream_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--frames", type=Path, required=True,
+                   help="a folder with left/ and right/ (optional disparity/), or a list file of "
+                   "'left right [disparity [scene]]' lines (a folder holding frames.txt is read as one)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty or absent)")
+    p.add_argument("--window", type=int, help="majority window over the last routing decisions "
+                   "(default: the model's router setting; 1: off)")
+    p.add_argument("--scene", help="force the path of this scene instead of routing")
+    p.add_argument("--format", default="png", choices=["png", "pfm", "npy"], help="disparity file format")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("stream", "continuous inference over a sequence of stereo frames, routed per frame")(_stream_options)
+def cmd_stream(args: argparse.Namespace) -> int:
+    from ragstereo.models import load_model
+    from ragstereo.streaming import infer_stream, read_frames
+
+    device = resolve_device(args.device)
+    frames = read_frames(args.frames)
+    model, _ = load_model(model_dir(args.model), device)
+    if args.scene:
+        if not hasattr(model, "select"):
+            raise ValueError("--scene applies to continual models with one path per scene; this model has one")
+        model.select(args.scene)
+    routers = getattr(model, "routers", None)
+    window = args.window or (next(iter(routers.values())).config.window if routers else 1)
+    s = infer_stream(model, frames, args.out, device, window, args.format)
+    print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
+    print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())
+          + (f"; {s['unknown_frames']} frames unlike every known scene" if "unknown_frames" in s else ""))
+    print(f"latency per frame: routing {s['route_ms']:.1f} ms + stereo {s['stereo_ms']:.1f} ms "
+          f"(routing overhead {100 * s['routing_overhead']:.1f} %) on {device}")
+    if "accuracy" in s:
+        print(f"routing accuracy {100 * s['accuracy']:.1f} % (window {s['window']}; per-frame decision "
+              f"{100 * s['accuracy_raw']:.1f} %); {s['switches']} scene switches, followed after "
+              f"{s['switch_delay_frames']:.2f} frames on average")
+    if "epe" in s:
+        print(f"EPE {s['epe']:.3f} px, D1 {100 * s['d1']:.2f} % over the labelled frames")
+    return 0
 
 
 def _evaluate_options(p: argparse.ArgumentParser) -> None:

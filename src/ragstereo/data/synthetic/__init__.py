@@ -198,3 +198,70 @@ def occlusion_mask(disp_left: np.ndarray, valid_left: np.ndarray, disp_right: np
     rows = np.arange(h)[:, None]
     seen = np.maximum(disp_right[rows, x0], disp_right[rows, x1])
     return valid_left & (~inside | (seen > disp_left + tolerance))
+
+
+STREAM_DIR, STREAM_LIST = "stream", "frames.txt"
+STREAM_OFFSET = 1_000_000  # stream frames use pair indices no train or test pair uses
+
+
+def stream_schedule(specs: Sequence[SceneSpec], frames: int, switch_every: int, seed: int) -> list[str]:
+    """The scene of each frame: segments of ``switch_every`` frames, each in another scene than the last."""
+    if frames < 1 or switch_every < 1:
+        raise ValueError("a stream needs at least one frame and a segment of at least one frame")
+    rng = np.random.default_rng([seed, 7])
+    names, scenes = [s.name for s in specs], []
+    while len(scenes) < frames:
+        choices = [n for n in names if not scenes or n != scenes[-1]] or names
+        scenes += [choices[int(rng.integers(len(choices)))]] * switch_every
+    return scenes[:frames]
+
+
+def write_stream(out: str | os.PathLike, specs: Sequence[SceneSpec], size: RenderSize, seed: int = 0,
+                 frames: int = 40, switch_every: int = 5, progress: bool = True, workers: int | None = None) -> Path:
+    """Render a test stream whose scene switches every ``switch_every`` frames into ``out/stream``.
+
+    Layout: ``stream/{left,right,disparity}/NNNNNN.png`` and ``stream/frames.txt`` with one
+    line per frame, ``left right disparity scene`` relative to ``stream/``. Frames are new
+    renders (pair indices above every train and test pair). Written into a temporary folder and
+    renamed into place; an existing stream with the same parameters is kept.
+    """
+    root = Path(out) / STREAM_DIR
+    meta = {"generator_version": GENERATOR_VERSION, "seed": seed, "size": asdict(size), "frames": frames,
+            "switch_every": switch_every, "scenes": [asdict(s) for s in specs]}
+    meta = json.loads(json.dumps(meta))
+    if (root / "stream.json").is_file() and json.loads((root / "stream.json").read_text()) == meta:
+        return root
+    schedule = stream_schedule(specs, frames, switch_every, seed)
+    by_name = {s.name: s for s in specs}
+    tmp = root.with_name(f".{STREAM_DIR}.partial-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    jobs = [(tmp, by_name[scene], size, seed, STREAM_OFFSET + k, k) for k, scene in enumerate(schedule)]
+    workers = workers or min(os.cpu_count() or 1, 8)
+    try:
+        with tqdm(total=len(jobs), desc="stream", unit="frame", disable=not progress) as bar:
+            if workers > 1:
+                with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                    for _ in pool.imap(_write_stream_frame, jobs, chunksize=2):
+                        bar.update(1)
+            else:
+                for job in jobs:
+                    _write_stream_frame(job)
+                    bar.update(1)
+        lines = [f"left/{k:06d}.png right/{k:06d}.png disparity/{k:06d}.png {scene}\n"
+                 for k, scene in enumerate(schedule)]
+        (tmp / STREAM_LIST).write_text("".join(lines))
+        (tmp / "stream.json").write_text(json.dumps(meta, indent=2))
+        shutil.rmtree(root, ignore_errors=True)
+        os.replace(tmp, root)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return root
+
+
+def _write_stream_frame(job) -> None:
+    root, spec, size, seed, index, k = job
+    pair = render_stereo_pair(spec, size.camera(), seed, index)
+    name = f"{k:06d}.png"
+    formats.write_image(root / "left" / name, pair["left"])
+    formats.write_image(root / "right" / name, pair["right"])
+    formats.write_kitti_disparity(root / "disparity" / name, pair["disparity"], pair["valid"])

@@ -1,0 +1,199 @@
+"""Continuous inference over a sequence of stereo frames, with the Scene Router choosing the path.
+
+A frame source is a folder with ``left/`` and ``right/`` sub-folders (pairs matched by file name;
+an optional ``disparity/`` with KITTI-style PNGs is read as ground truth) or a list file with one
+frame per line, ``left right [disparity [scene]]``, paths relative to the list file (a folder
+holding ``frames.txt`` is read as that list). With ground truth the per-frame EPE and D1 are
+recorded; with scene labels, whether the routing was right.
+
+The optional majority window smooths the routing decision over the last frames. It costs no
+measurable compute, but after a scene switch the path follows only once the new scene holds the
+majority of the window: up to ``window // 2`` frames late.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ragstereo.data import formats
+from ragstereo.data.records import IMAGE_SUFFIXES, LayoutError
+from ragstereo.metrics import d1_all, epe
+from ragstereo.router.router import majority
+
+FRAME_LIST = "frames.txt"
+
+
+@dataclass(frozen=True)
+class Frame:
+    name: str
+    left: Path
+    right: Path
+    disparity: Path | None = None
+    scene: str | None = None
+
+
+def read_frames(source: str | os.PathLike) -> list[Frame]:
+    """The frames of a folder or list file (see the module docstring); every file must exist."""
+    source = Path(source)
+    if source.is_dir() and (source / FRAME_LIST).is_file():
+        source = source / FRAME_LIST
+    if source.is_dir():
+        frames = _folder_frames(source)
+    elif source.is_file():
+        frames = _list_frames(source)
+    else:
+        raise LayoutError(f"{source}: no such folder or frame list")
+    if not frames:
+        raise LayoutError(f"{source}: no frames")
+    for f in frames:
+        for path in (f.left, f.right) + ((f.disparity,) if f.disparity else ()):
+            if not path.is_file():
+                raise LayoutError(f"{source}: frame {f.name} names {path}, which does not exist")
+    return frames
+
+
+def _folder_frames(root: Path) -> list[Frame]:
+    left, right = root / "left", root / "right"
+    if not left.is_dir() or not right.is_dir():
+        raise LayoutError(f"{root}: a frame folder holds left/ and right/ (or a {FRAME_LIST} list)")
+    names = sorted(p.name for p in left.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    missing = [n for n in names if not (right / n).is_file()]
+    if missing:
+        raise LayoutError(f"{right}: no right image for {missing[0]} (and {len(missing) - 1} more)")
+    disp = root / "disparity"
+    return [Frame(Path(n).stem, left / n, right / n, disp / n if (disp / n).is_file() else None) for n in names]
+
+
+def _list_frames(path: Path) -> list[Frame]:
+    frames = []
+    for number, line in enumerate(path.read_text().splitlines(), 1):
+        cols = line.split()
+        if not cols or cols[0].startswith("#"):
+            continue
+        if not 2 <= len(cols) <= 4:
+            raise LayoutError(f"{path}:{number}: expected 'left right [disparity [scene]]', got {line!r}")
+        paths = [path.parent / c for c in cols[:3]]
+        frames.append(Frame(f"{len(frames):06d}", paths[0], paths[1], paths[2] if len(cols) > 2 else None,
+                            cols[3] if len(cols) > 3 else None))
+    return frames
+
+
+def _timed(fn, device: torch.device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    start = time.perf_counter()
+    value = fn()
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+    return value, 1000 * (time.perf_counter() - start)
+
+
+def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: torch.device, window: int = 1,
+                 fmt: str = "png", progress: bool = True) -> dict:
+    """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
+    ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
+
+    ``model`` is what :func:`ragstereo.models.load_model` returns; a continual model without a
+    forced scene is routed. Everything is written into a temporary sibling folder that replaces
+    ``out`` at the end, so a failed run leaves nothing half-written.
+    """
+    if window < 1:
+        raise ValueError("the majority window is at least 1 frame")
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise FileExistsError(f"{out} is not empty; choose a new --out")
+    scenes = list(getattr(model, "scenes", [])) or ["model"]
+    routed = hasattr(model, "routers") and len(model.routers) > 0 and model.scene is None
+    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "disparity").mkdir(parents=True)
+    (tmp / "color").mkdir()
+    maxdisp = model.net.config.maxdisp if hasattr(model, "net") else model.config.maxdisp
+    rows, raw, chosen = [], [], []
+    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
+    try:
+        with torch.inference_mode():
+            for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
+                left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
+                if left.shape != right.shape:
+                    raise formats.FormatError(f"frame {frame.name}: left and right images differ in size")
+                row = {"frame": frame.name, "left": str(frame.left)}
+                if routed:
+                    route, route_ms = _timed(lambda: model.route(left), device)
+                    raw.append(int(route.scene[0]))
+                    k = majority(raw, window)
+                    row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
+                    row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
+                    row["unknown"] = int(bool(route.unknown[0]))
+                    disp, stereo_ms = _timed(lambda: model(left, right, k), device)
+                else:
+                    k, route_ms = (model.scene if hasattr(model, "scene") else 0), 0.0
+                    disp, stereo_ms = _timed(lambda: model(left, right), device)
+                chosen.append(k)
+                row.update({"routed": scenes[raw[-1]] if routed else scenes[k], "scene": scenes[k],
+                            "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
+                            "total_ms": round(route_ms + stereo_ms, 2)})
+                d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
+                formats.write_disparity(tmp / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
+                formats.write_color_disparity(tmp / "color" / f"{frame.name}.png", d, max_disp=maxdisp)
+                if frame.disparity is not None:
+                    gt, valid = formats.read_kitti_disparity(frame.disparity)
+                    if valid.any():
+                        row["epe"] = round(epe(d, gt, valid), 4)
+                        row["d1"] = round(d1_all(d, gt, valid), 4)
+                if frame.scene is not None:
+                    row["true_scene"] = frame.scene
+                rows.append(row)
+        summary = summarise_stream(rows, scenes, window if routed else None)
+        columns = list(dict.fromkeys(c for r in rows for c in r))
+        with open(tmp / "frames.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, columns)
+            writer.writeheader()
+            writer.writerows(rows)
+        (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
+        if out.exists():
+            out.rmdir()
+        os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return summary
+
+
+def summarise_stream(rows: list[dict], scenes: list[str], window: int | None) -> dict:
+    """Counts, latencies, and where the frames carry them, routing accuracy, switch delay and error."""
+    n = len(rows)
+    mean = lambda key: float(np.mean([r[key] for r in rows])) if n else float("nan")
+    summary = {"frames": n, "scenes": scenes, "window": window,
+               "chosen": {s: sum(r["scene"] == s for r in rows) for s in scenes},
+               "route_ms": mean("route_ms"), "stereo_ms": mean("stereo_ms"), "total_ms": mean("total_ms")}
+    summary["routing_overhead"] = summary["route_ms"] / summary["stereo_ms"] if summary["stereo_ms"] else 0.0
+    if window is not None:
+        summary["unknown_frames"] = sum(r["unknown"] for r in rows)
+    labelled = [r for r in rows if "true_scene" in r]
+    if labelled:
+        summary["accuracy_raw"] = float(np.mean([r["routed"] == r["true_scene"] for r in labelled]))
+        summary["accuracy"] = float(np.mean([r["scene"] == r["true_scene"] for r in labelled]))
+        delays = []
+        for i in range(1, len(labelled)):
+            if labelled[i]["true_scene"] != labelled[i - 1]["true_scene"]:
+                j = i
+                while j < len(labelled) and labelled[j]["scene"] != labelled[j]["true_scene"] \
+                        and labelled[j]["true_scene"] == labelled[i]["true_scene"]:
+                    j += 1
+                delays.append(j - i)
+        summary["switches"] = len(delays)
+        summary["switch_delay_frames"] = float(np.mean(delays)) if delays else 0.0
+    if any("epe" in r for r in rows):
+        summary["epe"] = float(np.mean([r["epe"] for r in rows if "epe" in r]))
+        summary["d1"] = float(np.mean([r["d1"] for r in rows if "d1" in r]))
+    return summary

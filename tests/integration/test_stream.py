@@ -1,0 +1,123 @@
+"""The scene-switching synthetic stream and `ragstereo stream` over it."""
+
+import csv
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from ragstereo.cli import main
+from ragstereo.continual.runner import run_stream
+from ragstereo.continual.strategies import RAG, StrategyContext
+from ragstereo.data import formats
+from ragstereo.data.benchmarks import BENCHMARKS, load_benchmark
+from ragstereo.data.synthetic import stream_schedule
+from ragstereo.presets import get_preset
+
+SMOKE = get_preset("smoke")
+
+
+def test_schedule_switches_scene_every_segment():
+    specs = BENCHMARKS["synthetic-weather"].synthetic
+    scenes = stream_schedule(specs, 23, 4, seed=0)
+    assert len(scenes) == 23
+    segments = [scenes[i:i + 4] for i in range(0, 23, 4)]
+    assert all(len(set(seg)) == 1 for seg in segments)
+    assert all(a[0] != b[0] for a, b in zip(segments, segments[1:]))
+    assert stream_schedule(specs, 23, 4, seed=0) == scenes
+    with pytest.raises(ValueError):
+        stream_schedule(specs, 0, 4, seed=0)
+
+
+@pytest.fixture(scope="module")
+def synthetic(tmp_path_factory):
+    out = tmp_path_factory.mktemp("synthetic") / "weather"
+    assert main(["make-synthetic", "--out", str(out), "--preset", "smoke", "--stream-frames", "6",
+                 "--switch-every", "2"]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    stream = load_benchmark("synthetic-weather", preset="smoke", progress=False)
+    preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
+    run = tmp_path_factory.mktemp("run")
+    run_stream(RAG(StrategyContext(preset, torch.device("cpu"), progress=False)), stream[:2], run,
+               "synthetic-weather", "smoke", progress=False)
+    return run
+
+
+def test_make_synthetic_writes_the_switching_stream(synthetic):
+    lines = (synthetic / "stream" / "frames.txt").read_text().splitlines()
+    assert len(lines) == 6
+    cols = [line.split() for line in lines]
+    assert all(len(c) == 4 and (synthetic / "stream" / c[0]).is_file() and (synthetic / "stream" / c[2]).is_file()
+               for c in cols)
+    assert cols[0][3] == cols[1][3] != cols[2][3] == cols[3][3]
+    before = (synthetic / "stream" / "stream.json").stat().st_mtime_ns
+    assert main(["make-synthetic", "--out", str(synthetic), "--preset", "smoke", "--stream-frames", "6",
+                 "--switch-every", "2"]) == 0
+    assert (synthetic / "stream" / "stream.json").stat().st_mtime_ns == before  # kept, not rendered again
+
+
+def test_stream_routes_every_frame_and_writes_outputs(synthetic, model, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out),
+                 "--window", "3", "--format", "npy"]) == 0
+    printed = capsys.readouterr().out
+    assert "routing overhead" in printed and "routing accuracy" in printed
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    assert [r["frame"] for r in rows] == [f"{k:06d}" for k in range(6)]
+    assert {"error_cloudy", "error_foggy", "z_cloudy", "unknown", "routed", "scene", "route_ms", "stereo_ms",
+            "epe", "d1", "true_scene"} <= set(rows[0])
+    assert len(list((out / "disparity").glob("*.npy"))) == 6 and len(list((out / "color").glob("*.png"))) == 6
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] == 6 and sum(summary["chosen"].values()) == 6 and summary["window"] == 3
+    # the smoothed decision is the majority of the last three raw decisions
+    from ragstereo.router.router import majority
+    raw = [["cloudy", "foggy"].index(r["routed"]) for r in rows]
+    assert [r["scene"] for r in rows] == [["cloudy", "foggy"][majority(raw[:i + 1], 3)] for i in range(6)]
+    # the disparity of a frame is the chosen path's prediction
+    from ragstereo.models import load_model
+    net, _ = load_model(model / "model")
+    first = (synthetic / "stream" / "frames.txt").read_text().split()
+    to_t = lambda p: torch.from_numpy(formats.read_image(synthetic / "stream" / p).transpose(2, 0, 1).copy())[None]
+    with torch.no_grad():
+        want = net(to_t(first[0]), to_t(first[1]), ["cloudy", "foggy"].index(rows[0]["scene"]))[0].clamp_min(0)
+    got, _ = formats.read_npy_disparity(out / "disparity" / "000000.npy")
+    assert np.abs(got - want.numpy()).max() < 1e-5
+
+
+def test_stream_with_a_forced_scene_and_a_plain_folder(synthetic, model, tmp_path):
+    folder = tmp_path / "frames"
+    for side in ("left", "right"):
+        shutil.copytree(synthetic / "stream" / side, folder / side)
+    out = tmp_path / "out"
+    assert main(["stream", "--model", str(model), "--frames", str(folder), "--out", str(out), "--scene", "foggy"]) == 0
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    assert len(rows) == 6 and {r["scene"] for r in rows} == {"foggy"} and "epe" not in rows[0]
+    assert float(rows[0]["route_ms"]) == 0.0
+
+
+def test_stream_bad_input_exits_2_and_writes_nothing(synthetic, model, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["stream", "--model", str(model), "--frames", str(tmp_path / "nope"), "--out", str(out)]) == 2
+    assert "no such folder" in capsys.readouterr().err and not out.exists()
+    bad = tmp_path / "list.txt"
+    bad.write_text("left/000000.png\n")
+    assert main(["stream", "--model", str(model), "--frames", str(bad), "--out", str(out)]) == 2
+    assert "expected 'left right" in capsys.readouterr().err and not out.exists()
+    missing = synthetic / "stream" / "missing.txt"
+    missing.write_text("left/000000.png right/999999.png\n")
+    try:
+        assert main(["stream", "--model", str(model), "--frames", str(missing), "--out", str(out)]) == 2
+        assert "does not exist" in capsys.readouterr().err and not out.exists()
+    finally:
+        missing.unlink()
+    out.mkdir()
+    (out / "x").write_text("")
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out)]) == 2
+    assert "not empty" in capsys.readouterr().err
