@@ -214,7 +214,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--benchmark", default="synthetic-weather")
-    p.add_argument("--method", default="rag", help="rag (default), finetune")
+    p.add_argument("--method", default="rag", help="rag (default), finetune, ewc, icarl, expert-gate, "
+                   "learn-to-grow, joint, moe")
     p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
     p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
                    "an interrupted run there is resumed")
@@ -228,6 +229,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=float, help="growth: target reused parameters / base parameters")
+    p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
+    p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
 
 def resolve_preset(args):
@@ -246,6 +249,9 @@ def resolve_preset(args):
               if getattr(args, a, None) is not None}
     if growth:
         preset = replace(preset, growth=replace(preset.growth, **growth))
+    baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
+    if baselines:
+        preset = replace(preset, baselines=replace(preset.baselines, **baselines))
     return preset
 
 

@@ -8,8 +8,10 @@ import torch
 
 from ragstereo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.growing import GrowingNet
-from ragstereo.nn.network import NetConfig, StereoNet, feature_layers
+from ragstereo.nn.mixture import MixtureOfExperts
+from ragstereo.nn.network import NetConfig, StereoNet
 from ragstereo.router.features import SceneFeatures
 from ragstereo.router.router import Route, SceneRouter
 
@@ -23,7 +25,9 @@ def save_stereonet(directory: str | os.PathLike, net: StereoNet, extra: dict | N
 def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNet:
     spec = manifest["model"]
     net = StereoNet(NetConfig.from_dict(spec["config"]), Genotype.from_dict(spec["genotype"]))
-    missing, unexpected = net.load_state_dict(tensors, strict=False)
+    # a strategy's own state (EWC's Fisher, ...) rides along under "strategy."; the model ignores it
+    missing, unexpected = net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("strategy.")},
+                                              strict=False)
     if missing or unexpected:
         raise CheckpointError(f"weights do not match the manifest's model (missing {missing[:3]}, "
                               f"unexpected {unexpected[:3]})")
@@ -31,10 +35,12 @@ def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNe
 
 
 class ScenePaths(torch.nn.Module):
-    """A RAG model as a predictor: one path per learned scene, chosen per frame by a router.
+    """A continual model as a predictor: one path per learned scene, chosen per frame by a router.
 
-    ``routers`` maps a name to a :class:`SceneRouter` over the features of the first scene's
-    frozen Feature Net path; the first is the one used. Without a router, or after
+    ``net`` is a :class:`GrowingNet` (RAG) or an :class:`ExpertBank` (Expert Gate): anything with
+    ``forward_scene``, ``router_units`` and ``config``. ``routers`` maps a name to a
+    :class:`SceneRouter` over the features of the first scene's frozen Feature Net; the first is
+    the one used. Without a router, or after
     :meth:`select`, the chosen scene's path runs (default: the last scene's).
     """
 
@@ -55,9 +61,8 @@ class ScenePaths(torch.nn.Module):
         self.scene = self.scenes.index(name)
 
     def features(self) -> SceneFeatures:
-        units = self.net.units_of(self.net.paths[0])
         scale = next(iter(self.routers.values())).config.scale if self.routers else 0.5
-        return SceneFeatures({n: units[n] for n in feature_layers(self.net.config)}, self.net.config, scale)
+        return SceneFeatures(self.net.router_units(), self.net.config, scale)
 
     def route(self, left: torch.Tensor, router: str | None = None) -> Route:
         if not self.routers:
@@ -108,7 +113,20 @@ def load_growing(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths
     return ScenePaths(net, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
 
 
-LOADERS = {"stereonet": load_stereonet, "growing": load_growing}
+def load_experts(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths:
+    spec = manifest["model"]
+    bank = ExpertBank.from_structure(spec)
+    bank.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(("router.", "strategy."))})
+    return ScenePaths(bank, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
+
+
+def load_mixture(manifest: dict, tensors: dict[str, torch.Tensor]) -> MixtureOfExperts:
+    model = MixtureOfExperts.from_structure(manifest["model"])
+    model.load_state_dict(tensors)
+    return model
+
+
+LOADERS = {"stereonet": load_stereonet, "growing": load_growing, "experts": load_experts, "moe": load_mixture}
 
 
 def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu"):

@@ -18,6 +18,26 @@ from ragstereo.training import TrainConfig
 
 
 @dataclass(frozen=True)
+class BaselineConfig:
+    """Settings of the baselines (ours where the papers leave them open; see METHODS notes)."""
+
+    ewc_lambda: float = 100.0     # penalty weight; the stereo loss is a mean over pixels
+    ewc_mode: str = "separate"    # separate: one Fisher and anchor per scene; online: one running Fisher
+    ewc_gamma: float = 1.0        # online EWC: decay of the old Fisher
+    fisher_samples: int = 32      # training crops (batch 1) the diagonal Fisher is estimated on
+    memory: float = 0.1           # iCaRL: exemplars per scene, as a share of its training pairs
+    distill_weight: float = 1.0   # iCaRL and Expert Gate (learning without forgetting)
+    relatedness: float = 0.85     # Expert Gate: distil from the related expert above, fine-tune below
+    moe_k: int = 2                # mixture of experts: experts per frame
+    moe_balance: float = 0.01     # importance and load balancing losses
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class Preset:
     name: str
     synthetic: RenderSize   # image size and pairs per scene of the procedural benchmarks
@@ -26,6 +46,7 @@ class Preset:
     search: SearchConfig    # cell-level search per scene
     growth: GrowthConfig    # network-level growth per scene (from the second)
     router: RouterConfig = RouterConfig()  # the Scene Router's autoencoders
+    baselines: BaselineConfig = BaselineConfig()
 
 
 PRESETS: dict[str, Preset] = {
@@ -33,7 +54,8 @@ PRESETS: dict[str, Preset] = {
                     NetConfig(maxdisp=24, feature_width=4, matching_width=4),
                     TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
                     SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1),
-                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1), RouterConfig(steps=30)),
+                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1), RouterConfig(steps=30),
+                    BaselineConfig(fisher_samples=2)),
     "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),

@@ -126,13 +126,15 @@ class Trainer:
     phase may run in several chunks (the searches train one "epoch" per sampled architecture).
     ``total_steps`` sets the schedule's length (default ``config.steps``). ``set_train_mode`` puts
     the model in training mode (default ``model.train()``); growth uses it to keep frozen units
-    in eval mode.
+    in eval mode. ``extra_loss(batch, pred)`` is added to the stereo loss of every step: the
+    baselines' penalties (EWC) and distillation terms (iCaRL, Expert Gate) go there.
     """
 
     def __init__(self, model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
                  train: Sequence[StereoRecord], config: TrainConfig, maxdisp: int, device: torch.device,
                  seed: int = 0, logger: JsonlLog | None = None, set_train_mode: Callable[[], None] | None = None,
-                 total_steps: int | None = None):
+                 total_steps: int | None = None,
+                 extra_loss: Callable[[dict, torch.Tensor], torch.Tensor] | None = None):
         self.model, self.predict, self.config, self.maxdisp, self.device = model, predict, config, maxdisp, device
         self.params = [p for p in params if p.requires_grad]
         if not self.params:
@@ -144,6 +146,7 @@ class Trainer:
         self.logger = logger or JsonlLog(None)
         self.set_train_mode = set_train_mode or model.train
         self.step, self.running = 0, None
+        self.extra_loss = extra_loss
 
     def run(self, steps: int, desc: str = "train", progress: bool = True, val: Sequence[StereoRecord] = (),
             val_every: int | None = None) -> dict:
@@ -153,7 +156,10 @@ class Trainer:
         bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress, dynamic_ncols=True, leave=False)
         for i in bar:
             batch = to_device(next(self.batches), self.device)
-            loss = stereo_loss(self.predict(batch["left"], batch["right"]), batch, self.config, self.maxdisp)
+            pred = self.predict(batch["left"], batch["right"])
+            loss = stereo_loss(pred, batch, self.config, self.maxdisp)
+            if self.extra_loss is not None:
+                loss = loss + self.extra_loss(batch, pred)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
@@ -184,9 +190,11 @@ class Trainer:
 def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
         train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, maxdisp: int,
         device: torch.device, seed: int = 0, logger: JsonlLog | None = None, desc: str = "train",
-        progress: bool = True, set_train_mode: Callable[[], None] | None = None) -> dict:
+        progress: bool = True, set_train_mode: Callable[[], None] | None = None,
+        extra_loss: Callable[[dict, torch.Tensor], torch.Tensor] | None = None) -> dict:
     """Train for ``config.steps`` iterations, validating every ``config.val_every``; see :class:`Trainer`."""
-    trainer = Trainer(model, predict, params, train, config, maxdisp, device, seed, logger, set_train_mode)
+    trainer = Trainer(model, predict, params, train, config, maxdisp, device, seed, logger, set_train_mode,
+                      extra_loss=extra_loss)
     return trainer.run(config.steps, desc, progress, val, config.val_every)
 
 

@@ -34,13 +34,15 @@ def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
 
 
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
-              d1: list[list[float]], params: dict, seconds: dict, routed: dict | None = None) -> dict:
+              d1: list[list[float]], params: dict, seconds: dict, routed: dict | None = None,
+              continual: bool = True) -> dict:
     """The ``results.json`` document (see DESIGN): matrices are errors, D1 a share in [0, 1].
 
     ``routed`` maps each router's name to its rows (``epe``, ``d1``) and its ``confusion`` after
     the last scene; ``routing`` then holds, per router, the accuracy (overall and per scene), the
     confusion and the routed matrices with their FAE, and on top the first router's accuracy and
-    confusion (the one the strategy predicts with).
+    confusion (the one the strategy predicts with). A method that is not ``continual`` (it saw
+    every scene at once) has no backward transfer: ``bwt`` is null.
     """
     n = len(scenes)
     epe_m, d1_m = _matrix(epe, n), _matrix(d1, n)
@@ -57,7 +59,7 @@ def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: 
         "benchmark": benchmark, "method": method, "preset": preset, "scenes": scenes,
         "epe": epe_m, "d1": d1_m,
         "fae": {"epe": final_average_error(epe_m), "d1": final_average_error(d1_m)},
-        "bwt": {"epe": backward_transfer(epe_m), "d1": backward_transfer(d1_m)},
+        "bwt": {"epe": backward_transfer(epe_m), "d1": backward_transfer(d1_m)} if continual else None,
         "arr": average_reuse_rate(params["reused"], params["per_scene"]),
         "params": {"total": params["total"], "per_scene": params["per_scene"], "reused": params["reused"]},
         "routing": routing, "seconds": seconds,
@@ -90,6 +92,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
         routed = run.get("routed", {})
         log.info("resuming %s after %d of %d scenes", out, done, len(stream))
+    strategy.begin(stream)
     for i in range(done, len(stream)):
         if stop_after is not None and i >= stop_after:
             return None
@@ -101,7 +104,10 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
         start = time.perf_counter()
-        rows = evaluate_seen(strategy, stream, i, progress)
+        if strategy.sees_all_scenes and i < len(stream) - 1:  # trains at the end: nothing to evaluate yet
+            rows = {"epe": [math.nan] * (i + 1), "d1": [math.nan] * (i + 1), "routers": {}}
+        else:
+            rows = evaluate_seen(strategy, stream, i, progress)
         seconds["evaluate"].append(round(time.perf_counter() - start, 2))
         row_epe, row_d1 = rows["epe"], rows["d1"]
         epe.append(row_epe)
@@ -119,7 +125,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         save_checkpoint(out / "model", tensors, {"model": description, "run": run})
     seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
-                        routed)
+                        routed, continual=not strategy.sees_all_scenes)
     _write_json(out / "results.json", results)
     return results
 
@@ -137,9 +143,10 @@ def format_results(results: dict) -> str:
             cells.append(("" if math.isnan(e) else f"{e:.3f}/{100 * d:.1f}").rjust(width))
         lines.append(name.ljust(width) + "".join(cells))
     p = results["params"]
+    bwt = results["bwt"]
     lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   "
-                 f"BWT EPE {results['bwt']['epe']:+.3f} px, D1 {100 * results['bwt']['d1']:+.2f} %   "
-                 f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
+                 + (f"BWT EPE {bwt['epe']:+.3f} px, D1 {100 * bwt['d1']:+.2f} %   " if bwt else "BWT n/a (not continual)   ")
+                 + f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
                  f"{results['seconds']['total']:.0f} s")
     for name, r in ((results.get("routing") or {}).get("routers") or {}).items():
         lines.append(f"routed by {name}: accuracy {100 * r['accuracy']:.1f} % (per scene "

@@ -14,7 +14,7 @@ import torch
 import torch.nn as nn
 
 from ragstereo.nn.genotype import Genotype
-from ragstereo.nn.network import NetConfig, build_unit, count_parameters, forward_units, layer_names
+from ragstereo.nn.network import NetConfig, build_unit, count_parameters, feature_layers, forward_units, layer_names
 
 
 class GrowingNet(nn.Module):
@@ -70,6 +70,12 @@ class GrowingNet(nn.Module):
 
     def forward_scene(self, scene: int, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         return self.forward_path(self.paths[scene], left, right)
+
+    def router_units(self) -> dict[str, nn.Module]:
+        """The first scene's Feature Net units: frozen from the second scene on, so the router's
+        image representation never drifts."""
+        units = self.units_of(self.paths[0])
+        return {n: units[n] for n in feature_layers(self.config)}
 
     def train_only(self, units: Mapping[str, nn.Module] | Sequence[nn.Module]) -> None:
         """Everything in eval mode (frozen BatchNorm statistics) except ``units``."""

@@ -74,3 +74,11 @@ def record_features(features: SceneFeatures, records, device: torch.device) -> t
 
     rows = [features(load_record(r, with_labels=False)["left"][None].to(device)) for r in records]
     return torch.cat(rows, 0)
+
+
+def scene_features(features: SceneFeatures, scene, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Router features of a scene's training and held-out (val) pairs."""
+    with torch.inference_mode():
+        train = record_features(features, scene.train, device)
+        held_out = record_features(features, scene.val, device)
+    return train.clone(), held_out.clone()  # ordinary tensors, usable in autograd

@@ -5,10 +5,17 @@ learn a scene, predict a batch (with or without a scene hint), and its state to 
 """
 
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
+from ragstereo.continual.strategies.ewc import EWC
+from ragstereo.continual.strategies.expert_gate import ExpertGate
 from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.continual.strategies.icarl import ICaRL
+from ragstereo.continual.strategies.joint import Joint
+from ragstereo.continual.strategies.learn_to_grow import LearnToGrow
+from ragstereo.continual.strategies.moe import MoE
 from ragstereo.continual.strategies.rag import RAG
 
-STRATEGIES: dict[str, type[Strategy]] = {cls.name: cls for cls in (RAG, Finetune)}
+STRATEGIES: dict[str, type[Strategy]] = {cls.name: cls for cls in (RAG, Finetune, EWC, ICaRL, ExpertGate, LearnToGrow,
+                                                                   Joint, MoE)}
 
 
 def get_strategy(name: str) -> type[Strategy]:

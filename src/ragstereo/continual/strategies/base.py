@@ -25,13 +25,24 @@ class StrategyContext:
 
 
 class Strategy:
-    """Learns scenes one after another; predicts with or without knowing the scene."""
+    """Learns scenes one after another; predicts with or without knowing the scene.
+
+    A strategy with ``sees_all_scenes`` (joint training, the mixture of experts) is not
+    continual: it trains once, on every scene's data, when the last scene arrives; the runner
+    evaluates only that last row and its backward transfer is not defined.
+    """
 
     name = "strategy"
+    sees_all_scenes = False
 
     def __init__(self, context: StrategyContext):
         self.context = context
         self.scenes: list[str] = []
+        self.stream: list[Scene] = []
+
+    def begin(self, stream: list[Scene]) -> None:
+        """Called by the runner before the first scene (also when resuming) with the whole stream."""
+        self.stream = list(stream)
 
     def learn(self, scene: Scene, index: int) -> dict:
         """Learn scene number ``index`` of the stream; returns facts for the log."""

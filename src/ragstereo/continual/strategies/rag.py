@@ -24,7 +24,7 @@ from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.search.cells import search_cells
 from ragstereo.search.growth import grow
 from ragstereo.models import ScenePaths, load_routers, router_state
-from ragstereo.router.features import record_features
+from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
 from ragstereo.training import Trainer
 
@@ -83,11 +83,8 @@ class RAG(Strategy):
             dim = self._paths().features().dim
             self.scene_routers = {"scene-router": SceneRouter(dim, config),
                                   "expert-gate": SceneRouter(dim, replace(config, lam=0.0))}
-        features = self._paths().features()
-        with torch.inference_mode():
-            train = record_features(features, scene.train, self.context.device)
-            held_out = record_features(features, scene.val, self.context.device)
-        return {name: router.to(self.context.device).add_scene(train.clone(), held_out.clone(), seed)
+        train, held_out = scene_features(self._paths().features(), scene, self.context.device)
+        return {name: router.to(self.context.device).add_scene(train, held_out, seed)
                 for name, router in self.scene_routers.items()}
 
     def _paths(self) -> ScenePaths:

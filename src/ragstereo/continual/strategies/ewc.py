@@ -1,0 +1,103 @@
+"""Elastic weight consolidation: fine-tuning with a quadratic penalty that anchors the weights
+important to earlier scenes.
+
+Penalty ``sum_i (lambda / 2) F_i (theta_i - theta*_i)^2`` with F the diagonal empirical Fisher of
+the stereo loss (the mean over valid pixels of the smooth L1), estimated from per-sample
+gradients (batch 1) on training crops of the scene just learned. ``separate`` keeps one
+(Fisher, anchor) per earlier scene and sums their penalties; ``online`` keeps one running Fisher
+``F <- gamma F + F_new`` anchored at the latest weights.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable, Iterable
+
+import torch
+
+from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.data.benchmarks import Scene
+from ragstereo.training import _batches, fit, stereo_loss, to_device
+
+Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
+
+
+def diagonal_fisher(model: torch.nn.Module, sample_losses: Iterable[Callable[[], torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """Mean over samples of the squared gradient of each sample's loss, per trainable parameter."""
+    params = {n: p for n, p in model.named_parameters() if p.requires_grad}
+    fisher = {n: torch.zeros_like(p) for n, p in params.items()}
+    count = 0
+    for loss_fn in sample_losses:
+        model.zero_grad(set_to_none=True)
+        loss_fn().backward()
+        for n, p in params.items():
+            if p.grad is not None:
+                fisher[n] += p.grad.detach() ** 2
+        count += 1
+    model.zero_grad(set_to_none=True)
+    return {n: f / max(count, 1) for n, f in fisher.items()}
+
+
+def ewc_penalty(model: torch.nn.Module, anchors: list[Anchor], lam: float) -> torch.Tensor:
+    """``sum over anchors and parameters of (lam / 2) F (theta - theta*)^2``."""
+    params = dict(model.named_parameters())
+    total = next(iter(params.values())).new_zeros(())
+    for fisher, weights in anchors:
+        for n, f in fisher.items():
+            total = total + (f * (params[n] - weights[n]) ** 2).sum()
+    return 0.5 * lam * total
+
+
+class EWC(Finetune):
+    name = "ewc"
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.anchors: list[Anchor] = []
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        ctx, cfg = self.context, self.context.preset.baselines
+        penalty = (lambda batch, pred: ewc_penalty(self.net, self.anchors, cfg.ewc_lambda)) if self.anchors else None
+        result = fit(self.net, self.net, self.net.parameters(), scene.train, scene.val, ctx.preset.train,
+                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
+                     desc=f"train {scene.name}", progress=ctx.progress, extra_loss=penalty)
+        fisher = self.fisher(scene, ctx.seed * 1000 + index)
+        weights = {n: p.detach().clone() for n, p in self.net.named_parameters()}
+        if cfg.ewc_mode == "online" and self.anchors:
+            old, _ = self.anchors[0]
+            self.anchors = [({n: cfg.ewc_gamma * old[n] + f for n, f in fisher.items()}, weights)]
+        elif cfg.ewc_mode in ("online", "separate"):
+            self.anchors.append((fisher, weights))
+        else:
+            raise ValueError(f"unknown EWC mode {cfg.ewc_mode!r}; use separate or online")
+        self.scenes.append(scene.name)
+        self.net.eval()
+        return {"val": result["val"], "fisher_mean": float(torch.cat([f.flatten() for f in fisher.values()]).mean())}
+
+    def fisher(self, scene: Scene, seed: int) -> dict[str, torch.Tensor]:
+        """Diagonal Fisher on ``fisher_samples`` training crops of ``scene`` (train-mode BN off)."""
+        ctx = self.context
+        config = replace(ctx.preset.train, batch_size=1)
+        batches = _batches(scene.train, config, seed, config.supervision == "supervised")
+        self.net.eval()  # BatchNorm with its running statistics: the model as it will be used
+
+        def one(batch):
+            batch = to_device(batch, ctx.device)
+            return lambda: stereo_loss(self.net(batch["left"], batch["right"]), batch, config, self.net.config.maxdisp)
+
+        return diagonal_fisher(self.net, (one(next(batches)) for _ in range(ctx.preset.baselines.fisher_samples)))
+
+    def state(self):
+        description, tensors = super().state()
+        for k, (fisher, weights) in enumerate(self.anchors):
+            tensors.update({f"strategy.ewc.{k}.fisher.{n}": f for n, f in fisher.items()})
+            tensors.update({f"strategy.ewc.{k}.weights.{n}": w for n, w in weights.items()})
+        return {**description, "ewc_anchors": len(self.anchors)}, tensors
+
+    def load_state(self, description, tensors):
+        super().load_state(description, {k: v for k, v in tensors.items() if not k.startswith("strategy.")})
+        self.anchors = []
+        for k in range(description.get("ewc_anchors", 0)):
+            pick = lambda part: {n[len(f"strategy.ewc.{k}.{part}."):]: v.to(self.context.device) for n, v in tensors.items()
+                                 if n.startswith(f"strategy.ewc.{k}.{part}.")}
+            self.anchors.append((pick("fisher"), pick("weights")))

@@ -1,0 +1,107 @@
+"""Expert Gate: one base network (expert) per scene and an autoencoder gate that picks one.
+
+For each new scene its autoencoder is fitted first (the plain one: no contrastive term) on the
+first expert's frozen Feature Net features, which never change after the first scene (the same
+representation as RAG's router; the original uses ImageNet AlexNet features, which cannot be
+downloaded here). The relatedness to earlier scene a, from reconstruction errors on the new
+scene's held-out pairs, is ``Rel = 1 - (Er_a - Er_new) / Er_new``; the most related expert
+initialises the new one, which trains with learning-without-forgetting distillation (smooth L1
+to the related expert's disparities, weight ``distill_weight``) when ``Rel`` exceeds
+``relatedness`` and by plain fine-tuning otherwise. At test time the gate runs only the expert
+whose autoencoder reconstructs the frame best (the argmax of the softmax of negative errors).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+
+import torch
+import torch.nn.functional as F
+
+from ragstereo.continual.strategies.base import Strategy
+from ragstereo.data.benchmarks import Scene
+from ragstereo.models import ScenePaths, load_routers, router_state
+from ragstereo.nn.experts import ExpertBank
+from ragstereo.nn.network import StereoNet, count_parameters
+from ragstereo.router.features import scene_features
+from ragstereo.router.router import SceneRouter
+from ragstereo.training import fit
+
+
+class ExpertGate(Strategy):
+    name = "expert-gate"
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.bank = ExpertBank(context.preset.net).to(context.device)
+        self.gate: SceneRouter | None = None
+
+    def _paths(self) -> ScenePaths:
+        return ScenePaths(self.bank, self.scenes, {"expert-gate": self.gate} if self.gate else {})
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        ctx, cfg = self.context, self.context.preset.baselines
+        seed = ctx.seed * 1000 + index
+        self.bank.requires_grad_(False)
+        info = {}
+        if index == 0:
+            net = StereoNet(ctx.preset.net).to(ctx.device)
+            self.bank.add(net)
+            result = self._train(net, scene, index, None)
+            train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
+            self.gate = SceneRouter(train_f.shape[1], replace(ctx.preset.router, lam=0.0)).to(ctx.device)
+            info["gate"] = self.gate.add_scene(train_f, held_f, seed)
+        else:
+            train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
+            info["gate"] = self.gate.add_scene(train_f, held_f, seed)
+            errors = self.gate.errors(held_f if len(held_f) else train_f).mean(0)
+            relatedness = 1 - (errors[:-1] - errors[-1]) / errors[-1]
+            source = int(relatedness.argmax())
+            net = copy.deepcopy(self.bank.experts[source]).requires_grad_(True)
+            teacher = None
+            if float(relatedness[source]) > cfg.relatedness:
+                teacher = copy.deepcopy(self.bank.experts[source]).eval().requires_grad_(False)
+            result = self._train(net, scene, index, teacher)
+            self.bank.add(net)
+            info.update(relatedness=relatedness.tolist(), initialised_from=self.scenes[source],
+                        distilled=teacher is not None)
+        net.eval()
+        self.scenes.append(scene.name)
+        return {"val": result["val"], **info}
+
+    def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
+        ctx, weight = self.context, self.context.preset.baselines.distill_weight
+        lwf = None
+        if teacher is not None:
+            def lwf(batch, pred):
+                with torch.no_grad():
+                    target = teacher(batch["left"], batch["right"])
+                return weight * F.smooth_l1_loss(pred, target)
+        return fit(net, net, net.parameters(), scene.train, scene.val, ctx.preset.train, net.config.maxdisp,
+                   ctx.device, seed=ctx.seed + index, logger=ctx.logger, desc=f"train {scene.name}",
+                   progress=ctx.progress, extra_loss=lwf)
+
+    def predict(self, left, right, scene=None):
+        return self._paths()(left, right, scene)
+
+    def routers(self):
+        paths = self._paths()
+        return {"expert-gate": lambda left: paths.route(left).scene} if self.gate else {}
+
+    def state(self):
+        routers, tensors = router_state({"expert-gate": self.gate} if self.gate else {})
+        return ({"type": "experts", **self.bank.structure(), "scenes": self.scenes, "routers": routers},
+                {**self.bank.state_dict(), **tensors})
+
+    def load_state(self, description, tensors):
+        self.bank = ExpertBank.from_structure(description).to(self.context.device)
+        self.bank.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
+        self.bank.requires_grad_(False).eval()
+        self.scenes = list(description["scenes"])
+        routers = load_routers(description.get("routers", {}), tensors)
+        self.gate = routers["expert-gate"].to(self.context.device) if routers else None
+
+    def parameter_counts(self):
+        per = [count_parameters(e) for e in self.bank.experts]
+        return {"total": count_parameters(self.bank), "per_scene": per, "reused": [0] * len(per)}

@@ -1,0 +1,105 @@
+"""iCaRL adapted to dense disparity regression: rehearsal of herded exemplars plus distillation.
+
+iCaRL is a class-incremental classifier: it keeps exemplars of each class chosen by herding,
+replays them with the new classes, and distils the old network's sigmoid outputs. For stereo a
+scene plays the role of a class: after each scene, ``memory`` (10 %) of its training pairs are
+kept, chosen by herding on the L2-normalised, spatially pooled Feature Net output of the left
+image; the next scenes train on their own pairs plus every exemplar (with its ground truth),
+and the classification distillation becomes a smooth-L1 between the current and the frozen
+previous network's disparities on every training crop (new pairs and exemplars), weight
+``distill_weight``. There is no nearest-mean-of-exemplars classifier: the network regresses
+disparity directly. No published iCaRL for stereo exists; this adaptation is ours.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import torch
+import torch.nn.functional as F
+
+from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.data.benchmarks import Scene
+from ragstereo.data.dataset import load_record
+from ragstereo.data.records import StereoRecord
+from ragstereo.nn.network import forward_features, pad_to_stride
+from ragstereo.training import fit
+
+
+def herding(features: torch.Tensor, count: int) -> list[int]:
+    """Indices of ``count`` rows chosen greedily so that their running mean stays closest to the
+    mean of all (L2-normalised) rows; the order is the selection order."""
+    f = F.normalize(features.double(), dim=1)
+    mean = f.mean(0)
+    chosen: list[int] = []
+    total = torch.zeros_like(mean)
+    for t in range(1, min(count, len(f)) + 1):
+        dist = ((mean - (total + f) / t) ** 2).sum(1)
+        if chosen:
+            dist[chosen] = float("inf")
+        i = int(dist.argmin())
+        chosen.append(i)
+        total += f[i]
+    return chosen
+
+
+@torch.no_grad()
+def pooled_features(net, records, device: torch.device) -> torch.Tensor:
+    """Spatial mean of ``net``'s Feature Net output on each record's left image: (N, C)."""
+    net.eval()
+    rows = []
+    for record in records:
+        left = load_record(record, with_labels=False)["left"][None].to(device)
+        rows.append(forward_features(net.units, net.config, pad_to_stride(left, net.config.stride)).mean((2, 3)))
+    return torch.cat(rows, 0).cpu()
+
+
+def _record_to_dict(r: StereoRecord) -> dict:
+    return {"left": str(r.left), "right": str(r.right), "disparity": None if r.disparity is None else str(r.disparity),
+            "scene": r.scene, "disparity_format": r.disparity_format, "meta": r.meta}
+
+
+def _record_from_dict(d: dict) -> StereoRecord:
+    from pathlib import Path
+
+    return StereoRecord(Path(d["left"]), Path(d["right"]), None if d["disparity"] is None else Path(d["disparity"]),
+                        d["scene"], d["disparity_format"], d.get("meta", {}))
+
+
+class ICaRL(Finetune):
+    name = "icarl"
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.memory: list[StereoRecord] = []
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        ctx, cfg = self.context, self.context.preset.baselines
+        distill = None
+        if self.memory:
+            old = copy.deepcopy(self.net).eval().requires_grad_(False)
+
+            def distill(batch, pred):
+                with torch.no_grad():
+                    target = old(batch["left"], batch["right"])
+                return cfg.distill_weight * F.smooth_l1_loss(pred, target)
+
+        train = list(scene.train) + self.memory
+        result = fit(self.net, self.net, self.net.parameters(), train, scene.val, ctx.preset.train,
+                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
+                     desc=f"train {scene.name}", progress=ctx.progress, extra_loss=distill)
+        count = max(1, round(cfg.memory * len(scene.train)))
+        order = herding(pooled_features(self.net, scene.train, ctx.device), count)
+        self.memory += [scene.train[i] for i in order]
+        self.scenes.append(scene.name)
+        self.net.eval()
+        return {"val": result["val"], "exemplars": [str(scene.train[i].left) for i in order],
+                "memory": len(self.memory)}
+
+    def state(self):
+        description, tensors = super().state()
+        return {**description, "exemplars": [_record_to_dict(r) for r in self.memory]}, tensors
+
+    def load_state(self, description, tensors):
+        super().load_state(description, tensors)
+        self.memory = [_record_from_dict(d) for d in description.get("exemplars", [])]

@@ -1,0 +1,36 @@
+"""Joint training: one base network trained on every scene's training data at once.
+
+The ideal reference of the paper: it sees all data, so it is not continual and has no backward
+transfer. It trains when the last scene arrives, for as many steps as the continual methods
+spend on all scenes together (steps per scene x scenes), on the shuffled union of the scenes'
+training pairs, validating on the union of their held-out pairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.data.benchmarks import Scene
+from ragstereo.training import fit
+
+
+def union(stream, split: str) -> list:
+    return [r for scene in stream for r in getattr(scene, split)]
+
+
+class Joint(Finetune):
+    name = "joint"
+    sees_all_scenes = True
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        self.scenes.append(scene.name)
+        if index < len(self.stream) - 1:
+            return {"deferred": "joint training runs when the last scene arrives"}
+        ctx = self.context
+        config = replace(ctx.preset.train, steps=ctx.preset.train.steps * len(self.stream))
+        result = fit(self.net, self.net, self.net.parameters(), union(self.stream, "train"), union(self.stream, "val"),
+                     config, self.net.config.maxdisp, ctx.device, seed=ctx.seed, logger=ctx.logger,
+                     desc=f"train joint ({len(self.stream)} scenes)", progress=ctx.progress)
+        self.net.eval()
+        return {"val": result["val"], "steps": config.steps, "pairs": len(union(self.stream, "train"))}

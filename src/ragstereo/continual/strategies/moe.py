@@ -1,0 +1,68 @@
+"""Mixture of experts: one base network per scene and a noisy top-k gate, trained jointly on all
+scenes (see :mod:`ragstereo.nn.mixture`). Like joint training it sees every scene's data at
+once and trains when the last scene arrives, for steps per scene x scenes."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import torch
+
+from ragstereo.continual.strategies.base import Strategy
+from ragstereo.continual.strategies.joint import union
+from ragstereo.data.benchmarks import Scene
+from ragstereo.data.dataset import load_record
+from ragstereo.nn.mixture import MixtureOfExperts
+from ragstereo.nn.network import count_parameters
+from ragstereo.router.features import colour_statistics
+from ragstereo.training import fit
+
+
+class MoE(Strategy):
+    name = "moe"
+    sees_all_scenes = True
+
+    def __init__(self, context):
+        super().__init__(context)
+        self.model: MixtureOfExperts | None = None
+
+    def begin(self, stream):
+        super().begin(stream)
+        if self.model is None:
+            cfg = self.context.preset.baselines
+            self.model = MixtureOfExperts(self.context.preset.net, len(stream), cfg.moe_k,
+                                          cfg.moe_balance).to(self.context.device)
+
+    def learn(self, scene: Scene, index: int) -> dict:
+        self.scenes.append(scene.name)
+        if index < len(self.stream) - 1:
+            return {"deferred": "the mixture trains when the last scene arrives"}
+        ctx, model = self.context, self.model
+        train = union(self.stream, "train")
+        with torch.no_grad():  # standardise the gate's input with the training images' statistics
+            stats = torch.cat([colour_statistics(load_record(r, with_labels=False)["left"][None]) for r in train])
+            model.feature_mean.copy_(stats.mean(0))
+            model.feature_std.copy_(stats.std(0).clamp_min(1e-6))
+        config = replace(ctx.preset.train, steps=ctx.preset.train.steps * len(self.stream))
+        result = fit(model, model, model.parameters(), train, union(self.stream, "val"), config,
+                     model.config.maxdisp, ctx.device, seed=ctx.seed, logger=ctx.logger,
+                     desc=f"train moe ({len(self.stream)} experts)", progress=ctx.progress,
+                     extra_loss=lambda batch, pred: model.balance_loss)
+        model.eval()
+        return {"val": result["val"], "steps": config.steps}
+
+    def predict(self, left, right, scene=None):
+        return self.model(left, right)
+
+    def state(self):
+        return {"type": "moe", **self.model.structure(), "scenes": self.scenes}, self.model.state_dict()
+
+    def load_state(self, description, tensors):
+        self.model = MixtureOfExperts.from_structure(description).to(self.context.device)
+        self.model.load_state_dict(tensors)
+        self.model.eval()
+        self.scenes = list(description["scenes"])
+
+    def parameter_counts(self):
+        n = count_parameters(self.model)
+        return {"total": n, "per_scene": [n] * len(self.scenes), "reused": [0] * len(self.scenes)}
