@@ -255,32 +255,123 @@ def resolve_preset(args):
     return preset
 
 
-@command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
-def cmd_run(args: argparse.Namespace) -> int:
+def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
+    """Run (or resume) one method over ``stream`` into ``out``; returns its results."""
     import yaml
     from dataclasses import asdict
 
-    from ragstereo.continual.runner import format_results, run_stream
+    from ragstereo.continual.runner import run_stream
     from ragstereo.continual.strategies import StrategyContext, get_strategy
-    from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.training import JsonlLog
 
-    strategy_cls = get_strategy(args.method)
+    strategy_cls = get_strategy(method)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
+                "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
+                "settings": json.loads(json.dumps(asdict(preset)))}
+    (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method))
+    print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
+          f"preset {args.preset}, {device}; run folder {out}")
+    return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed)
+
+
+@command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
+def cmd_run(args: argparse.Namespace) -> int:
+    from ragstereo.continual.runner import format_results
+    from ragstereo.continual.strategies import get_strategy
+    from ragstereo.data.benchmarks import load_benchmark
+
+    get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}"
     _seed_everything(args.seed)
     device = resolve_device(args.device)
     stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
-    out.mkdir(parents=True, exist_ok=True)
-    resolved = {"command": "run", "benchmark": args.benchmark, "method": args.method, "preset": args.preset,
-                "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
-                "settings": json.loads(json.dumps(asdict(preset)))}
-    (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=args.method))
-    print(f"{args.method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
-          f"preset {args.preset}, {device}; run folder {out}")
-    results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed)
-    print(format_results(results))
+    print(format_results(_run_method(args.method, preset, stream, out, args, device)))
+    return 0
+
+
+def _compare_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--out", type=Path, default=Path("runs/compare"), help="one run folder per method inside; "
+                   "finished runs are reused, interrupted ones resumed")
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
+
+
+@command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ragstereo.continual.strategies import STRATEGIES
+    from ragstereo.data.benchmarks import load_benchmark
+    from ragstereo.report import markdown_table, method_row, write_comparison
+
+    methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in STRATEGIES]
+    if unknown or not methods:
+        raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
+    preset = resolve_preset(args)
+    device = resolve_device(args.device)
+    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    results = []
+    for method in methods:
+        run_dir = args.out / method
+        done = run_dir / "results.json"
+        if done.is_file():
+            res = json.loads(done.read_text())
+            if (res["benchmark"], res["preset"], res["scenes"]) != (args.benchmark, args.preset, [s.name for s in stream]):
+                raise ValueError(f"{run_dir} holds a run of another benchmark or preset; choose a new --out")
+            print(f"{method}: reusing {done}")
+        else:
+            _seed_everything(args.seed)
+            res = _run_method(method, preset, stream, run_dir, args, device)
+        results.append(res)
+    sgbm = None if args.no_sgbm else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
+    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods}
+    path = write_comparison(args.out, results, sgbm, meta)
+    print(markdown_table([method_row(r) for r in results]))
+    print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
+    return 0
+
+
+def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
+    """SGBM's error on every scene's test split (cached beside the comparison); None without OpenCV."""
+    import importlib.util
+
+    if cache.is_file():
+        return json.loads(cache.read_text())
+    if importlib.util.find_spec("cv2") is None:
+        print("OpenCV is not installed (pip install 'ragstereo[sgbm]'): no SGBM row")
+        return None
+    from ragstereo.classical import evaluate_sgbm
+
+    start = time.perf_counter()
+    rows = [evaluate_sgbm(scene.test, maxdisp) for scene in stream]
+    epe, d1 = [r["epe"] for r in rows], [r["d1"] for r in rows]
+    data = {"scenes": [s.name for s in stream], "epe": epe, "d1": d1,
+            "fae": {"epe": sum(epe) / len(epe), "d1": sum(d1) / len(d1)},
+            "seconds": round(time.perf_counter() - start, 2)}
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps(data, indent=2))
+    return data
+
+
+def _report_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, help="a finished run folder (holding results.json)")
+
+
+@command("report", "tables and plots of one finished run")(_report_options)
+def cmd_report(args: argparse.Namespace) -> int:
+    from ragstereo.report import write_report
+
+    path = write_report(args.run)
+    print(path.read_text().split("\n## Error matrix")[0])
+    print(f"wrote {path}, matrix.png, last_row.png")
     return 0
 
 
@@ -474,7 +565,8 @@ def main(argv: list[str] | None = None) -> int:
     _, _, run = COMMANDS[args.command]
     try:
         return run(args)
-    except (FormatError, LayoutError, CheckpointError, FileExistsError, ValueError, RuntimeError) as exc:
+    except (FormatError, LayoutError, CheckpointError, FileExistsError, FileNotFoundError, ValueError,
+            RuntimeError) as exc:
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,163 @@
+"""Tables and plots from ``results.json`` files only: one run (``ragstereo report``) or a
+comparison of methods on one benchmark (``ragstereo compare``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",
+           "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)")
+
+
+def method_row(results: dict) -> dict:
+    """The comparison figures of one run, as plain numbers (None where not defined)."""
+    bwt, routing = results.get("bwt"), results.get("routing")
+    first = next(iter(routing["routers"].values())) if routing and routing.get("routers") else None
+    last = lambda m: [None if isinstance(v, float) and math.isnan(v) else v for v in m[-1]]
+    return {"method": results["method"], "fae_epe": results["fae"]["epe"], "fae_d1": results["fae"]["d1"],
+            "bwt_epe": bwt["epe"] if bwt else None, "bwt_d1": bwt["d1"] if bwt else None,
+            "params": results["params"]["total"], "arr": results["arr"],
+            "routing_accuracy": routing["accuracy"] if routing else None,
+            "routed_fae_epe": first["fae"]["epe"] if first else None,
+            "seconds": results["seconds"].get("total"), "scenes": results["scenes"],
+            "last_epe": last(results["epe"]), "last_d1": last(results["d1"])}
+
+
+def _fmt(value, kind: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n/a"
+    return {"px": f"{value:.3f}", "pct": f"{100 * value:.2f}", "spx": f"{value:+.3f}", "spct": f"{100 * value:+.2f}",
+            "int": f"{int(value):,}", "s": f"{value:.0f}", "acc": f"{100 * value:.1f}"}[kind]
+
+
+def markdown_table(rows: list[dict]) -> str:
+    kinds = ("px", "pct", "spx", "spct", "int", "acc", "acc", "px", "s")
+    keys = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe", "seconds")
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for r in rows:
+        lines.append("| " + " | ".join([r["method"]] + [_fmt(r.get(k), kind) for k, kind in zip(keys, kinds)]) + " |")
+    return "\n".join(lines)
+
+
+def per_scene_table(rows: list[dict]) -> str:
+    scenes = rows[0]["scenes"]
+    lines = ["| method | " + " | ".join(scenes) + " |", "|" + "---|" * (len(scenes) + 1)]
+    for r in rows:
+        cells = [f"{_fmt(e, 'px')} / {_fmt(d, 'pct')}" for e, d in zip(r["last_epe"], r["last_d1"])]
+        lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
+    """Grouped bars: each method's EPE per scene after the last scene."""
+    plt = _pyplot()
+    scenes = rows[0]["scenes"]
+    width = 0.8 / max(1, len(rows))
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(scenes), 3.6))
+    x = np.arange(len(scenes))
+    for k, r in enumerate(rows):
+        values = [np.nan if v is None else v for v in r["last_epe"]]
+        ax.bar(x + (k - (len(rows) - 1) / 2) * width, values, width, label=r["method"])
+    ax.set_xticks(x, scenes)
+    ax.set_ylabel("EPE after the last scene (px)")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_matrices(results: list[dict], path: str | os.PathLike) -> None:
+    """One heatmap per run: EPE on test scene j (columns) after learning scene i (rows)."""
+    plt = _pyplot()
+    n = len(results)
+    cols = min(4, n)
+    rows = math.ceil(n / cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.0 * rows), squeeze=False)
+    finite = [v for r in results for row in r["epe"] for v in row if v is not None and not math.isnan(v)]
+    vmax = max(finite) if finite else 1.0
+    for ax, res in zip(axes.flat, results):
+        m = np.array(res["epe"], dtype=float)
+        im = ax.imshow(m, cmap="magma_r", vmin=0, vmax=vmax)
+        scenes = res["scenes"]
+        ax.set_xticks(range(len(scenes)), scenes, rotation=45, fontsize=7)
+        ax.set_yticks(range(len(scenes)), scenes, fontsize=7)
+        ax.set_title(res["method"], fontsize=9)
+        for i in range(m.shape[0]):
+            for j in range(m.shape[1]):
+                if not math.isnan(m[i, j]):
+                    ax.text(j, i, f"{m[i, j]:.2f}", ha="center", va="center", fontsize=6,
+                            color="white" if m[i, j] > 0.6 * vmax else "black")
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.colorbar(im, ax=axes, shrink=0.8, label="EPE (px)")
+    _save(fig, path)
+
+
+def _save(fig, path) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=120)
+    os.replace(tmp, path)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_report(run_dir: str | os.PathLike) -> Path:
+    """``report.md``, ``matrix.png`` and ``last_row.png`` beside a run's ``results.json``."""
+    from ragstereo.continual.runner import format_results
+
+    run_dir = Path(run_dir)
+    path = run_dir / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
+    results = json.loads(path.read_text())
+    row = method_row(results)
+    text = (f"# {results['method']} on {results['benchmark']} ({results['preset']})\n\n"
+            f"{markdown_table([row])}\n\n## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
+            f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n![last row](last_row.png)\n")
+    plot_matrices([results], run_dir / "matrix.png")
+    plot_last_rows([row], run_dir / "last_row.png")
+    _write(run_dir / "report.md", text)
+    return run_dir / "report.md"
+
+
+def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | None, meta: dict) -> Path:
+    """``comparison.md``, ``comparison.json``, ``last_row.png`` and ``matrices.png`` in ``out``."""
+    out = Path(out)
+    rows = [method_row(r) for r in results]
+    if sgbm is not None:
+        rows.append({"method": "sgbm (classical)", "fae_epe": sgbm["fae"]["epe"], "fae_d1": sgbm["fae"]["d1"],
+                     "bwt_epe": None, "bwt_d1": None, "params": 0, "arr": None, "routing_accuracy": None,
+                     "routed_fae_epe": None, "seconds": sgbm["seconds"], "scenes": sgbm["scenes"],
+                     "last_epe": sgbm["epe"], "last_d1": sgbm["d1"]})
+    _write(out / "comparison.json", json.dumps({**meta, "rows": rows}, indent=2))
+    text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, seed {meta['seed']})\n\n"
+            f"{markdown_table(rows)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
+            "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
+            "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "
+            "router chose instead of the true scene's.\n\n## Error after the last scene (EPE px / D1 %)\n\n"
+            f"{per_scene_table(rows)}\n\n![last row](last_row.png)\n\n![matrices](matrices.png)\n")
+    plot_last_rows(rows, out / "last_row.png")
+    plot_matrices(results, out / "matrices.png")
+    _write(out / "comparison.md", text)
+    return out / "comparison.md"

@@ -1,0 +1,35 @@
+"""`ragstereo compare` and `ragstereo report` on the smoke preset."""
+
+import json
+
+from ragstereo.cli import main
+
+
+def test_compare_runs_methods_reuses_them_and_writes_the_table(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    args = ["compare", "--preset", "smoke", "--methods", "finetune,joint", "--out", str(out), "--steps", "2"]
+    assert main(args) == 0
+    data = json.loads((out / "comparison.json").read_text())
+    rows = {r["method"]: r for r in data["rows"]}
+    assert set(rows) >= {"finetune", "joint"}
+    assert rows["joint"]["bwt_epe"] is None and rows["finetune"]["bwt_epe"] is not None
+    fin = json.loads((out / "finetune" / "results.json").read_text())
+    assert rows["finetune"]["fae_epe"] == fin["fae"]["epe"] and rows["finetune"]["last_epe"] == fin["epe"][-1]
+    text = (out / "comparison.md").read_text()
+    assert "| finetune |" in text and "FAE EPE (px)" in text
+    for name in ("last_row.png", "matrices.png"):
+        assert (out / name).stat().st_size > 1000
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "finetune: reusing" in capsys.readouterr().out
+
+    assert main(["report", str(out / "finetune")]) == 0
+    assert "| finetune |" in (out / "finetune" / "report.md").read_text()
+    assert (out / "finetune" / "matrix.png").is_file()
+
+
+def test_compare_and_report_reject_bad_input(tmp_path, capsys):
+    assert main(["compare", "--preset", "smoke", "--methods", "rag,nope", "--out", str(tmp_path / "c")]) == 2
+    assert "unknown methods ['nope']" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    assert "no results.json" in capsys.readouterr().err
