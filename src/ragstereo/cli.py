@@ -169,7 +169,6 @@ def _train_options(p: argparse.ArgumentParser) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
-    import torch
     import yaml
 
     from ragstereo.classical import mean_disparity_baseline

@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -114,58 +113,48 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
         raise FileExistsError(f"{out} is not empty; choose a new --out")
     scenes = list(getattr(model, "scenes", [])) or ["model"]
     routed = hasattr(model, "routers") and len(model.routers) > 0 and model.scene is None
-    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "disparity").mkdir(parents=True)
-    (tmp / "color").mkdir()
     maxdisp = model.net.config.maxdisp if hasattr(model, "net") else model.config.maxdisp
-    rows, raw, chosen = [], [], []
+    rows, raw = [], []
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
-    try:
-        with torch.inference_mode():
-            for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
-                left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
-                if left.shape != right.shape:
-                    raise formats.FormatError(f"frame {frame.name}: left and right images differ in size")
-                row = {"frame": frame.name, "left": str(frame.left)}
-                if routed:
-                    route, route_ms = _timed(lambda: model.route(left), device)
-                    raw.append(int(route.scene[0]))
-                    k = majority(raw, window)
-                    row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
-                    row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
-                    row["unknown"] = int(bool(route.unknown[0]))
-                    disp, stereo_ms = _timed(lambda: model(left, right, k), device)
-                else:
-                    k, route_ms = (model.scene if hasattr(model, "scene") else 0), 0.0
-                    disp, stereo_ms = _timed(lambda: model(left, right), device)
-                chosen.append(k)
-                row.update({"routed": scenes[raw[-1]] if routed else scenes[k], "scene": scenes[k],
-                            "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
-                            "total_ms": round(route_ms + stereo_ms, 2)})
-                d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
-                formats.write_disparity(tmp / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
-                formats.write_color_disparity(tmp / "color" / f"{frame.name}.png", d, max_disp=maxdisp)
-                if frame.disparity is not None:
-                    gt, valid = formats.read_kitti_disparity(frame.disparity)
-                    if valid.any():
-                        row["epe"] = round(epe(d, gt, valid), 4)
-                        row["d1"] = round(d1_all(d, gt, valid), 4)
-                if frame.scene is not None:
-                    row["true_scene"] = frame.scene
-                rows.append(row)
+    with formats.staged_directory(out) as tmp, torch.inference_mode():
+        (tmp / "disparity").mkdir()
+        (tmp / "color").mkdir()
+        for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
+            left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
+            if left.shape != right.shape:
+                raise formats.FormatError(frame.left, "left and right images differ in size")
+            row = {"frame": frame.name, "left": str(frame.left)}
+            if routed:
+                route, route_ms = _timed(lambda: model.route(left), device)
+                raw.append(int(route.scene[0]))
+                k = majority(raw, window)
+                row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
+                row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
+                row["unknown"] = int(bool(route.unknown[0]))
+                disp, stereo_ms = _timed(lambda: model(left, right, k), device)
+            else:
+                k, route_ms = (model.scene if hasattr(model, "scene") else 0), 0.0
+                disp, stereo_ms = _timed(lambda: model(left, right), device)
+            row.update({"routed": scenes[raw[-1]] if routed else scenes[k], "scene": scenes[k],
+                        "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
+                        "total_ms": round(route_ms + stereo_ms, 2)})
+            d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
+            formats.write_disparity(tmp / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
+            formats.write_color_disparity(tmp / "color" / f"{frame.name}.png", d, max_disp=maxdisp)
+            if frame.disparity is not None:
+                gt, valid = formats.read_kitti_disparity(frame.disparity)
+                if valid.any():
+                    row["epe"] = round(epe(d, gt, valid), 4)
+                    row["d1"] = round(d1_all(d, gt, valid), 4)
+            if frame.scene is not None:
+                row["true_scene"] = frame.scene
+            rows.append(row)
         summary = summarise_stream(rows, scenes, window if routed else None)
-        columns = list(dict.fromkeys(c for r in rows for c in r))
         with open(tmp / "frames.csv", "w", newline="") as fh:
-            writer = csv.DictWriter(fh, columns)
+            writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in rows for c in r)))
             writer.writeheader()
             writer.writerows(rows)
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return summary
 
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from ragstereo.checkpoint import load_checkpoint, read_manifest, save_checkpoint
+from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream

@@ -11,6 +11,7 @@ Bad input raises :class:`FormatError`, whose message names the file.
 from __future__ import annotations
 
 import os
+import shutil
 import re
 import tempfile
 from contextlib import contextmanager
@@ -50,6 +51,25 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+@contextmanager
+def staged_directory(path: str | os.PathLike, replace: bool = False) -> Iterator[Path]:
+    """Yield a fresh temporary folder beside ``path``; on success it takes ``path``'s place.
+
+    ``path`` may be absent or an empty folder; with ``replace`` an existing folder is removed
+    first. On failure the temporary folder goes and ``path`` is left as it was.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            shutil.rmtree(path) if replace else path.rmdir()
+        os.replace(tmp, path)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _open_image(path: str | os.PathLike) -> Image.Image:

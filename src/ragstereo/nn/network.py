@@ -19,8 +19,7 @@ test permutes the kernels and checks the outputs agree).
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Mapping
 
 import torch

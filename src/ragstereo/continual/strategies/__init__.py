@@ -23,3 +23,5 @@ def get_strategy(name: str) -> type[Strategy]:
         return STRATEGIES[name]
     except KeyError:
         raise ValueError(f"unknown method {name!r}; known: {sorted(STRATEGIES)}") from None
+
+__all__ = ["STRATEGIES", "Strategy", "StrategyContext", "get_strategy", *(c.__name__ for c in STRATEGIES.values())]

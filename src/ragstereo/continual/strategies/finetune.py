@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import torch
-
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
 from ragstereo.nn.genotype import Genotype

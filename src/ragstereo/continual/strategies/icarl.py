@@ -75,7 +75,7 @@ class ICaRL(Finetune):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, cfg = self.context, self.context.preset.baselines
-        distill = None
+        distill = None  # the first scene has nothing to remember
         if self.memory:
             old = copy.deepcopy(self.net).eval().requires_grad_(False)
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ragstereo.data.records import (LayoutError, SceneSplit, StereoRecord, list_images, read_split_list,
+from ragstereo.data.records import (LayoutError, SceneSplit, StereoRecord, read_split_list,
                                     require_dir, require_file)
 
 NAME = "kitti-raw"

@@ -12,7 +12,6 @@ import json
 import logging
 import multiprocessing
 import os
-import shutil
 import time
 import zlib
 from dataclasses import asdict, dataclass
@@ -128,24 +127,10 @@ def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         return out
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} exists and does not hold this benchmark; choose an empty folder")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    jobs = [(tmp, spec, size, seed, i) for spec in specs for i in range(size.train + size.test)]
-    workers = workers or min(os.cpu_count() or 1, 8)
+    jobs = [(spec, size, seed, i) for spec in specs for i in range(size.train + size.test)]
     start = time.perf_counter()
-    try:
-        with tqdm(total=len(jobs), desc="make-synthetic", unit="pair", disable=not progress) as bar:
-            rows = []
-            if workers > 1:
-                with multiprocessing.get_context("spawn").Pool(workers) as pool:
-                    for row in pool.imap(_write_pair, jobs, chunksize=4):
-                        rows.append(row)
-                        bar.update(1)
-            else:
-                for job in jobs:
-                    rows.append(_write_pair(job))
-                    bar.update(1)
+    with formats.staged_directory(out) as tmp:
+        rows = _render(_write_pair, [(tmp, *job) for job in jobs], workers, progress, "make-synthetic", "pair")
         stats = {}
         for spec in specs:
             mine = [r for r in rows if r["scene"] == spec.name]
@@ -157,12 +142,24 @@ def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         meta["statistics"] = stats
         meta["seconds"] = round(time.perf_counter() - start, 2)
         (tmp / "benchmark.json").write_text(json.dumps(meta, indent=2))
-        if out.exists():
-            out.rmdir()
-        os.replace(tmp, out)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return out
+
+
+def _render(fn, jobs: list, workers: int | None, progress: bool, desc: str, unit: str) -> list:
+    """``fn`` over ``jobs`` in ``workers`` spawned processes (default one per core, at most 8), in order."""
+    workers = workers or min(os.cpu_count() or 1, 8)
+    rows = []
+    with tqdm(total=len(jobs), desc=desc, unit=unit, disable=not progress) as bar:
+        if workers > 1:
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                for row in pool.imap(fn, jobs, chunksize=2):
+                    rows.append(row)
+                    bar.update(1)
+        else:
+            for job in jobs:
+                rows.append(fn(job))
+                bar.update(1)
+    return rows
 
 
 _STATS = ("disparity", "occluded", "brightness", "contrast", "sky")
@@ -233,28 +230,13 @@ def write_stream(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         return root
     schedule = stream_schedule(specs, frames, switch_every, seed)
     by_name = {s.name: s for s in specs}
-    tmp = root.with_name(f".{STREAM_DIR}.partial-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
-    jobs = [(tmp, by_name[scene], size, seed, STREAM_OFFSET + k, k) for k, scene in enumerate(schedule)]
-    workers = workers or min(os.cpu_count() or 1, 8)
-    try:
-        with tqdm(total=len(jobs), desc="stream", unit="frame", disable=not progress) as bar:
-            if workers > 1:
-                with multiprocessing.get_context("spawn").Pool(workers) as pool:
-                    for _ in pool.imap(_write_stream_frame, jobs, chunksize=2):
-                        bar.update(1)
-            else:
-                for job in jobs:
-                    _write_stream_frame(job)
-                    bar.update(1)
+    with formats.staged_directory(root, replace=True) as tmp:
+        jobs = [(tmp, by_name[scene], size, seed, STREAM_OFFSET + k, k) for k, scene in enumerate(schedule)]
+        _render(_write_stream_frame, jobs, workers, progress, "stream", "frame")
         lines = [f"left/{k:06d}.png right/{k:06d}.png disparity/{k:06d}.png {scene}\n"
                  for k, scene in enumerate(schedule)]
         (tmp / STREAM_LIST).write_text("".join(lines))
         (tmp / "stream.json").write_text(json.dumps(meta, indent=2))
-        shutil.rmtree(root, ignore_errors=True)
-        os.replace(tmp, root)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return root
 
 
