@@ -228,6 +228,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=float, help="growth: target reused parameters / base parameters")
+    p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
+                   help="self: no training labels of the scenes; search and growth on the colour-transferred "
+                   "proxy (synthetic-proxy), training with the photometric loss")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
@@ -266,10 +269,16 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     strategy_cls = get_strategy(method)
     out.mkdir(parents=True, exist_ok=True)
     resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
-                "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
+                "supervision": args.supervision, "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
                 "settings": json.loads(json.dumps(asdict(preset)))}
     (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
-    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method))
+    proxy = None
+    if args.supervision == "self":
+        from ragstereo.data.benchmarks import load_benchmark
+
+        proxy = load_benchmark(preset.selfsup.proxy, None, args.preset, args.seed)[0]
+    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method),
+                              supervision=args.supervision, proxy=proxy)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
     return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed)
@@ -283,7 +292,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
-    out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}"
+    suffix = "-self" if args.supervision == "self" else ""
+    out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
     _seed_everything(args.seed)
     device = resolve_device(args.device)
     stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
@@ -302,6 +312,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
+    p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
 
 @command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
@@ -323,15 +334,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
         done = run_dir / "results.json"
         if done.is_file():
             res = json.loads(done.read_text())
-            if (res["benchmark"], res["preset"], res["scenes"]) != (args.benchmark, args.preset, [s.name for s in stream]):
-                raise ValueError(f"{run_dir} holds a run of another benchmark or preset; choose a new --out")
+            if ((res["benchmark"], res["preset"], res["scenes"], res.get("supervision", "supervised"))
+                    != (args.benchmark, args.preset, [s.name for s in stream], args.supervision)):
+                raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
+                                 "choose a new --out")
             print(f"{method}: reusing {done}")
         else:
             _seed_everything(args.seed)
             res = _run_method(method, preset, stream, run_dir, args, device)
         results.append(res)
     sgbm = None if args.no_sgbm else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
-    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods}
+    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods,
+            "supervision": args.supervision}
     path = write_comparison(args.out, results, sgbm, meta)
     print(markdown_table([method_row(r) for r in results]))
     print(f"wrote {path}, comparison.json, last_row.png, matrices.png")

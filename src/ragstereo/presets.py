@@ -38,6 +38,22 @@ class BaselineConfig:
 
 
 @dataclass(frozen=True)
+class SelfSupConfig:
+    """Self-supervised mode: the proxy source and the growth settings the paper uses there."""
+
+    proxy: str = "synthetic-proxy"  # a benchmark whose first scene has ground truth
+    pretrain_steps: int = 300       # supervised steps on the proxy before adapting to a scene
+    c0: float = 5.0                 # growth: iteration record of old units
+    phi_ratio: float = 1.0          # growth target phi = Phi (the base network's parameters)
+    transfer: bool = True           # colour-transfer the proxy to each scene (off: an ablation)
+
+    def to_dict(self) -> dict:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+@dataclass(frozen=True)
 class Preset:
     name: str
     synthetic: RenderSize   # image size and pairs per scene of the procedural benchmarks
@@ -47,6 +63,7 @@ class Preset:
     growth: GrowthConfig    # network-level growth per scene (from the second)
     router: RouterConfig = RouterConfig()  # the Scene Router's autoencoders
     baselines: BaselineConfig = BaselineConfig()
+    selfsup: SelfSupConfig = SelfSupConfig()
 
 
 PRESETS: dict[str, Preset] = {
@@ -55,7 +72,7 @@ PRESETS: dict[str, Preset] = {
                     TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
                     SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1),
                     GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1), RouterConfig(steps=30),
-                    BaselineConfig(fisher_samples=2)),
+                    BaselineConfig(fisher_samples=2), SelfSupConfig(pretrain_steps=2)),
     "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),

@@ -151,7 +151,8 @@ def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | N
                      "routed_fae_epe": None, "seconds": sgbm["seconds"], "scenes": sgbm["scenes"],
                      "last_epe": sgbm["epe"], "last_d1": sgbm["d1"]})
     _write(out / "comparison.json", json.dumps({**meta, "rows": rows}, indent=2))
-    text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, seed {meta['seed']})\n\n"
+    text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, {meta.get('supervision', 'supervised')}, "
+            f"seed {meta['seed']})\n\n"
             f"{markdown_table(rows)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
             "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
             "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "

@@ -86,8 +86,10 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
         run = manifest.get("run", {})
-        if run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed:
-            raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
+        supervision = run.get("supervision", "supervised")
+        if (run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed
+                or supervision != strategy.context.supervision):
+            raise ValueError(f"{out} holds a run of another stream, method, seed or supervision; choose a new --out")
         strategy.load_state(manifest["model"], tensors)
         epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
         routed = run.get("routed", {})
@@ -121,11 +123,13 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
                                 path=info.get("path"), reused_layers=info.get("reused_layers"))
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
-               "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed}
+               "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
+               "supervision": strategy.context.supervision}
         save_checkpoint(out / "model", tensors, {"model": description, "run": run})
     seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes)
+    results["supervision"] = strategy.context.supervision
     _write_json(out / "results.json", results)
     return results
 

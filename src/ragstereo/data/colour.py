@@ -105,3 +105,12 @@ def transfer_pair(left: torch.Tensor, right: torch.Tensor, target: ColourStats) 
     moved = (lab - mean[:, :, None, None]) / std[:, :, None, None] * t_std + t_mean
     rgb = lab_to_rgb(moved)
     return rgb[:b], rgb[b:]
+
+
+def with_colour_target(records, target: ColourStats | None) -> list:
+    """The records, read with their colours transferred to ``target`` (unchanged when None)."""
+    from dataclasses import replace
+
+    if target is None:
+        return list(records)
+    return [replace(r, meta={**r.meta, "colour_target": target.to_dict()}) for r in records]

@@ -18,6 +18,8 @@ def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
 
     Ground truth is read only when ``with_labels`` and the record has it; unlabelled samples
     carry no ``disparity``/``valid`` keys at all, so nothing can train on them by mistake.
+    Record meta ``resize`` resizes the sample; ``colour_target`` (L*a*b* ``mean``/``std``)
+    transfers the pair's colours (:mod:`ragstereo.data.colour`).
     """
     left = formats.read_image(record.left)
     right = formats.read_image(record.right)
@@ -34,6 +36,12 @@ def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
         sample["valid"] = torch.from_numpy(valid)
     if "resize" in record.meta:
         sample = resize_sample(sample, tuple(record.meta["resize"]))
+    if "colour_target" in record.meta:  # a proxy pair dressed in a target scene's colours
+        from ragstereo.data.colour import ColourStats, transfer_pair
+
+        target = ColourStats(*(torch.tensor(record.meta["colour_target"][k]) for k in ("mean", "std")))
+        left_t, right_t = transfer_pair(sample["left"][None], sample["right"][None], target)
+        sample["left"], sample["right"] = left_t[0], right_t[0]
     return sample
 
 

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import torch
 
 from ragstereo.data.benchmarks import Scene
 from ragstereo.presets import Preset
-from ragstereo.training import JsonlLog
+from ragstereo.data.records import StereoRecord
+from ragstereo.training import JsonlLog, TrainConfig, fit
 
 
 @dataclass
@@ -22,6 +23,14 @@ class StrategyContext:
     logger: JsonlLog = field(default_factory=lambda: JsonlLog(None))
     progress: bool = True
     options: dict = field(default_factory=dict)
+    supervision: str = "supervised"  # or "self": no ground truth of a scene's training split is read
+    proxy: Scene | None = None       # self mode: the labelled proxy source (preset.selfsup.proxy)
+
+    def __post_init__(self):
+        if self.supervision not in ("supervised", "self"):
+            raise ValueError(f"supervision must be supervised or self, got {self.supervision!r}")
+        if self.supervision == "self" and self.proxy is None:
+            raise ValueError("self-supervised mode needs a proxy source with ground truth")
 
 
 class Strategy:
@@ -39,6 +48,48 @@ class Strategy:
         self.context = context
         self.scenes: list[str] = []
         self.stream: list[Scene] = []
+
+    # -- training helpers shared by the strategies ------------------------------------------------
+
+    @property
+    def self_supervised(self) -> bool:
+        return self.context.supervision == "self"
+
+    def train_config(self, steps: int | None = None) -> TrainConfig:
+        """The preset's training settings; in self mode with the photometric + smoothness loss."""
+        config = self.context.preset.train
+        if steps is not None:
+            config = replace(config, steps=steps)
+        return replace(config, supervision="self") if self.self_supervised else config
+
+    def train_records(self, records) -> list[StereoRecord]:
+        """Training records as a strategy may use them: without ground truth in self mode."""
+        return [r.unlabelled() for r in records] if self.self_supervised else list(records)
+
+    def val_records(self, scene: Scene) -> list[StereoRecord]:
+        """Held-out pairs for validation; in self mode the proxy's (a scene's val is its training data)."""
+        return list(self.context.proxy.val) if self.self_supervised else list(scene.val)
+
+    def fit(self, net: torch.nn.Module, records, val, desc: str, seed: int, steps: int | None = None,
+            extra_loss=None, params=None, predict=None, supervised: bool = False) -> dict:
+        """Train ``net`` (or ``params`` through ``predict``) on ``records``; ``supervised`` forces
+        ground-truth training (the proxy) whatever the mode."""
+        ctx = self.context
+        config = self.context.preset.train if supervised else self.train_config()
+        if steps is not None:
+            config = replace(config, steps=steps)
+        records = list(records) if supervised else self.train_records(records)
+        return fit(net, predict or net, params if params is not None else net.parameters(), records, val, config,
+                   ctx.preset.net.maxdisp, ctx.device, seed=seed, logger=ctx.logger, desc=desc,
+                   progress=ctx.progress, extra_loss=extra_loss)
+
+    def pretrain_on_proxy(self, net: torch.nn.Module, seed: int) -> dict | None:
+        """Self mode: supervised pre-training on the proxy source, the start of every baseline."""
+        if not self.self_supervised:
+            return None
+        proxy = self.context.proxy
+        return self.fit(net, proxy.train, proxy.val, f"pretrain {proxy.name}", seed,
+                        steps=self.context.preset.selfsup.pretrain_steps, supervised=True)
 
     def begin(self, stream: list[Scene]) -> None:
         """Called by the runner before the first scene (also when resuming) with the whole stream."""

@@ -5,7 +5,8 @@ Penalty ``sum_i (lambda / 2) F_i (theta_i - theta*_i)^2`` with F the diagonal em
 the stereo loss (the mean over valid pixels of the smooth L1), estimated from per-sample
 gradients (batch 1) on training crops of the scene just learned. ``separate`` keeps one
 (Fisher, anchor) per earlier scene and sums their penalties; ``online`` keeps one running Fisher
-``F <- gamma F + F_new`` anchored at the latest weights.
+``F <- gamma F + F_new`` anchored at the latest weights. In self-supervised mode the Fisher is
+that of the self-supervised loss.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import torch
 
 from ragstereo.continual.strategies.finetune import Finetune
 from ragstereo.data.benchmarks import Scene
-from ragstereo.training import _batches, fit, stereo_loss, to_device
+from ragstereo.training import _batches, stereo_loss, to_device
 
 Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
 
@@ -57,10 +58,11 @@ class EWC(Finetune):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, cfg = self.context, self.context.preset.baselines
+        if index == 0:
+            self.pretrain_on_proxy(self.net, ctx.seed)
         penalty = (lambda batch, pred: ewc_penalty(self.net, self.anchors, cfg.ewc_lambda)) if self.anchors else None
-        result = fit(self.net, self.net, self.net.parameters(), scene.train, scene.val, ctx.preset.train,
-                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
-                     desc=f"train {scene.name}", progress=ctx.progress, extra_loss=penalty)
+        result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}", ctx.seed + index,
+                          extra_loss=penalty)
         fisher = self.fisher(scene, ctx.seed * 1000 + index)
         weights = {n: p.detach().clone() for n, p in self.net.named_parameters()}
         if cfg.ewc_mode == "online" and self.anchors:
@@ -77,8 +79,8 @@ class EWC(Finetune):
     def fisher(self, scene: Scene, seed: int) -> dict[str, torch.Tensor]:
         """Diagonal Fisher on ``fisher_samples`` training crops of ``scene`` (train-mode BN off)."""
         ctx = self.context
-        config = replace(ctx.preset.train, batch_size=1)
-        batches = _batches(scene.train, config, seed, config.supervision == "supervised")
+        config = replace(self.train_config(), batch_size=1)
+        batches = _batches(self.train_records(scene.train), config, seed, config.supervision == "supervised")
         self.net.eval()  # BatchNorm with its running statistics: the model as it will be used
 
         def one(batch):

@@ -26,7 +26,6 @@ from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
-from ragstereo.training import fit
 
 
 class ExpertGate(Strategy):
@@ -48,6 +47,7 @@ class ExpertGate(Strategy):
         if index == 0:
             net = StereoNet(ctx.preset.net).to(ctx.device)
             self.bank.add(net)
+            self.pretrain_on_proxy(net, ctx.seed)
             result = self._train(net, scene, index, None)
             train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
             self.gate = SceneRouter(train_f.shape[1], replace(ctx.preset.router, lam=0.0)).to(ctx.device)
@@ -78,9 +78,8 @@ class ExpertGate(Strategy):
                 with torch.no_grad():
                     target = teacher(batch["left"], batch["right"])
                 return weight * F.smooth_l1_loss(pred, target)
-        return fit(net, net, net.parameters(), scene.train, scene.val, ctx.preset.train, net.config.maxdisp,
-                   ctx.device, seed=ctx.seed + index, logger=ctx.logger, desc=f"train {scene.name}",
-                   progress=ctx.progress, extra_loss=lwf)
+        return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", ctx.seed + index,
+                        extra_loss=lwf)
 
     def predict(self, left, right, scene=None):
         return self._paths()(left, right, scene)

@@ -1,4 +1,5 @@
-"""Incremental fine-tuning: one base network trained on each scene in turn (forgets)."""
+"""Incremental fine-tuning: one base network trained on each scene in turn (forgets). In
+self-supervised mode it starts from weights pre-trained on the proxy source."""
 
 from __future__ import annotations
 
@@ -6,7 +7,6 @@ from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
-from ragstereo.training import fit
 
 
 class Finetune(Strategy):
@@ -17,10 +17,10 @@ class Finetune(Strategy):
         self.net = StereoNet(context.preset.net).to(context.device)
 
     def learn(self, scene: Scene, index: int) -> dict:
-        ctx = self.context
-        result = fit(self.net, self.net, self.net.parameters(), scene.train, scene.val, ctx.preset.train,
-                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
-                     desc=f"train {scene.name}", progress=ctx.progress)
+        if index == 0:
+            self.pretrain_on_proxy(self.net, self.context.seed)
+        result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}",
+                          self.context.seed + index)
         self.scenes.append(scene.name)
         self.net.eval()
         return {"val": result["val"]}

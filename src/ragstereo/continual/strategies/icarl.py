@@ -8,7 +8,8 @@ image; the next scenes train on their own pairs plus every exemplar (with its gr
 and the classification distillation becomes a smooth-L1 between the current and the frozen
 previous network's disparities on every training crop (new pairs and exemplars), weight
 ``distill_weight``. There is no nearest-mean-of-exemplars classifier: the network regresses
-disparity directly. No published iCaRL for stereo exists; this adaptation is ours.
+disparity directly. No published iCaRL for stereo exists; this adaptation is ours. In
+self-supervised mode exemplars are replayed without their ground truth (photometric loss).
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ from ragstereo.data.benchmarks import Scene
 from ragstereo.data.dataset import load_record
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.network import forward_features, pad_to_stride
-from ragstereo.training import fit
 
 
 def herding(features: torch.Tensor, count: int) -> list[int]:
@@ -75,6 +75,8 @@ class ICaRL(Finetune):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, cfg = self.context, self.context.preset.baselines
+        if index == 0:
+            self.pretrain_on_proxy(self.net, ctx.seed)
         distill = None  # the first scene has nothing to remember
         if self.memory:
             old = copy.deepcopy(self.net).eval().requires_grad_(False)
@@ -84,10 +86,8 @@ class ICaRL(Finetune):
                     target = old(batch["left"], batch["right"])
                 return cfg.distill_weight * F.smooth_l1_loss(pred, target)
 
-        train = list(scene.train) + self.memory
-        result = fit(self.net, self.net, self.net.parameters(), train, scene.val, ctx.preset.train,
-                     self.net.config.maxdisp, ctx.device, seed=ctx.seed + index, logger=ctx.logger,
-                     desc=f"train {scene.name}", progress=ctx.progress, extra_loss=distill)
+        result = self.fit(self.net, list(scene.train) + self.memory, self.val_records(scene), f"train {scene.name}",
+                          ctx.seed + index, extra_loss=distill)
         count = max(1, round(cfg.memory * len(scene.train)))
         order = herding(pooled_features(self.net, scene.train, ctx.device), count)
         self.memory += [scene.train[i] for i in order]

@@ -8,11 +8,8 @@ training pairs, validating on the union of their held-out pairs.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 from ragstereo.continual.strategies.finetune import Finetune
 from ragstereo.data.benchmarks import Scene
-from ragstereo.training import fit
 
 
 def union(stream, split: str) -> list:
@@ -28,9 +25,10 @@ class Joint(Finetune):
         if index < len(self.stream) - 1:
             return {"deferred": "joint training runs when the last scene arrives"}
         ctx = self.context
-        config = replace(ctx.preset.train, steps=ctx.preset.train.steps * len(self.stream))
-        result = fit(self.net, self.net, self.net.parameters(), union(self.stream, "train"), union(self.stream, "val"),
-                     config, self.net.config.maxdisp, ctx.device, seed=ctx.seed, logger=ctx.logger,
-                     desc=f"train joint ({len(self.stream)} scenes)", progress=ctx.progress)
+        self.pretrain_on_proxy(self.net, ctx.seed)
+        steps = ctx.preset.train.steps * len(self.stream)
+        val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
+        result = self.fit(self.net, union(self.stream, "train"), val, f"train joint ({len(self.stream)} scenes)",
+                          ctx.seed, steps=steps)
         self.net.eval()
-        return {"val": result["val"], "steps": config.steps, "pairs": len(union(self.stream, "train"))}
+        return {"val": result["val"], "steps": steps, "pairs": len(union(self.stream, "train"))}

@@ -4,8 +4,6 @@ once and trains when the last scene arrives, for steps per scene x scenes."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import torch
 
 from ragstereo.continual.strategies.base import Strategy
@@ -15,7 +13,6 @@ from ragstereo.data.dataset import load_record
 from ragstereo.nn.mixture import MixtureOfExperts
 from ragstereo.nn.network import count_parameters
 from ragstereo.router.features import colour_statistics
-from ragstereo.training import fit
 
 
 class MoE(Strategy):
@@ -43,13 +40,15 @@ class MoE(Strategy):
             stats = torch.cat([colour_statistics(load_record(r, with_labels=False)["left"][None]) for r in train])
             model.feature_mean.copy_(stats.mean(0))
             model.feature_std.copy_(stats.std(0).clamp_min(1e-6))
-        config = replace(ctx.preset.train, steps=ctx.preset.train.steps * len(self.stream))
-        result = fit(model, model, model.parameters(), train, union(self.stream, "val"), config,
-                     model.config.maxdisp, ctx.device, seed=ctx.seed, logger=ctx.logger,
-                     desc=f"train moe ({len(self.stream)} experts)", progress=ctx.progress,
-                     extra_loss=lambda batch, pred: model.balance_loss)
+        if self.pretrain_on_proxy(model.bank.experts[0], ctx.seed) is not None:
+            for expert in model.bank.experts[1:]:  # every expert starts from the proxy weights
+                expert.load_state_dict(model.bank.experts[0].state_dict())
+        steps = ctx.preset.train.steps * len(self.stream)
+        val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
+        result = self.fit(model, train, val, f"train moe ({len(self.stream)} experts)", ctx.seed, steps=steps,
+                          extra_loss=lambda batch, pred: model.balance_loss)
         model.eval()
-        return {"val": result["val"], "steps": config.steps}
+        return {"val": result["val"], "steps": steps}
 
     def predict(self, left, right, scene=None):
         return self.model(left, right)

@@ -5,6 +5,12 @@ then, from the second scene on, grow the network over the frozen units of earlie
 finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
 so their outputs never change (backward transfer exactly 0).
 
+In self-supervised mode (paper section 4.4) the scene's training pairs carry no labels: the cell
+search and the growth score on the proxy source's pairs with their colours transferred to the
+scene (``c0`` and ``phi`` from ``preset.selfsup``), the new units are pre-trained on those
+pairs, then adapted on the scene with the photometric + smoothness loss; validation uses the
+transferred proxy's held-out pairs.
+
 After a scene is learned, its autoencoder is added to two routers over the same frozen
 features (see :mod:`ragstereo.router`): ``scene-router`` (with the scene contrastive loss, used
 by :meth:`RAG.predict`) and ``expert-gate`` (the plain autoencoder, for the comparison).
@@ -16,6 +22,7 @@ from dataclasses import replace
 
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
+from ragstereo.data.colour import scene_colour_stats, with_colour_target
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
@@ -40,40 +47,66 @@ class RAG(Strategy):
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, preset = self.context, self.context.preset
         seed = ctx.seed * 1000 + index
+        # labels for the search and growth: the scene's own, or in self mode the proxy's, dressed in
+        # the scene's colours (statistics of its training images; their ground truth is never read)
+        search_train, search_val, growth_config, proxy_log = scene.train, scene.val, preset.growth, None
+        if self.self_supervised:
+            ss = preset.selfsup
+            target = scene_colour_stats(scene.train) if ss.transfer else None
+            search_train = with_colour_target(ctx.proxy.train, target)
+            search_val = with_colour_target(ctx.proxy.val, target)
+            growth_config = replace(preset.growth, c0=ss.c0, phi_ratio=ss.phi_ratio)
+            proxy_log = {"proxy": ctx.proxy.name, "colour_target": target.to_dict() if target else None}
         if preset.search.epochs > 0:
-            genotype, search_log = search_cells(scene.train, scene.val, preset.net, preset.train, preset.search,
+            genotype, search_log = search_cells(search_train, search_val, preset.net, preset.train, preset.search,
                                                 ctx.device, seed, ctx.logger, ctx.progress, f"search {scene.name}")
         else:
             genotype, search_log = BASE_GENOTYPE, None
         self.model.freeze_all()
         self.model.scene_genotypes.append(genotype)
-        if index == 0 or preset.growth.epochs == 0:  # nothing to reuse, or growth switched off
+        if index == 0 or growth_config.epochs == 0:  # nothing to reuse, or growth switched off
             path = [self.model.add_unit(name, unit.to(ctx.device), index, len(self.model.scene_genotypes) - 1)
                     for name, unit in self.model.new_units(genotype).items()]
             growth_log = None
         else:
-            path, growth_log = grow(self.model, genotype, index, scene.train, scene.val, preset.train, preset.growth,
-                                    self.base_params, ctx.device, seed, ctx.logger, ctx.progress,
+            path, growth_log = grow(self.model, genotype, index, search_train, search_val, preset.train,
+                                    growth_config, self.base_params, ctx.device, seed, ctx.logger, ctx.progress,
                                     f"growth {scene.name}")
         self.model.paths.append(path)
         new = [self.model.banks[name][i] for name, i in zip(self.model.layers, path)
                if self.model.owners[name][i] == index]
         result = {}
         if new:
-            trainer = Trainer(self.model, lambda l, r: self.model.forward_path(path, l, r),
-                              [p for unit in new for p in unit.parameters()], scene.train, preset.train,
-                              preset.net.maxdisp, ctx.device, seed, ctx.logger,
-                              lambda: self.model.train_only(new))
-            result = trainer.run(preset.train.steps, f"train {scene.name}", ctx.progress, scene.val,
-                                 preset.train.val_every)
+            result = self._train_units(new, path, scene, index, seed, search_train, search_val)
         self.model.eval()
         self.scenes.append(scene.name)
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
         router_log = self._add_to_routers(scene, seed)
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
                "search": search_log, "growth": growth_log, "val": result.get("val"), "router": router_log}
-        self.logs.append(log)
+        if proxy_log:
+            log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
+
+    def _train_units(self, new, path, scene: Scene, index: int, seed: int, proxy_train, proxy_val) -> dict:
+        """Train the scene's new units (old ones frozen); in self mode first on the (transferred)
+        proxy with its labels, then on the scene's unlabelled pairs with the self-supervised loss."""
+        ctx, preset = self.context, self.context.preset
+
+        def trainer(records, config):
+            return Trainer(self.model, lambda l, r: self.model.forward_path(path, l, r),
+                           [p for unit in new for p in unit.parameters()], records, config, preset.net.maxdisp,
+                           ctx.device, seed, ctx.logger, lambda: self.model.train_only(new))
+
+        if not self.self_supervised:
+            return trainer(scene.train, preset.train).run(preset.train.steps, f"train {scene.name}", ctx.progress,
+                                                          scene.val, preset.train.val_every)
+        steps = preset.selfsup.pretrain_steps
+        pre = trainer(proxy_train, replace(preset.train, steps=steps)).run(
+            steps, f"pretrain {scene.name} on proxy", ctx.progress, proxy_val, preset.train.val_every)
+        adapt = trainer(self.train_records(scene.train), self.train_config()).run(
+            preset.train.steps, f"adapt {scene.name}", ctx.progress, proxy_val, preset.train.val_every)
+        return {**adapt, "pretrain_val": pre.get("val")}
 
     def _add_to_routers(self, scene: Scene, seed: int) -> dict:
         config = self.context.preset.router

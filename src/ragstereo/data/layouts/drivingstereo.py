@@ -7,7 +7,8 @@ Layout under the data root (the embedded synthetic benchmark is written the same
     <root>/<weather>/disparity-map-half-size/<name>.png      uint16, d = p / 256
     <root>/splits/<weather>_{train,test}.txt                  optional split lists
 
-Split lists hold one left-image path per line, relative to the root. Without them the split is
+Split lists hold one left-image path per line, relative to the root. A scene with split lists
+may have any name (the synthetic road and proxy benchmarks use this). Without them the split is
 drawn deterministically: 400 train / 100 test pairs per weather as in the paper (proportionally
 fewer on a smaller copy).
 """
@@ -40,12 +41,13 @@ def _record(root: Path, rel: str, scene: str) -> StereoRecord:
 
 def scene_split(root: str | Path, scene: str, seed: int = 0) -> SceneSplit:
     root = require_dir(Path(root), "DrivingStereo data root")
-    if scene not in SCENES:
-        raise ValueError(f"unknown DrivingStereo scene {scene!r}; known: {SCENES}")
+    lists = [root / "splits" / f"{scene}_{part}.txt" for part in ("train", "test")]
+    if scene not in SCENES and not all(p.is_file() for p in lists):  # other scenes need their split lists
+        raise ValueError(f"unknown DrivingStereo scene {scene!r}; known: {SCENES} (or any scene with "
+                         f"split lists under {root / 'splits'}, as the synthetic benchmarks write)")
     scene_dir = require_dir(root / scene, f"DrivingStereo weather {scene}")
     for sub in (LEFT, RIGHT, DISP):
         require_dir(scene_dir / sub, f"DrivingStereo {scene}")
-    lists = [root / "splits" / f"{scene}_{part}.txt" for part in ("train", "test")]
     if all(p.is_file() for p in lists):
         train_rel, test_rel = (read_split_list(p) for p in lists)
     else:

@@ -1,0 +1,88 @@
+"""Self-supervised mode: no strategy reads the ground truth of a scene's training split."""
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from ragstereo.cli import main
+from ragstereo.continual.runner import run_stream
+from ragstereo.continual.strategies import STRATEGIES, StrategyContext
+from ragstereo.data import formats
+from ragstereo.data.benchmarks import load_benchmark
+from ragstereo.losses import self_supervised_loss
+from ragstereo.presets import get_preset
+
+SMOKE = get_preset("smoke")
+PRESET = replace(SMOKE, search=replace(SMOKE.search, epochs=1), train=replace(SMOKE.train, steps=2))
+
+
+@pytest.fixture(scope="module")
+def stream():
+    return load_benchmark("synthetic-weather", preset="smoke", progress=False)[:2]
+
+
+@pytest.fixture(scope="module")
+def proxy():
+    return load_benchmark("synthetic-proxy", preset="smoke", progress=False)[0]
+
+
+@pytest.mark.parametrize("name", sorted(STRATEGIES))
+def test_self_mode_never_reads_training_labels(name, stream, proxy, tmp_path, monkeypatch):
+    forbidden = {str(r.disparity) for scene in stream for r in scene.train + scene.val}
+    read = formats.DISPARITY_READERS["kitti"]
+    test_reads = []
+
+    def guarded(path):
+        if str(path) in forbidden:
+            raise AssertionError(f"self-supervised run read the training label {path}")
+        test_reads.append(str(path))
+        return read(path)
+
+    monkeypatch.setitem(formats.DISPARITY_READERS, "kitti", guarded)
+    context = StrategyContext(PRESET, torch.device("cpu"), seed=0, progress=False, supervision="self", proxy=proxy)
+    res = run_stream(STRATEGIES[name](context), stream, tmp_path / "run", "synthetic-weather", "smoke",
+                     progress=False)
+    assert res["supervision"] == "self" and not math.isnan(res["fae"]["epe"])
+    assert any(p.startswith(str(proxy.train[0].disparity.parent)) for p in test_reads)  # the proxy's labels are used
+    with pytest.raises(ValueError, match="another stream, method, seed or supervision"):
+        run_stream(STRATEGIES[name](StrategyContext(PRESET, torch.device("cpu"), progress=False)), stream,
+                   tmp_path / "run", "synthetic-weather", "smoke", progress=False)
+
+
+def test_self_mode_needs_a_proxy():
+    with pytest.raises(ValueError, match="proxy"):
+        StrategyContext(PRESET, torch.device("cpu"), supervision="self")
+
+
+def test_photometric_loss_finds_a_known_shift():
+    x = torch.arange(84.0)
+    y = torch.arange(32.0)[:, None]
+    texture = (0.5 + 0.2 * torch.sin(2 * torch.pi * x / 23) + 0.1 * torch.sin(2 * torch.pi * (x + 2 * y) / 37))
+    texture = texture.expand(1, 3, 32, 84)
+    shift = 4
+    left = texture[..., :-shift]   # left[x] = t[x]
+    right = texture[..., shift:]   # right[x - shift] = t[x] = left[x]: disparity = shift
+    d = torch.nn.Parameter(torch.full((1, 1, 1), 1.0))
+    opt = torch.optim.Adam([d], lr=0.1)
+    losses = []
+    for _ in range(150):
+        loss = self_supervised_loss(d.expand(1, *left.shape[2:]), left, right, 0.1)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.5 * losses[0]
+    assert abs(float(d.detach()) - shift) < 0.3
+
+
+def test_cli_run_self_supervised_smoke(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", "--preset", "smoke", "--method", "rag", "--supervision", "self", "--out", str(out),
+                 "--steps", "2"]) == 0
+    assert "FAE EPE" in capsys.readouterr().out
+    import json
+
+    log = json.loads((out / "scenes" / "1-foggy.json").read_text())
+    assert log["self_supervised"]["proxy"] == "proxy" and len(log["self_supervised"]["colour_target"]["mean"]) == 3
