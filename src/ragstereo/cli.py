@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -117,8 +118,15 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
 
 
 def resolve_device(name: str):
+    """The device for ``--device``; under ``torchrun`` this joins the process group and gives the
+    rank's own device (one process per GPU, or CPU processes with gloo)."""
     import torch
 
+    from ragstereo.distributed import init_from_environment
+
+    device = init_from_environment(name)
+    if device is not None:
+        return device
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
@@ -146,9 +154,8 @@ def _scene_options(p: argparse.ArgumentParser) -> None:
 
 
 def _pick_scene(args):
-    from ragstereo.data.benchmarks import load_benchmark
 
-    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     if args.scene is None:
         return stream[0]
     for scene in stream:
@@ -264,6 +271,7 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
     from ragstereo.continual.runner import run_stream
     from ragstereo.continual.strategies import StrategyContext, get_strategy
+    from ragstereo.distributed import is_main
     from ragstereo.training import JsonlLog
 
     strategy_cls = get_strategy(method)
@@ -271,24 +279,35 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
                 "supervision": args.supervision, "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
                 "settings": json.loads(json.dumps(asdict(preset)))}
-    (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    if is_main():
+        (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     proxy = None
     if args.supervision == "self":
-        from ragstereo.data.benchmarks import load_benchmark
-
-        proxy = load_benchmark(preset.selfsup.proxy, None, args.preset, args.seed)[0]
+        proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
     context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method),
-                              supervision=args.supervision, proxy=proxy)
+                              progress=is_main(), supervision=args.supervision, proxy=proxy)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
-    return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed)
+    return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed, progress=is_main())
+
+
+def load_stream(name: str, data_root, preset: str, seed: int):
+    """``load_benchmark``, with rank 0 rendering a synthetic benchmark before the others read it."""
+    from ragstereo import distributed
+    from ragstereo.data.benchmarks import load_benchmark
+
+    if not distributed.is_main():
+        distributed.barrier()
+    stream = load_benchmark(name, data_root, preset, seed, progress=distributed.is_main())
+    if distributed.is_main():
+        distributed.barrier()
+    return stream
 
 
 @command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
 def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.continual.runner import format_results
     from ragstereo.continual.strategies import get_strategy
-    from ragstereo.data.benchmarks import load_benchmark
 
     get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
@@ -296,7 +315,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
     _seed_everything(args.seed)
     device = resolve_device(args.device)
-    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     print(format_results(_run_method(args.method, preset, stream, out, args, device)))
     return 0
 
@@ -318,7 +337,6 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 @command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
-    from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.report import markdown_table, method_row, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -327,7 +345,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
     preset = resolve_preset(args)
     device = resolve_device(args.device)
-    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     results = []
     for method in methods:
         run_dir = args.out / method
@@ -512,13 +530,12 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
-    from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.models import load_model, model_scenes
     from ragstereo.training import evaluate
 
     device = resolve_device(args.device)
     model, manifest = load_model(model_dir(args.model), device)
-    stream = load_benchmark(args.benchmark, args.data_root, args.preset, args.seed)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     rows = {}
     with torch.inference_mode():
@@ -576,6 +593,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     _, _, run = COMMANDS[args.command]
+    if int(os.environ.get("RANK", "0")) > 0:  # under torchrun only rank 0 speaks
+        sys.stdout = open(os.devnull, "w")
     try:
         return run(args)
     except (FormatError, LayoutError, CheckpointError, FileExistsError, FileNotFoundError, ValueError,

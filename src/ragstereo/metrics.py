@@ -96,6 +96,16 @@ class StereoMeter:
                 self.epe.append(epe(p[i], t[i], m[i]))
                 self.d1.append(d1_all(p[i], t[i], m[i]))
 
+    def gathered(self) -> "StereoMeter":
+        """A meter holding every rank's images (itself when not distributed)."""
+        from ragstereo import distributed
+
+        if not distributed.is_distributed():
+            return self
+        meter = StereoMeter()
+        meter.epe, meter.d1 = distributed.gather_lists(self.epe), distributed.gather_lists(self.d1)
+        return meter
+
     def result(self) -> dict[str, float]:
         if not self.epe:
             return {"epe": math.nan, "d1": math.nan, "images": 0}

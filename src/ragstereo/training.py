@@ -17,9 +17,10 @@ from pathlib import Path
 from typing import Callable, Iterable, Iterator, Sequence
 
 import torch
-from torch.utils.data import DataLoader
+from torch.utils.data import BatchSampler, DataLoader, RandomSampler
 from tqdm import tqdm
 
+from ragstereo import distributed
 from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
 from ragstereo.data.transforms import color_augment, random_crop
@@ -46,6 +47,7 @@ class TrainConfig:
     supervision: str = "supervised"  # supervised | self
     smooth_weight: float = 0.1
     workers: int = 0
+    bf16: bool = False           # CUDA only: bfloat16 autocast for forward and loss; CPU stays fp32
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -80,15 +82,38 @@ def _collate(items: list[dict]) -> dict:
     return out
 
 
+class _RankShare:
+    """This rank's share of each global batch (the same global batches on every rank)."""
+
+    def __init__(self, batches: BatchSampler):
+        self.batches = batches
+
+    def __iter__(self):
+        for batch in self.batches:
+            yield batch[distributed.rank()::distributed.world_size()]
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+
 def _batches(records: Sequence[StereoRecord], config: TrainConfig, seed: int, with_labels: bool) -> Iterator[dict]:
-    """Endless shuffled batches, epoch after epoch, reproducible for a seed."""
+    """Endless shuffled batches, epoch after epoch, reproducible for a seed.
+
+    Under torch.distributed each rank loads its share of the same global batch of
+    ``config.batch_size`` pairs (which must divide evenly), so the averaged gradient is the one
+    of the whole batch.
+    """
+    world = distributed.world_size()
     dataset = SceneDataset(records, make_transform(config), with_labels=with_labels, seed=seed)
+    size = min(config.batch_size, len(dataset))
+    if size % world:
+        raise ValueError(f"batch size {size} does not split over {world} processes")
     generator = torch.Generator().manual_seed(seed)
     epoch = 0
     while True:
         dataset.set_epoch(epoch)
-        loader = DataLoader(dataset, batch_size=min(config.batch_size, len(dataset)), shuffle=True,
-                            drop_last=True, generator=generator, collate_fn=_collate, num_workers=config.workers)
+        sampler = _RankShare(BatchSampler(RandomSampler(dataset, generator=generator), size, drop_last=True))
+        loader = DataLoader(dataset, batch_sampler=sampler, collate_fn=_collate, num_workers=config.workers)
         yield from loader
         epoch += 1
 
@@ -112,11 +137,22 @@ class JsonlLog:
         self.path, self.context = path, context
 
     def __call__(self, **record) -> None:
-        if self.path is None:
+        if self.path is None or not distributed.is_main():
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a") as fh:
             fh.write(json.dumps({**self.context, **record, "time": round(time.time(), 3)}) + "\n")
+
+
+class _Phase(torch.nn.Module):
+    """The model as one module whose forward is the phase's predictor (what DDP wraps)."""
+
+    def __init__(self, model: torch.nn.Module, predict: Predictor):
+        super().__init__()
+        self.model, self.predict = model, predict
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.predict(left, right)
 
 
 class Trainer:
@@ -147,19 +183,23 @@ class Trainer:
         self.set_train_mode = set_train_mode or model.train
         self.step, self.running = 0, None
         self.extra_loss = extra_loss
+        self.phase = distributed.wrap(_Phase(model, predict), device)  # DDP when distributed, rebuilt per phase
+        self.autocast = config.bf16 and device.type == "cuda"
 
     def run(self, steps: int, desc: str = "train", progress: bool = True, val: Sequence[StereoRecord] = (),
             val_every: int | None = None) -> dict:
         """Train ``steps`` more iterations; validate on ``val`` every ``val_every`` and at the end."""
         start, last_val = time.perf_counter(), {}
         self.set_train_mode()
-        bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress, dynamic_ncols=True, leave=False)
+        bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress or not distributed.is_main(),
+                   dynamic_ncols=True, leave=False)
         for i in bar:
             batch = to_device(next(self.batches), self.device)
-            pred = self.predict(batch["left"], batch["right"])
-            loss = stereo_loss(pred, batch, self.config, self.maxdisp)
-            if self.extra_loss is not None:
-                loss = loss + self.extra_loss(batch, pred)
+            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.autocast):
+                pred = self.phase(batch["left"], batch["right"])
+                loss = stereo_loss(pred.float(), batch, self.config, self.maxdisp)
+                if self.extra_loss is not None:
+                    loss = loss + self.extra_loss(batch, pred)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
@@ -175,6 +215,7 @@ class Trainer:
             if val and val_every and (i + 1) % val_every == 0 and i + 1 < steps:
                 last_val = self.validate(val, desc)
         bar.close()
+        distributed.broadcast_state(self.model)  # BatchNorm statistics of the last step differ per rank
         if val:
             last_val = self.validate(val, desc)
         return {"val": last_val, "seconds": time.perf_counter() - start, "final_loss": self.running}
@@ -201,13 +242,18 @@ def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Pa
 @torch.no_grad()
 def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.device,
              progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None) -> dict:
-    """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``."""
+    """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``.
+
+    Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
+    so every rank returns the same result.
+    """
     if module is not None:
         module.eval()
     meter = StereoMeter()
-    for record in tqdm(records, desc=desc, unit="pair", disable=not progress, leave=False):
+    for record in tqdm(distributed.shard(records), desc=desc, unit="pair", disable=not progress or not distributed.is_main(),
+                       leave=False):
         sample = load_record(record)
         left, right = sample["left"][None].to(device), sample["right"][None].to(device)
         pred = predict(left, right).cpu()
         meter.update(pred, sample["disparity"][None], sample["valid"][None])
-    return meter.result()
+    return meter.gathered().result()

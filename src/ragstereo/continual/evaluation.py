@@ -11,6 +11,7 @@ from __future__ import annotations
 import torch
 from tqdm import tqdm
 
+from ragstereo import distributed
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.data.dataset import load_record
@@ -32,7 +33,9 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
             oracle = StereoMeter()
             routed = {name: StereoMeter() for name in routers}
             desc = f"after {stream[learned].name}: test {stream[j].name}"
-            for record in tqdm(stream[j].test, desc=desc, unit="pair", disable=not progress, leave=False):
+            records = distributed.shard(stream[j].test)  # each rank its share; metrics gathered below
+            for record in tqdm(records, desc=desc, unit="pair", disable=not progress or not distributed.is_main(),
+                               leave=False):
                 sample = load_record(record)
                 left, right = sample["left"][None].to(device), sample["right"][None].to(device)
                 target, valid = sample["disparity"][None], sample["valid"][None]
@@ -45,9 +48,11 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
                         preds[k] = strategy.predict(left, right, k).cpu()
                     routed[name].update(preds[k], target, valid)
             for res, meter in [(result, oracle)] + [(result["routers"][m], routed[m]) for m in routers]:
-                value = meter.result()
+                value = meter.gathered().result()
                 res["epe"].append(value["epe"])
                 res["d1"].append(value["d1"])
+    for res in result["routers"].values():
+        res["confusion"] = [[sum(col) for col in zip(*distributed.gather_lists([row]))] for row in res["confusion"]]
     return result
 
 

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import torch
 
+from ragstereo import distributed
 from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
@@ -67,6 +68,8 @@ def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: 
 
 
 def _write_json(path: Path, data: dict) -> None:
+    if not distributed.is_main():
+        return
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2))
     os.replace(tmp, path)
@@ -103,7 +106,8 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         start = time.perf_counter()
         info = strategy.learn(scene, i) or {}
         seconds["learn"].append(round(time.perf_counter() - start, 2))
-        (out / "scenes").mkdir(exist_ok=True)
+        if distributed.is_main():
+            (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
         start = time.perf_counter()
         if strategy.sees_all_scenes and i < len(stream) - 1:  # trains at the end: nothing to evaluate yet
@@ -125,7 +129,9 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
                "supervision": strategy.context.supervision}
-        save_checkpoint(out / "model", tensors, {"model": description, "run": run})
+        if distributed.is_main():
+            save_checkpoint(out / "model", tensors, {"model": description, "run": run})
+        distributed.barrier()
     seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes)

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
+from ragstereo import distributed
 from ragstereo.router.autoencoder import Autoencoder, mse_per_sample, scene_contrastive_loss
 
 
@@ -92,6 +93,7 @@ class SceneRouter(torch.nn.Module):
         ae.requires_grad_(False)
         ae.eval()
         self.autoencoders.append(ae)
+        distributed.broadcast_state(self)  # every rank routes with rank 0's autoencoders
         calib = held_out if len(held_out) >= 2 else train
         err = self.errors(calib)[:, -1]
         self.calibration.append((float(err.mean()), float(err.std().clamp_min(1e-3 * float(err.mean()) + 1e-12))))
