@@ -238,6 +238,7 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
                    help="self: no training labels of the scenes; search and growth on the colour-transferred "
                    "proxy (synthetic-proxy), training with the photometric loss")
+    p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
@@ -251,6 +252,8 @@ def resolve_preset(args):
     preset = get_preset(args.preset)
     if getattr(args, "steps", None):
         preset = replace(preset, train=replace(preset.train, steps=args.steps))
+    if getattr(args, "bf16", False):
+        preset = replace(preset, train=replace(preset.train, bf16=True))
     if getattr(args, "search_epochs", None) is not None:
         preset = replace(preset, search=replace(preset.search, epochs=args.search_epochs))
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
