@@ -280,7 +280,8 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     strategy_cls = get_strategy(method)
     out.mkdir(parents=True, exist_ok=True)
     resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
-                "supervision": args.supervision, "seed": args.seed, "device": str(device), "scenes": [s.name for s in stream],
+                "supervision": args.supervision, "seed": args.seed, "device": str(device),
+                "scenes": [s.name for s in stream],
                 "settings": json.loads(json.dumps(asdict(preset)))}
     if is_main():
         (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))

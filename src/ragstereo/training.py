@@ -250,8 +250,8 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
     if module is not None:
         module.eval()
     meter = StereoMeter()
-    for record in tqdm(distributed.shard(records), desc=desc, unit="pair", disable=not progress or not distributed.is_main(),
-                       leave=False):
+    quiet = not progress or not distributed.is_main()
+    for record in tqdm(distributed.shard(records), desc=desc, unit="pair", disable=quiet, leave=False):
         sample = load_record(record)
         left, right = sample["left"][None].to(device), sample["right"][None].to(device)
         pred = predict(left, right).cpu()

@@ -154,8 +154,8 @@ def format_results(results: dict) -> str:
         lines.append(name.ljust(width) + "".join(cells))
     p = results["params"]
     bwt = results["bwt"]
-    lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   "
-                 + (f"BWT EPE {bwt['epe']:+.3f} px, D1 {100 * bwt['d1']:+.2f} %   " if bwt else "BWT n/a (not continual)   ")
+    bwt_text = f"BWT EPE {bwt['epe']:+.3f} px, D1 {100 * bwt['d1']:+.2f} %   " if bwt else "BWT n/a (not continual)   "
+    lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   " + bwt_text
                  + f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
                  f"{results['seconds']['total']:.0f} s")
     for name, r in ((results.get("routing") or {}).get("routers") or {}).items():

@@ -97,8 +97,9 @@ class SceneRouter(torch.nn.Module):
         calib = held_out if len(held_out) >= 2 else train
         err = self.errors(calib)[:, -1]
         self.calibration.append((float(err.mean()), float(err.std().clamp_min(1e-3 * float(err.mean()) + 1e-12))))
-        return {"mse": float(mse.detach()), "contrastive": float(con.detach()), "calibration": list(self.calibration[-1]),
-                "frames": len(train), "seconds": round(time.perf_counter() - start, 2)}
+        return {"mse": float(mse.detach()), "contrastive": float(con.detach()),
+                "calibration": list(self.calibration[-1]), "frames": len(train),
+                "seconds": round(time.perf_counter() - start, 2)}
 
     @torch.no_grad()
     def errors(self, features: torch.Tensor) -> torch.Tensor:

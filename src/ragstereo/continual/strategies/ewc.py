@@ -23,7 +23,8 @@ from ragstereo.training import _batches, stereo_loss, to_device
 Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
 
 
-def diagonal_fisher(model: torch.nn.Module, sample_losses: Iterable[Callable[[], torch.Tensor]]) -> dict[str, torch.Tensor]:
+def diagonal_fisher(model: torch.nn.Module,
+                    sample_losses: Iterable[Callable[[], torch.Tensor]]) -> dict[str, torch.Tensor]:
     """Mean over samples of the squared gradient of each sample's loss, per trainable parameter."""
     params = {n: p for n, p in model.named_parameters() if p.requires_grad}
     fisher = {n: torch.zeros_like(p) for n, p in params.items()}
@@ -100,6 +101,8 @@ class EWC(Finetune):
         super().load_state(description, {k: v for k, v in tensors.items() if not k.startswith("strategy.")})
         self.anchors = []
         for k in range(description.get("ewc_anchors", 0)):
-            pick = lambda part: {n[len(f"strategy.ewc.{k}.{part}."):]: v.to(self.context.device) for n, v in tensors.items()
-                                 if n.startswith(f"strategy.ewc.{k}.{part}.")}
+            def pick(part, prefix=f"strategy.ewc.{k}."):
+                head = f"{prefix}{part}."
+                return {n[len(head):]: v.to(self.context.device) for n, v in tensors.items() if n.startswith(head)}
+
             self.anchors.append((pick("fisher"), pick("weights")))
