@@ -515,8 +515,10 @@ def cmd_stream(args: argparse.Namespace) -> int:
         print(f"routing accuracy {100 * s['accuracy']:.1f} % (window {s['window']}; per-frame decision "
               f"{100 * s['accuracy_raw']:.1f} %); {s['switches']} scene switches, followed after "
               f"{s['switch_delay_frames']:.2f} frames on average")
+    if s.get("frames_of_unseen_scenes"):
+        print(f"{s['frames_of_unseen_scenes']} frames are labelled with scenes the model never learned")
     if "epe" in s:
-        print(f"EPE {s['epe']:.3f} px, D1 {100 * s['d1']:.2f} % over the labelled frames")
+        print(f"EPE {s['epe']:.3f} px, D1 {100 * s['d1']:.2f} % over the frames with ground truth")
     return 0
 
 

@@ -168,7 +168,10 @@ def summarise_stream(rows: list[dict], scenes: list[str], window: int | None) ->
     summary["routing_overhead"] = summary["route_ms"] / summary["stereo_ms"] if summary["stereo_ms"] else 0.0
     if window is not None:
         summary["unknown_frames"] = sum(r["unknown"] for r in rows)
-    labelled = [r for r in rows if "true_scene" in r]
+    labelled = [r for r in rows if r.get("true_scene") in scenes]  # frames of scenes the model knows
+    unseen = sum(1 for r in rows if "true_scene" in r and r["true_scene"] not in scenes)
+    if unseen:
+        summary["frames_of_unseen_scenes"] = unseen
     if labelled:
         summary["accuracy_raw"] = float(np.mean([r["routed"] == r["true_scene"] for r in labelled]))
         summary["accuracy"] = float(np.mean([r["scene"] == r["true_scene"] for r in labelled]))
