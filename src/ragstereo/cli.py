@@ -179,6 +179,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import yaml
 
     from ragstereo.classical import mean_disparity_baseline
+    from ragstereo.distributed import is_main
     from ragstereo.models import save_stereonet
     from ragstereo.nn.network import StereoNet, count_parameters
     from ragstereo.presets import get_preset
@@ -196,11 +197,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     net = StereoNet(preset.net).to(device)
     args.out.mkdir(parents=True, exist_ok=True)
     metrics_path = args.out / "metrics.jsonl"
-    if metrics_path.exists():
+    if metrics_path.exists() and is_main():
         metrics_path.unlink()
     resolved = {"command": "train", "benchmark": args.benchmark, "scene": scene.name, "preset": args.preset,
                 "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict()}
-    (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    if is_main():
+        (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
           f"{len(scene.test)} test pairs; {count_parameters(net):,} parameters; {config.steps} steps on {device}")
     history = fit(net, net, net.parameters(), scene.train, scene.val, config, preset.net.maxdisp, device,
@@ -209,9 +211,10 @@ def cmd_train(args: argparse.Namespace) -> int:
     baseline = mean_disparity_baseline(scene.train, scene.test)
     result = {"scene": scene.name, "test": test, "val": history["val"], "mean_disparity_baseline": baseline,
               "seconds": round(history["seconds"], 1), "parameters": count_parameters(net)}
-    save_stereonet(args.out / "model", net, {"scenes": [scene.name], "benchmark": args.benchmark,
-                                             "preset": args.preset, "test": test})
-    (args.out / "results.json").write_text(json.dumps(result, indent=2))
+    if is_main():
+        save_stereonet(args.out / "model", net, {"scenes": [scene.name], "benchmark": args.benchmark,
+                                                 "preset": args.preset, "test": test})
+        (args.out / "results.json").write_text(json.dumps(result, indent=2))
     print(f"test {scene.name}: EPE {test['epe']:.3f} px, D1 {100 * test['d1']:.2f} % over {test['images']} pairs "
           f"(mean-disparity predictor: EPE {baseline['epe']:.3f} px, D1 {100 * baseline['d1']:.2f} %); "
           f"{history['seconds']:.0f} s of training; model in {args.out / 'model'}")
@@ -341,6 +344,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 @command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
+    from ragstereo.distributed import is_main
     from ragstereo.report import markdown_table, method_row, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -365,9 +369,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
             _seed_everything(args.seed)
             res = _run_method(method, preset, stream, run_dir, args, device)
         results.append(res)
-    sgbm = None if args.no_sgbm else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
+    sgbm = None if args.no_sgbm or not is_main() else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
     meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods,
             "supervision": args.supervision}
+    if not is_main():
+        return 0
     path = write_comparison(args.out, results, sgbm, meta)
     print(markdown_table([method_row(r) for r in results]))
     print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
@@ -487,7 +493,11 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--window", type=int, help="majority window over the last routing decisions "
                    "(default: the model's router setting; 1: off)")
     p.add_argument("--scene", help="force the path of this scene instead of routing")
+    p.add_argument("--router", help="which of the model's routers decides (default: its first, the Scene Router; "
+                   "expert-gate: the plain autoencoders)")
     p.add_argument("--format", default="png", choices=["png", "pfm", "npy"], help="disparity file format")
+    p.add_argument("--oracle", action="store_true", help="run each frame's labelled scene's path (the reference "
+                   "for the routed error; the router still runs and its choices are recorded)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
@@ -503,9 +513,13 @@ def cmd_stream(args: argparse.Namespace) -> int:
         if not hasattr(model, "select"):
             raise ValueError("--scene applies to continual models with one path per scene; this model has one")
         model.select(args.scene)
+    if args.router:
+        if not hasattr(model, "use_router"):
+            raise ValueError("--router applies to continual models with routers")
+        model.use_router(args.router)
     routers = getattr(model, "routers", None)
     window = args.window or (next(iter(routers.values())).config.window if routers else 1)
-    s = infer_stream(model, frames, args.out, device, window, args.format)
+    s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle)
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())
           + (f"; {s['unknown_frames']} frames unlike every known scene" if "unknown_frames" in s else ""))

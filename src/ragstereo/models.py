@@ -60,6 +60,13 @@ class ScenePaths(torch.nn.Module):
             raise ValueError(f"the model knows the scenes {self.scenes}, not {name!r}")
         self.scene = self.scenes.index(name)
 
+    def use_router(self, name: str) -> None:
+        """Route with the router ``name`` (RAG models carry ``scene-router`` and ``expert-gate``)."""
+        if name not in self.routers:
+            raise ValueError(f"the model has the routers {list(self.routers)}, not {name!r}")
+        order = [name] + [n for n in self.routers if n != name]
+        self.routers = torch.nn.ModuleDict({n: self.routers[n] for n in order})
+
     def features(self) -> SceneFeatures:
         scale = next(iter(self.routers.values())).config.scale if self.routers else 0.5
         return SceneFeatures(self.net.router_units(), self.net.config, scale)

@@ -98,12 +98,13 @@ def _timed(fn, device: torch.device):
 
 
 def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: torch.device, window: int = 1,
-                 fmt: str = "png", progress: bool = True) -> dict:
+                 fmt: str = "png", progress: bool = True, oracle: bool = False) -> dict:
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
     ``model`` is what :func:`ragstereo.models.load_model` returns; a continual model without a
-    forced scene is routed. Everything is written into a temporary sibling folder that replaces
+    forced scene is routed; with ``oracle`` each frame runs the path of its labelled scene (the
+    reference the routed error is compared with; every frame needs a known scene label). Everything is written into a temporary sibling folder that replaces
     ``out`` at the end, so a failed run leaves nothing half-written.
     """
     if window < 1:
@@ -113,6 +114,11 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
         raise FileExistsError(f"{out} is not empty; choose a new --out")
     scenes = list(getattr(model, "scenes", [])) or ["model"]
     routed = hasattr(model, "routers") and len(model.routers) > 0 and model.scene is None
+    if oracle:
+        missing = [f.name for f in frames if f.scene not in scenes]
+        if missing or not hasattr(model, "select"):
+            raise ValueError(f"the oracle path needs every frame labelled with a scene the model knows "
+                             f"({len(missing)} frames are not)")
     maxdisp = model.net.config.maxdisp if hasattr(model, "net") else model.config.maxdisp
     rows, raw = [], []
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
@@ -131,6 +137,7 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
                 row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
                 row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
                 row["unknown"] = int(bool(route.unknown[0]))
+                k = scenes.index(frame.scene) if oracle else k
                 disp, stereo_ms = _timed(lambda: model(left, right, k), device)
             else:
                 k, route_ms = (model.scene if hasattr(model, "scene") else 0), 0.0

@@ -100,6 +100,26 @@ def test_stream_with_a_forced_scene_and_a_plain_folder(synthetic, model, tmp_pat
     rows = list(csv.DictReader(open(out / "frames.csv")))
     assert len(rows) == 6 and {r["scene"] for r in rows} == {"foggy"} and "epe" not in rows[0]
     assert float(rows[0]["route_ms"]) == 0.0
+    plain = tmp_path / "plain"
+    assert main(["stream", "--model", str(model), "--frames", str(folder), "--out", str(plain),
+                 "--router", "expert-gate"]) == 0
+    assert len(list(csv.DictReader(open(plain / "frames.csv")))) == 6
+    assert main(["stream", "--model", str(model), "--frames", str(folder), "--out", str(tmp_path / "x"),
+                 "--router", "nope"]) == 2
+
+
+def test_stream_oracle_runs_the_labelled_scene_path(synthetic, model, tmp_path, capsys):
+    lines = (synthetic / "stream" / "frames.txt").read_text().splitlines()
+    mine = tmp_path / "frames.txt"
+    mine.write_text("".join(" ".join(str(synthetic / "stream" / c) for c in line.split()[:3]) + " foggy\n"
+                            for line in lines[:3]))
+    out = tmp_path / "oracle"
+    assert main(["stream", "--model", str(model), "--frames", str(mine), "--out", str(out), "--oracle"]) == 0
+    rows = list(csv.DictReader(open(out / "frames.csv")))
+    assert {r["scene"] for r in rows} == {"foggy"} and all(r["true_scene"] == "foggy" for r in rows)
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out",
+                 str(tmp_path / "bad"), "--oracle"]) == 2  # the stream has scenes this model never learned
+    assert "oracle path needs" in capsys.readouterr().err
 
 
 def test_stream_bad_input_exits_2_and_writes_nothing(synthetic, model, tmp_path, capsys):
