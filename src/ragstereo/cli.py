@@ -241,6 +241,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
                    help="self: no training labels of the scenes; search and growth on the colour-transferred "
                    "proxy (synthetic-proxy), training with the photometric loss")
+    p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
+                   "as it is (the ablation of the colour transfer)")
+    p.add_argument("--pretrain-steps", type=int, help="self mode: supervised steps on the proxy")
     p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
@@ -267,6 +270,13 @@ def resolve_preset(args):
     baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
     if baselines:
         preset = replace(preset, baselines=replace(preset.baselines, **baselines))
+    if getattr(args, "supervision", "supervised") == "self":  # c0 and phi of self mode live in preset.selfsup
+        selfsup = {k: v for k, v in growth.items() if k in ("c0", "phi_ratio")}
+        if getattr(args, "no_colour_transfer", False):
+            selfsup["transfer"] = False
+        if getattr(args, "pretrain_steps", None) is not None:
+            selfsup["pretrain_steps"] = args.pretrain_steps
+        preset = replace(preset, selfsup=replace(preset.selfsup, **selfsup))
     return preset
 
 

@@ -86,3 +86,15 @@ def test_cli_run_self_supervised_smoke(tmp_path, capsys):
 
     log = json.loads((out / "scenes" / "1-foggy.json").read_text())
     assert log["self_supervised"]["proxy"] == "proxy" and len(log["self_supervised"]["colour_target"]["mean"]) == 3
+
+
+def test_self_mode_overrides_go_to_the_selfsup_settings():
+    from ragstereo.cli import build_parser, resolve_preset
+
+    args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--c0", "7",
+                                      "--phi-ratio", "0.8", "--no-colour-transfer", "--pretrain-steps", "5"])
+    preset = resolve_preset(args)
+    assert (preset.selfsup.c0, preset.selfsup.phi_ratio, preset.selfsup.transfer, preset.selfsup.pretrain_steps) == \
+        (7.0, 0.8, False, 5)
+    default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self"]))
+    assert (default.selfsup.c0, default.selfsup.phi_ratio, default.selfsup.transfer) == (5.0, 1.0, True)
