@@ -53,6 +53,23 @@ def per_scene_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def routing_table(results: dict) -> str:
+    """Per router: accuracy per scene and overall, routed FAE next to the oracle's."""
+    routers = (results.get("routing") or {}).get("routers") or {}
+    if not routers:
+        return ""
+    scenes = results["scenes"]
+    lines = ["| path chosen by | " + " | ".join(scenes) + " | all | FAE EPE (px) | FAE D1 (%) |",
+             "|" + "---|" * (len(scenes) + 4),
+             "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + " | 100 | "
+             f"{_fmt(results['fae']['epe'], 'px')} | {_fmt(results['fae']['d1'], 'pct')} |"]
+    for name, r in routers.items():
+        cells = " | ".join(_fmt(a, "acc") for a in r["per_scene"])
+        lines.append(f"| {name} | {cells} | {_fmt(r['accuracy'], 'acc')} | {_fmt(r['fae']['epe'], 'px')} | "
+                     f"{_fmt(r['fae']['d1'], 'pct')} |")
+    return "\n".join(lines)
+
+
 def _pyplot():
     import matplotlib
 
@@ -132,9 +149,12 @@ def write_report(run_dir: str | os.PathLike) -> Path:
         raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
     results = json.loads(path.read_text())
     row = method_row(results)
-    text = (f"# {results['method']} on {results['benchmark']} ({results['preset']})\n\n"
-            f"{markdown_table([row])}\n\n## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
-            f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n![last row](last_row.png)\n")
+    routing = routing_table(results)
+    text = (f"# {results['method']} on {results['benchmark']} ({results['preset']})\n\n{markdown_table([row])}\n\n"
+            f"## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
+            + (f"## Routing accuracy (%) on the test splits\n\n{routing}\n\n" if routing else "")
+            + f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n"
+            "![last row](last_row.png)\n")
     plot_matrices([results], run_dir / "matrix.png")
     plot_last_rows([row], run_dir / "last_row.png")
     _write(run_dir / "report.md", text)

@@ -135,6 +135,10 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
         assert len(r["epe"]) == 2 and math.isnan(r["epe"][0][1])
     assert routing["confusion"] == routing["routers"]["scene-router"]["confusion"]
     assert res["routing"]["routers"]["scene-router"]["epe"][0] == res["epe"][0]  # one scene: routing is exact
+    from ragstereo.report import write_report
+
+    text = write_report(tmp_path / "run").read_text()
+    assert "| scene-router |" in text and "| expert-gate |" in text and "| oracle (true scene) |" in text
     model, _ = load_model(tmp_path / "run" / "model")
     x = torch.rand(3, 3, 48, 96)
     for name, route in rag.routers().items():
