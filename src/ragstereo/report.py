@@ -126,7 +126,7 @@ def plot_matrices(results: list[dict], path: str | os.PathLike) -> None:
 def _save(fig, path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=120)
+    fig.savefig(tmp, dpi=120, bbox_inches="tight")
     os.replace(tmp, path)
     import matplotlib.pyplot as plt
 
