@@ -188,3 +188,24 @@ def test_unknown_formats():
         formats.read_disparity("x", "exr")
     with pytest.raises(ValueError, match="png, pfm or npy"):
         formats.write_disparity("x.tiff", np.ones((2, 2)))
+
+
+def test_staged_directory_appears_whole_or_not_at_all(tmp_path):
+    from ragstereo.data.formats import staged_directory
+
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError):
+        with staged_directory(out) as tmp:
+            (tmp / "half.txt").write_text("x")
+            raise RuntimeError("interrupted")
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+    with staged_directory(out) as tmp:
+        (tmp / "a.txt").write_text("a")
+    assert (out / "a.txt").read_text() == "a"
+    with staged_directory(out, replace=True) as tmp:
+        (tmp / "b.txt").write_text("b")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
+    with pytest.raises(OSError):  # without replace, a non-empty folder is never overwritten
+        with staged_directory(out) as tmp:
+            (tmp / "c.txt").write_text("c")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
