@@ -535,7 +535,10 @@ def cmd_stream(args: argparse.Namespace) -> int:
           + (f"; {s['unknown_frames']} frames unlike every known scene" if "unknown_frames" in s else ""))
     print(f"latency per frame: routing {s['route_ms']:.1f} ms + stereo {s['stereo_ms']:.1f} ms "
           f"(routing overhead {100 * s['routing_overhead']:.1f} %) on {device}")
-    if "accuracy" in s:
+    if "accuracy" in s and s.get("oracle"):
+        print(f"oracle paths (each frame's labelled scene); the router chose right on {100 * s['accuracy_raw']:.1f} % "
+              "of the frames")
+    elif "accuracy" in s:
         print(f"routing accuracy {100 * s['accuracy']:.1f} % (window {s['window']}; per-frame decision "
               f"{100 * s['accuracy_raw']:.1f} %); {s['switches']} scene switches, followed after "
               f"{s['switch_delay_frames']:.2f} frames on average")

@@ -157,6 +157,7 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
                 row["true_scene"] = frame.scene
             rows.append(row)
         summary = summarise_stream(rows, scenes, window if routed else None)
+        summary["oracle"] = oracle
         with open(tmp / "frames.csv", "w", newline="") as fh:
             writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in rows for c in r)))
             writer.writeheader()

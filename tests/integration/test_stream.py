@@ -115,6 +115,7 @@ def test_stream_oracle_runs_the_labelled_scene_path(synthetic, model, tmp_path, 
                             for line in lines[:3]))
     out = tmp_path / "oracle"
     assert main(["stream", "--model", str(model), "--frames", str(mine), "--out", str(out), "--oracle"]) == 0
+    assert "oracle paths" in capsys.readouterr().out
     rows = list(csv.DictReader(open(out / "frames.csv")))
     assert {r["scene"] for r in rows} == {"foggy"} and all(r["true_scene"] == "foggy" for r in rows)
     assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out",
