@@ -113,7 +113,10 @@ def _batches(records: Sequence[StereoRecord], config: TrainConfig, seed: int, wi
     while True:
         dataset.set_epoch(epoch)
         sampler = _RankShare(BatchSampler(RandomSampler(dataset, generator=generator), size, drop_last=True))
-        loader = DataLoader(dataset, batch_sampler=sampler, collate_fn=_collate, num_workers=config.workers)
+        # the loader draws its base seed from the same generator before the sampler draws the order,
+        # as DataLoader(shuffle=True, generator=...) does: the batch order of earlier runs is kept
+        loader = DataLoader(dataset, batch_sampler=sampler, generator=generator, collate_fn=_collate,
+                            num_workers=config.workers)
         yield from loader
         epoch += 1
 

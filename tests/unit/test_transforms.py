@@ -43,3 +43,28 @@ def test_colour_augmentation_is_identical_for_both_views_and_keeps_labels():
     assert not torch.equal(out["left"], s["left"])
     assert torch.equal(out["disparity"], s["disparity"])
     assert out["left"].min() >= 0 and out["left"].max() <= 1
+
+
+
+def test_training_batches_keep_the_order_of_a_shuffled_loader():
+    """The rank-aware batch stream equals DataLoader(shuffle=True, generator=seed) in one process."""
+    import itertools
+
+    import torch
+    from torch.utils.data import DataLoader
+
+    from ragstereo.data.benchmarks import load_benchmark
+    from ragstereo.data.dataset import SceneDataset
+    from ragstereo.presets import get_preset
+    from ragstereo.training import _batches, _collate, make_transform
+
+    records = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0].train
+    config = get_preset("smoke").train
+    got = [b["name"] for b in itertools.islice(_batches(records, config, 5, True), 6)]
+    dataset = SceneDataset(records, make_transform(config), seed=5)
+    generator, want = torch.Generator().manual_seed(5), []
+    for epoch in range(2):
+        dataset.set_epoch(epoch)
+        want += [b["name"] for b in DataLoader(dataset, batch_size=2, shuffle=True, drop_last=True,
+                                               generator=generator, collate_fn=_collate)]
+    assert got == want[:6]
