@@ -16,6 +16,15 @@ from ragstereo.router.features import SceneFeatures
 from ragstereo.router.router import Route, SceneRouter
 
 
+STATE_PREFIXES = ("router.", "strategy.")  # checkpoint tensors that are not the network's weights
+
+
+def model_tensors(tensors: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """The network's weights of a checkpoint: without routers (``router.``) and a strategy's own
+    state (``strategy.``: EWC's Fisher, ...)."""
+    return {k: v for k, v in tensors.items() if not k.startswith(STATE_PREFIXES)}
+
+
 def save_stereonet(directory: str | os.PathLike, net: StereoNet, extra: dict | None = None) -> None:
     manifest = {"model": {"type": "stereonet", "config": net.config.to_dict(),
                           "genotype": net.genotype.to_dict()}, **(extra or {})}
@@ -25,9 +34,7 @@ def save_stereonet(directory: str | os.PathLike, net: StereoNet, extra: dict | N
 def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNet:
     spec = manifest["model"]
     net = StereoNet(NetConfig.from_dict(spec["config"]), Genotype.from_dict(spec["genotype"]))
-    # a strategy's own state (EWC's Fisher, ...) rides along under "strategy."; the model ignores it
-    missing, unexpected = net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("strategy.")},
-                                              strict=False)
+    missing, unexpected = net.load_state_dict(model_tensors(tensors), strict=False)
     if missing or unexpected:
         raise CheckpointError(f"weights do not match the manifest's model (missing {missing[:3]}, "
                               f"unexpected {unexpected[:3]})")
@@ -116,14 +123,14 @@ def load_routers(descriptions: dict, tensors: dict[str, torch.Tensor]) -> dict[s
 def load_growing(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths:
     spec = manifest["model"]
     net = GrowingNet.from_structure(spec)
-    net.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
+    net.load_state_dict(model_tensors(tensors))
     return ScenePaths(net, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
 
 
 def load_experts(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths:
     spec = manifest["model"]
     bank = ExpertBank.from_structure(spec)
-    bank.load_state_dict({k: v for k, v in tensors.items() if not k.startswith(("router.", "strategy."))})
+    bank.load_state_dict(model_tensors(tensors))
     return ScenePaths(bank, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
 
 

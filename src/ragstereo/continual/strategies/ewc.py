@@ -18,6 +18,7 @@ import torch
 
 from ragstereo.continual.strategies.finetune import Finetune
 from ragstereo.data.benchmarks import Scene
+from ragstereo.models import model_tensors
 from ragstereo.training import _batches, stereo_loss, to_device
 
 Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
@@ -98,7 +99,7 @@ class EWC(Finetune):
         return {**description, "ewc_anchors": len(self.anchors)}, tensors
 
     def load_state(self, description, tensors):
-        super().load_state(description, {k: v for k, v in tensors.items() if not k.startswith("strategy.")})
+        super().load_state(description, model_tensors(tensors))
         self.anchors = []
         for k in range(description.get("ewc_anchors", 0)):
             def pick(part, prefix=f"strategy.ewc.{k}."):

@@ -21,7 +21,7 @@ import torch.nn.functional as F
 
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import Scene
-from ragstereo.models import ScenePaths, load_routers, router_state
+from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.router.features import scene_features
@@ -95,7 +95,7 @@ class ExpertGate(Strategy):
 
     def load_state(self, description, tensors):
         self.bank = ExpertBank.from_structure(description).to(self.context.device)
-        self.bank.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
+        self.bank.load_state_dict(model_tensors(tensors))
         self.bank.requires_grad_(False).eval()
         self.scenes = list(description["scenes"])
         routers = load_routers(description.get("routers", {}), tensors)

@@ -28,7 +28,7 @@ from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.search.cells import search_cells
 from ragstereo.search.growth import grow
-from ragstereo.models import ScenePaths, load_routers, router_state
+from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
 from ragstereo.training import Trainer
@@ -41,7 +41,6 @@ class RAG(Strategy):
         super().__init__(context)
         self.model = GrowingNet(context.preset.net).to(context.device)
         self.base_params = count_parameters(StereoNet(context.preset.net))
-        self.logs: list[dict] = []
         self.scene_routers: dict[str, SceneRouter] = {}
 
     def learn(self, scene: Scene, index: int) -> dict:
@@ -135,7 +134,7 @@ class RAG(Strategy):
 
     def load_state(self, description, tensors):
         self.model = GrowingNet.from_structure(description).to(self.context.device)
-        self.model.load_state_dict({k: v for k, v in tensors.items() if not k.startswith("router.")})
+        self.model.load_state_dict(model_tensors(tensors))
         self.model.freeze_all()
         self.model.eval()
         self.scenes = list(description["scenes"])
