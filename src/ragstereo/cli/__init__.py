@@ -1,0 +1,55 @@
+"""The ``ragstereo`` command line. The only place that sees every option, prints, and sets seeds.
+
+Each module registers its commands with ``common.command``; the import order below is the order of
+``ragstereo --help``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from ragstereo.checkpoint import CheckpointError
+from ragstereo.cli import data, train, runs, inference  # noqa: F401  (they register, in --help order)
+from ragstereo.cli.common import COMMANDS, load_stream, resolve_device
+from ragstereo.cli.runs import resolve_preset
+from ragstereo.data.formats import FormatError
+from ragstereo.data.records import LayoutError
+
+__all__ = ["build_parser", "main", "load_stream", "resolve_device", "resolve_preset"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from ragstereo import __version__
+
+    parser = argparse.ArgumentParser(prog="ragstereo", description="Continual stereo matching with "
+                                     "Reusable Architecture Growth (RAG).")
+    parser.add_argument("--version", action="version", version=f"ragstereo {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (help_text, configure, _) in COMMANDS.items():
+        configure(sub.add_parser(name, help=help_text, description=help_text))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if args.command is None:
+        parser.print_help()
+        return 2
+    _, _, run = COMMANDS[args.command]
+    if int(os.environ.get("RANK", "0")) > 0:  # under torchrun only rank 0 speaks
+        sys.stdout = open(os.devnull, "w")
+    try:
+        return run(args)
+    except (FormatError, LayoutError, CheckpointError, FileExistsError, FileNotFoundError, ValueError,
+            RuntimeError) as exc:
+        print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130

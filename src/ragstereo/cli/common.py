@@ -1,0 +1,93 @@
+"""What the commands share: the registry, argument types, the device, seeds, scenes and streams."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Callable
+
+COMMANDS: dict[str, tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+
+
+def command(name: str, help_text: str):
+    """Register ``run(args) -> exit code`` under ``name``, with ``configure(parser)`` for its options."""
+    def wrap(configure):
+        def bind(run):
+            COMMANDS[name] = (help_text, configure, run)
+            return run
+        return bind
+    return wrap
+
+
+def size_type(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must read HxW, for example 120x264, got {text!r}")
+    if h < 8 or w < 8:
+        raise argparse.ArgumentTypeError(f"size {text} is too small (at least 8x8)")
+    return h, w
+
+
+def resolve_device(name: str):
+    """The device for ``--device``; under ``torchrun`` this joins the process group and gives the
+    rank's own device (one process per GPU, or CPU processes with gloo)."""
+    import torch
+
+    from ragstereo.distributed import init_from_environment
+
+    device = init_from_environment(name)
+    if device is not None:
+        return device
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ValueError("--device cuda asked for, but no CUDA device is available")
+    return torch.device(name)
+
+
+def seed_everything(seed: int) -> None:
+    import random
+
+    import numpy as np
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def scene_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--scene", help="scene name (default: the benchmark's first)")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--data-root", type=Path, help="dataset folder (real benchmarks; synthetic: where to render)")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def pick_scene(args):
+
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
+    if args.scene is None:
+        return stream[0]
+    for scene in stream:
+        if scene.name == args.scene:
+            return scene
+    raise ValueError(f"benchmark {args.benchmark} has no scene {args.scene!r}; scenes: {[s.name for s in stream]}")
+
+
+def load_stream(name: str, data_root, preset: str, seed: int):
+    """``load_benchmark``, with rank 0 rendering a synthetic benchmark before the others read it."""
+    from ragstereo import distributed
+    from ragstereo.data.benchmarks import load_benchmark
+
+    if not distributed.is_main():
+        distributed.barrier()
+    stream = load_benchmark(name, data_root, preset, seed, progress=distributed.is_main())
+    if distributed.is_main():
+        distributed.barrier()
+    return stream
+
+
+def model_dir(path: Path) -> Path:
+    return path / "model" if (path / "model" / "manifest.json").is_file() else path

@@ -1,0 +1,161 @@
+"""Inference with a saved model: ``predict`` one pair, ``stream`` a sequence, ``evaluate`` a benchmark."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from ragstereo.cli.common import command, load_stream, model_dir, resolve_device
+
+
+def _predict_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--left", type=Path, required=True)
+    p.add_argument("--right", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
+    p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
+    p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
+                   "chooses; a model without a router runs the last scene's)")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("predict", "disparity of one stereo pair")(_predict_options)
+def cmd_predict(args: argparse.Namespace) -> int:
+    import numpy as np
+    import torch
+
+    from ragstereo.data import formats
+    from ragstereo.models import load_model
+
+    device = resolve_device(args.device)
+    left, right = formats.read_image(args.left), formats.read_image(args.right)
+    if left.shape != right.shape:
+        raise ValueError(f"left {left.shape[1]}x{left.shape[0]} and right {right.shape[1]}x{right.shape[0]} "
+                         "images differ in size")
+    fmt = args.format or (args.out.suffix.lstrip(".").lower() if args.out.suffix.lower() in (".png", ".pfm", ".npy")
+                          else "png")
+    out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
+    model, manifest = load_model(model_dir(args.model), device)
+    if hasattr(model, "select"):
+        if args.scene:
+            model.select(args.scene)
+    elif args.scene:
+        raise ValueError("--scene applies to continual models with one path per scene; this model has one")
+    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
+    start = time.perf_counter()
+    with torch.inference_mode():
+        disp = model(to_t(left), to_t(right))[0].float().cpu().numpy()
+    seconds = time.perf_counter() - start
+    note = _path_note(model)
+    disp = np.clip(disp, 0.0, None)
+    formats.write_disparity(out, disp, fmt=fmt)
+    colour = out.with_name(out.stem + "_color.png")
+    formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
+    print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
+          f"{seconds * 1000:.0f} ms on {device}{note})")
+    return 0
+
+
+def _path_note(model) -> str:
+    """How a continual model chose its path for the last frame (empty for a one-path model)."""
+    if not hasattr(model, "select"):
+        return ""
+    route = getattr(model, "last_route", None)
+    if model.scene is not None or route is None:
+        return f", path of scene {model.scenes[model.scene]}"
+    k = int(route.scene[0])
+    errors = ", ".join(f"{name} {float(e):.4f}" for name, e in zip(model.scenes, route.errors[0]))
+    note = f", routed to scene {model.scenes[k]} (reconstruction errors: {errors})"
+    if bool(route.unknown[0]):
+        note += (f"; the frame is unlike every known scene (calibrated error {float(route.z[0, k]):.1f} > "
+                 f"{model.routers[next(iter(model.routers))].config.unknown_z}), answered with the closest path")
+    return note
+
+
+def _stream_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--frames", type=Path, required=True,
+                   help="a folder with left/ and right/ (optional disparity/), or a list file of "
+                   "'left right [disparity [scene]]' lines (a folder holding frames.txt is read as one)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty or absent)")
+    p.add_argument("--window", type=int, help="majority window over the last routing decisions "
+                   "(default: the model's router setting; 1: off)")
+    p.add_argument("--scene", help="force the path of this scene instead of routing")
+    p.add_argument("--router", help="which of the model's routers decides (default: its first, the Scene Router; "
+                   "expert-gate: the plain autoencoders)")
+    p.add_argument("--format", default="png", choices=["png", "pfm", "npy"], help="disparity file format")
+    p.add_argument("--oracle", action="store_true", help="run each frame's labelled scene's path (the reference "
+                   "for the routed error; the router still runs and its choices are recorded)")
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("stream", "continuous inference over a sequence of stereo frames, routed per frame")(_stream_options)
+def cmd_stream(args: argparse.Namespace) -> int:
+    from ragstereo.models import load_model
+    from ragstereo.streaming import infer_stream, read_frames
+
+    device = resolve_device(args.device)
+    frames = read_frames(args.frames)
+    model, _ = load_model(model_dir(args.model), device)
+    if args.scene:
+        if not hasattr(model, "select"):
+            raise ValueError("--scene applies to continual models with one path per scene; this model has one")
+        model.select(args.scene)
+    if args.router:
+        if not hasattr(model, "use_router"):
+            raise ValueError("--router applies to continual models with routers")
+        model.use_router(args.router)
+    routers = getattr(model, "routers", None)
+    window = args.window or (next(iter(routers.values())).config.window if routers else 1)
+    s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle)
+    print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
+    print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())
+          + (f"; {s['unknown_frames']} frames unlike every known scene" if "unknown_frames" in s else ""))
+    print(f"latency per frame: routing {s['route_ms']:.1f} ms + stereo {s['stereo_ms']:.1f} ms "
+          f"(routing overhead {100 * s['routing_overhead']:.1f} %) on {device}")
+    if "accuracy" in s and s.get("oracle"):
+        print(f"oracle paths (each frame's labelled scene); the router chose right on {100 * s['accuracy_raw']:.1f} % "
+              "of the frames")
+    elif "accuracy" in s:
+        print(f"routing accuracy {100 * s['accuracy']:.1f} % (window {s['window']}; per-frame decision "
+              f"{100 * s['accuracy_raw']:.1f} %); {s['switches']} scene switches, followed after "
+              f"{s['switch_delay_frames']:.2f} frames on average")
+    if s.get("frames_of_unseen_scenes"):
+        print(f"{s['frames_of_unseen_scenes']} frames are labelled with scenes the model never learned")
+    if "epe" in s:
+        print(f"EPE {s['epe']:.3f} px, D1 {100 * s['d1']:.2f} % over the frames with ground truth")
+    return 0
+
+
+def _evaluate_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--split", default="test", choices=["train", "val", "test"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import torch
+
+    from ragstereo.models import load_model, model_scenes
+    from ragstereo.training import evaluate
+
+    device = resolve_device(args.device)
+    model, manifest = load_model(model_dir(args.model), device)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
+    trained = model_scenes(manifest)
+    rows = {}
+    with torch.inference_mode():
+        for scene in stream:
+            if hasattr(model, "select") and scene.name in model.scenes:
+                model.select(scene.name)  # a continual model runs each known scene's own path
+            rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}")
+    print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
+    for name, r in rows.items():
+        print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+    return 0

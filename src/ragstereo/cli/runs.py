@@ -1,0 +1,202 @@
+"""Continual runs: ``run`` one method over a stream, ``compare`` several, ``report`` one."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+from ragstereo.cli.common import command, load_stream, resolve_device, seed_everything
+
+
+def _run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--method", default="rag", help="rag (default), finetune, ewc, icarl, expert-gate, "
+                   "learn-to-grow, joint, moe")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
+                   "an interrupted run there is resumed")
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
+    p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
+    p.add_argument("--c0", type=float, help="growth: iteration record of old units")
+    p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
+    p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
+    p.add_argument("--phi-ratio", type=float, help="growth: target reused parameters / base parameters")
+    p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
+                   help="self: no training labels of the scenes; search and growth on the colour-transferred "
+                   "proxy (synthetic-proxy), training with the photometric loss")
+    p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
+                   "as it is (the ablation of the colour transfer)")
+    p.add_argument("--pretrain-steps", type=int, help="self mode: supervised steps on the proxy")
+    p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
+    p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
+    p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
+
+
+def resolve_preset(args):
+    """The preset with the command line's overrides applied (unset options keep the preset's values)."""
+    from dataclasses import replace
+
+    from ragstereo.presets import get_preset
+
+    preset = get_preset(args.preset)
+    if getattr(args, "steps", None):
+        preset = replace(preset, train=replace(preset.train, steps=args.steps))
+    if getattr(args, "bf16", False):
+        preset = replace(preset, train=replace(preset.train, bf16=True))
+    if getattr(args, "search_epochs", None) is not None:
+        preset = replace(preset, search=replace(preset.search, epochs=args.search_epochs))
+    growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
+                                               ("score", "score"), ("phi_ratio", "phi_ratio"))
+              if getattr(args, a, None) is not None}
+    if growth:
+        preset = replace(preset, growth=replace(preset.growth, **growth))
+    baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
+    if baselines:
+        preset = replace(preset, baselines=replace(preset.baselines, **baselines))
+    if getattr(args, "supervision", "supervised") == "self":  # c0 and phi of self mode live in preset.selfsup
+        selfsup = {k: v for k, v in growth.items() if k in ("c0", "phi_ratio")}
+        if getattr(args, "no_colour_transfer", False):
+            selfsup["transfer"] = False
+        if getattr(args, "pretrain_steps", None) is not None:
+            selfsup["pretrain_steps"] = args.pretrain_steps
+        preset = replace(preset, selfsup=replace(preset.selfsup, **selfsup))
+    return preset
+
+
+def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
+    """Run (or resume) one method over ``stream`` into ``out``; returns its results."""
+    import yaml
+    from dataclasses import asdict
+
+    from ragstereo.continual.runner import run_stream
+    from ragstereo.continual.strategies import StrategyContext, get_strategy
+    from ragstereo.distributed import is_main
+    from ragstereo.training import JsonlLog
+
+    strategy_cls = get_strategy(method)
+    out.mkdir(parents=True, exist_ok=True)
+    resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
+                "supervision": args.supervision, "seed": args.seed, "device": str(device),
+                "scenes": [s.name for s in stream],
+                "settings": json.loads(json.dumps(asdict(preset)))}
+    if is_main():
+        (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+    proxy = None
+    if args.supervision == "self":
+        proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
+    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method),
+                              progress=is_main(), supervision=args.supervision, proxy=proxy)
+    print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
+          f"preset {args.preset}, {device}; run folder {out}")
+    return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed, progress=is_main())
+
+
+@command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
+def cmd_run(args: argparse.Namespace) -> int:
+    from ragstereo.continual.runner import format_results
+    from ragstereo.continual.strategies import get_strategy
+
+    get_strategy(args.method)  # an unknown method fails before any data is rendered
+    preset = resolve_preset(args)
+    suffix = "-self" if args.supervision == "self" else ""
+    out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
+    seed_everything(args.seed)
+    device = resolve_device(args.device)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
+    print(format_results(_run_method(args.method, preset, stream, out, args, device)))
+    return 0
+
+
+def _compare_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--out", type=Path, default=Path("runs/compare"), help="one run folder per method inside; "
+                   "finished runs are reused, interrupted ones resumed")
+    p.add_argument("--data-root", type=Path)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
+    p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
+
+
+@command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
+def cmd_compare(args: argparse.Namespace) -> int:
+    from ragstereo.continual.strategies import STRATEGIES
+    from ragstereo.distributed import is_main
+    from ragstereo.report import markdown_table, method_row, write_comparison
+
+    methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in STRATEGIES]
+    if unknown or not methods:
+        raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
+    preset = resolve_preset(args)
+    device = resolve_device(args.device)
+    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
+    results = []
+    for method in methods:
+        run_dir = args.out / method
+        done = run_dir / "results.json"
+        if done.is_file():
+            res = json.loads(done.read_text())
+            if ((res["benchmark"], res["preset"], res["scenes"], res.get("supervision", "supervised"))
+                    != (args.benchmark, args.preset, [s.name for s in stream], args.supervision)):
+                raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
+                                 "choose a new --out")
+            print(f"{method}: reusing {done}")
+        else:
+            seed_everything(args.seed)
+            res = _run_method(method, preset, stream, run_dir, args, device)
+        results.append(res)
+    sgbm = None if args.no_sgbm or not is_main() else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
+    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods,
+            "supervision": args.supervision}
+    if not is_main():
+        return 0
+    path = write_comparison(args.out, results, sgbm, meta)
+    print(markdown_table([method_row(r) for r in results]))
+    print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
+    return 0
+
+
+def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
+    """SGBM's error on every scene's test split (cached beside the comparison); None without OpenCV."""
+    import importlib.util
+
+    if cache.is_file():
+        return json.loads(cache.read_text())
+    if importlib.util.find_spec("cv2") is None:
+        print("OpenCV is not installed (pip install 'ragstereo[sgbm]'): no SGBM row")
+        return None
+    from ragstereo.classical import evaluate_sgbm
+
+    start = time.perf_counter()
+    rows = [evaluate_sgbm(scene.test, maxdisp) for scene in stream]
+    epe, d1 = [r["epe"] for r in rows], [r["d1"] for r in rows]
+    data = {"scenes": [s.name for s in stream], "epe": epe, "d1": d1,
+            "fae": {"epe": sum(epe) / len(epe), "d1": sum(d1) / len(d1)},
+            "seconds": round(time.perf_counter() - start, 2)}
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    cache.write_text(json.dumps(data, indent=2))
+    return data
+
+
+def _report_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run", type=Path, help="a finished run folder (holding results.json)")
+
+
+@command("report", "tables and plots of one finished run")(_report_options)
+def cmd_report(args: argparse.Namespace) -> int:
+    from ragstereo.report import write_report
+
+    path = write_report(args.run)
+    print(path.read_text().split("\n## Error matrix")[0])
+    print(f"wrote {path}, matrix.png, last_row.png")
+    return 0
