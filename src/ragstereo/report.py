@@ -139,15 +139,19 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def load_results(run_dir: str | os.PathLike) -> dict:
+    path = Path(run_dir) / "results.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
+    return json.loads(path.read_text())
+
+
 def write_report(run_dir: str | os.PathLike) -> Path:
     """``report.md``, ``matrix.png`` and ``last_row.png`` beside a run's ``results.json``."""
     from ragstereo.continual.runner import format_results
 
     run_dir = Path(run_dir)
-    path = run_dir / "results.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
-    results = json.loads(path.read_text())
+    results = load_results(run_dir)
     row = method_row(results)
     routing = routing_table(results)
     text = (f"# {results['method']} on {results['benchmark']} ({results['preset']})\n\n{markdown_table([row])}\n\n"
@@ -182,3 +186,34 @@ def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | N
     plot_matrices(results, out / "matrices.png")
     _write(out / "comparison.md", text)
     return out / "comparison.md"
+
+
+def _seed(results: dict, run_dir: Path):
+    """A run's seed (runs written before results.json held it: from its config.yaml)."""
+    if "seed" in results:
+        return results["seed"]
+    import yaml
+
+    config = run_dir / "config.yaml"
+    return yaml.safe_load(config.read_text()).get("seed", "?") if config.is_file() else "?"
+
+
+def compare_runs(run_dirs: list[str | os.PathLike], out: str | os.PathLike) -> Path:
+    """The comparison of ``write_comparison`` over finished runs of one benchmark, for ablations and
+    seed studies: rows are named after the method, or after the run folder where methods repeat."""
+    run_dirs = [Path(d) for d in run_dirs]
+    results = [load_results(d) for d in run_dirs]
+    setting = lambda r: (r["benchmark"], r["preset"], r["scenes"], r.get("supervision", "supervised"))
+    if any(setting(r) != setting(results[0]) for r in results):
+        raise ValueError("the runs differ in benchmark, preset, scenes or supervision: "
+                         + "; ".join(f"{d}: {setting(r)}" for d, r in zip(run_dirs, results)))
+    methods = [r["method"] for r in results]
+    labels = methods if len(set(methods)) == len(methods) else [d.resolve().name for d in run_dirs]
+    if len(set(labels)) < len(labels):
+        raise ValueError(f"two runs share the folder name and method ({labels}); rename a folder")
+    seeds = sorted({_seed(r, d) for r, d in zip(results, run_dirs)}, key=str)
+    meta = {"benchmark": results[0]["benchmark"], "preset": results[0]["preset"],
+            "seed": seeds[0] if len(seeds) == 1 else ", ".join(map(str, seeds)), "methods": labels,
+            "supervision": results[0].get("supervision", "supervised"), "runs": [str(d) for d in run_dirs]}
+    Path(out).mkdir(parents=True, exist_ok=True)
+    return write_comparison(out, [{**r, "method": name} for r, name in zip(results, labels)], None, meta)

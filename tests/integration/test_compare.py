@@ -33,3 +33,27 @@ def test_compare_and_report_reject_bad_input(tmp_path, capsys):
     assert "unknown methods ['nope']" in capsys.readouterr().err
     assert main(["report", str(tmp_path)]) == 2
     assert "no results.json" in capsys.readouterr().err
+
+
+def test_report_compares_finished_runs_and_names_repeated_methods_by_folder(tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "cmp"
+    assert main(["compare", "--preset", "smoke", "--methods", "finetune", "--out", str(out), "--steps", "2",
+                 "--no-sgbm"]) == 0
+    shutil.copytree(out / "finetune", tmp_path / "finetune-again")
+    assert main(["report", str(out / "finetune"), str(tmp_path / "finetune-again")]) == 2
+    assert "pass --out" in capsys.readouterr().err
+
+    assert main(["report", str(out / "finetune"), str(tmp_path / "finetune-again"), "--out", str(tmp_path / "abl")]) == 0
+    data = json.loads((tmp_path / "abl" / "comparison.json").read_text())
+    assert [r["method"] for r in data["rows"]] == ["finetune", "finetune-again"]
+    assert data["rows"][0]["fae_epe"] == data["rows"][1]["fae_epe"]
+    assert "| finetune-again |" in (tmp_path / "abl" / "comparison.md").read_text()
+
+    other = json.loads((tmp_path / "finetune-again" / "results.json").read_text())
+    other["preset"] = "cpu"
+    (tmp_path / "finetune-again" / "results.json").write_text(json.dumps(other))
+    assert main(["report", str(out / "finetune"), str(tmp_path / "finetune-again"), "--out", str(tmp_path / "x")]) == 2
+    assert "differ in benchmark, preset" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

@@ -189,14 +189,23 @@ def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
 
 
 def _report_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("run", type=Path, help="a finished run folder (holding results.json)")
+    p.add_argument("runs", type=Path, nargs="+", metavar="RUN", help="finished run folders (holding results.json)")
+    p.add_argument("--out", type=Path, help="with several runs (an ablation, seeds): the folder for their "
+                   "comparison.md, comparison.json and plots")
 
 
-@command("report", "tables and plots of one finished run")(_report_options)
+@command("report", "tables and plots of one finished run, or a comparison of several")(_report_options)
 def cmd_report(args: argparse.Namespace) -> int:
-    from ragstereo.report import write_report
+    from ragstereo.report import compare_runs, write_report
 
-    path = write_report(args.run)
-    print(path.read_text().split("\n## Error matrix")[0])
-    print(f"wrote {path}, matrix.png, last_row.png")
+    if len(args.runs) == 1 and args.out is None:
+        path = write_report(args.runs[0])
+        print(path.read_text().split("\n## Error matrix")[0])
+        print(f"wrote {path}, matrix.png, last_row.png")
+        return 0
+    if args.out is None:
+        raise ValueError("several runs are compared into a folder: pass --out")
+    path = compare_runs(args.runs, args.out)
+    print(path.read_text().split("\n## Error after")[0])
+    print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
     return 0

@@ -136,6 +136,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes)
     results["supervision"] = strategy.context.supervision
+    results["seed"] = seed
     _write_json(out / "results.json", results)
     return results
 
