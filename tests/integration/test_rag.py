@@ -85,8 +85,9 @@ def test_cli_run_smoke_end_to_end(tmp_path, capsys):
     assert math.isnan(res["epe"][0][1]) and not math.isnan(res["epe"][3][0])
     assert len(res["params"]["per_scene"]) == 4 and res["params"]["total"] >= res["params"]["per_scene"][0]
     assert 0.0 <= res["arr"] <= 1.0
-    for name in ("config.yaml", "metrics.jsonl", "model/manifest.json"):
+    for name in ("config.yaml", "metrics.jsonl", "model/manifest.json", "matrix.png", "last_row.png"):
         assert (out / name).is_file()
+    assert "| rag |" in (out / "report.md").read_text() and "report.md" in printed
     log = json.loads((out / "scenes" / "1-foggy.json").read_text())
     assert len(log["search"]["epochs"]) == 2 and "probs" in log["search"]["epochs"][0]
     assert len(log["growth"]["epochs"]) == 3 and len(log["path"]) == 18

@@ -94,7 +94,13 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
                               progress=is_main(), supervision=args.supervision, proxy=proxy)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
-    return run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed, progress=is_main())
+    results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed,
+                         progress=is_main())
+    if is_main():
+        from ragstereo.report import write_report
+
+        write_report(out)
+    return results
 
 
 @command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
@@ -110,6 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     device = resolve_device(args.device)
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     print(format_results(_run_method(args.method, preset, stream, out, args, device)))
+    print(f"tables and plots: {out / 'report.md'}, matrix.png, last_row.png")
     return 0
 
 
