@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",
-           "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)")
+           "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)", "CPU time (s)")
 
 
 def method_row(results: dict) -> dict:
@@ -24,7 +24,8 @@ def method_row(results: dict) -> dict:
             "params": results["params"]["total"], "arr": results["arr"],
             "routing_accuracy": routing["accuracy"] if routing else None,
             "routed_fae_epe": first["fae"]["epe"] if first else None,
-            "seconds": results["seconds"].get("total"), "scenes": results["scenes"],
+            "seconds": results["seconds"].get("total"), "cpu_seconds": results["seconds"].get("cpu_total"),
+            "steal": results["seconds"].get("steal_share"), "scenes": results["scenes"],
             "last_epe": last(results["epe"]), "last_d1": last(results["d1"])}
 
 
@@ -36,8 +37,9 @@ def _fmt(value, kind: str) -> str:
 
 
 def markdown_table(rows: list[dict]) -> str:
-    kinds = ("px", "pct", "spx", "spct", "int", "acc", "acc", "px", "s")
-    keys = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe", "seconds")
+    kinds = ("px", "pct", "spx", "spct", "int", "acc", "acc", "px", "s", "s")
+    keys = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe", "seconds",
+            "cpu_seconds")
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for r in rows:
         lines.append("| " + " | ".join([r["method"]] + [_fmt(r.get(k), kind) for k, kind in zip(keys, kinds)]) + " |")
@@ -165,6 +167,14 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     return run_dir / "report.md"
 
 
+def _time_note(rows: list[dict]) -> str:
+    """How to read the two time columns, with the host's steal share per run where it was measured."""
+    steal = [f"{r['method']} {100 * r['steal']:.0f} %" for r in rows if r.get("steal") is not None]
+    note = ("CPU time: the run process's CPU seconds over all its threads; wall time also grows with the "
+            "time the host gave our cores to other guests (steal)")
+    return note + (f", which was: {', '.join(steal)} of the cores' time." if steal else ".")
+
+
 def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | None, meta: dict) -> Path:
     """``comparison.md``, ``comparison.json``, ``last_row.png`` and ``matrices.png`` in ``out``."""
     out = Path(out)
@@ -180,7 +190,8 @@ def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | N
             f"{markdown_table(rows)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
             "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
             "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "
-            "router chose instead of the true scene's.\n\n## Error after the last scene (EPE px / D1 %)\n\n"
+            "router chose instead of the true scene's. " + _time_note(rows)
+            + "\n\n## Error after the last scene (EPE px / D1 %)\n\n"
             f"{per_scene_table(rows)}\n\n![last row](last_row.png)\n\n![matrices](matrices.png)\n")
     plot_last_rows(rows, out / "last_row.png")
     plot_matrices(results, out / "matrices.png")

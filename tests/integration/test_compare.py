@@ -16,7 +16,8 @@ def test_compare_runs_methods_reuses_them_and_writes_the_table(tmp_path, capsys)
     fin = json.loads((out / "finetune" / "results.json").read_text())
     assert rows["finetune"]["fae_epe"] == fin["fae"]["epe"] and rows["finetune"]["last_epe"] == fin["epe"][-1]
     text = (out / "comparison.md").read_text()
-    assert "| finetune |" in text and "FAE EPE (px)" in text
+    assert "| finetune |" in text and "FAE EPE (px)" in text and "CPU time (s)" in text
+    assert 0 < rows["finetune"]["cpu_seconds"] and fin["seconds"]["cpu_total"] == rows["finetune"]["cpu_seconds"]
     for name in ("last_row.png", "matrices.png"):
         assert (out / name).stat().st_size > 1000
     capsys.readouterr()

@@ -26,6 +26,7 @@ from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.timing import Clock
 
 log = logging.getLogger(__name__)
 
@@ -84,7 +85,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
     """
     out.mkdir(parents=True, exist_ok=True)
     names = [s.name for s in stream]
-    epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": []}, {}
+    epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": [], "cpu": [], "steal": []}, {}
     done = 0
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
@@ -103,9 +104,9 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
             return None
         scene = stream[i]
         torch.manual_seed(seed * 1000 + i)
-        start = time.perf_counter()
+        clock = Clock()
         info = strategy.learn(scene, i) or {}
-        seconds["learn"].append(round(time.perf_counter() - start, 2))
+        seconds["learn"].append(clock.read()["wall"])
         if distributed.is_main():
             (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
@@ -115,6 +116,9 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         else:
             rows = evaluate_seen(strategy, stream, i, progress)
         seconds["evaluate"].append(round(time.perf_counter() - start, 2))
+        spent = clock.read()
+        seconds.setdefault("cpu", []).append(spent["cpu"])
+        seconds.setdefault("steal", []).append(spent["steal"])
         row_epe, row_d1 = rows["epe"], rows["d1"]
         epe.append(row_epe)
         d1.append(row_d1)
@@ -132,13 +136,31 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
         distributed.barrier()
-    seconds = dict(seconds, total=round(sum(seconds["learn"]) + sum(seconds["evaluate"]), 2))
+    seconds = dict(seconds, **_totals(seconds))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes)
     results["supervision"] = strategy.context.supervision
     results["seed"] = seed
     _write_json(out / "results.json", results)
     return results
+
+
+def _totals(seconds: dict) -> dict:
+    """Total wall and CPU seconds and the wall-weighted steal share (None where a scene lacks them:
+    a run resumed from a checkpoint written before they were recorded, or no /proc/stat)."""
+    walls = [a + b for a, b in zip(seconds["learn"], seconds["evaluate"])]
+    cpu, steal = seconds.get("cpu", []), seconds.get("steal", [])
+    complete = lambda v: len(v) == len(walls) and None not in v
+    return {"total": round(sum(walls), 2), "cpu_total": round(sum(cpu), 2) if complete(cpu) else None,
+            "steal_share": round(sum(w * s for w, s in zip(walls, steal)) / max(sum(walls), 1e-9), 4)
+            if complete(steal) else None}
+
+
+def _cpu_note(seconds: dict) -> str:
+    if seconds.get("cpu_total") is None:
+        return ""
+    steal = seconds.get("steal_share")
+    return f" (CPU {seconds['cpu_total']:.0f} s" + (f", host steal {100 * steal:.0f} %)" if steal is not None else ")")
 
 
 def format_results(results: dict) -> str:
@@ -158,7 +180,7 @@ def format_results(results: dict) -> str:
     bwt_text = f"BWT EPE {bwt['epe']:+.3f} px, D1 {100 * bwt['d1']:+.2f} %   " if bwt else "BWT n/a (not continual)   "
     lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   " + bwt_text
                  + f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
-                 f"{results['seconds']['total']:.0f} s")
+                 f"{results['seconds']['total']:.0f} s" + _cpu_note(results["seconds"]))
     for name, r in ((results.get("routing") or {}).get("routers") or {}).items():
         lines.append(f"routed by {name}: accuracy {100 * r['accuracy']:.1f} % (per scene "
                      + ", ".join(f"{s} {100 * a:.0f} %" for s, a in zip(scenes, r["per_scene"]))
