@@ -33,6 +33,6 @@ class Clock:
     def read(self) -> dict:
         wall, cpu = time.perf_counter() - self._wall, time.process_time() - self._cpu
         now, steal = _cpu_jiffies(), None
-        if now is not None and self._jiffies is not None and now[1] > self._jiffies[1]:
-            steal = (now[0] - self._jiffies[0]) / (now[1] - self._jiffies[1])
+        if now is not None and self._jiffies is not None:  # no tick elapsed: nothing was stolen
+            steal = (now[0] - self._jiffies[0]) / max(now[1] - self._jiffies[1], 1)
         return {"wall": round(wall, 2), "cpu": round(cpu, 2), "steal": None if steal is None else round(steal, 4)}

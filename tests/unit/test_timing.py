@@ -21,3 +21,13 @@ def test_totals_weight_steal_by_wall_time_and_skip_incomplete_records():
     assert _totals(full) == {"total": 12.0, "cpu_total": 18.0, "steal_share": round(0.5 * 10 / 12, 4)}
     resumed = {"learn": [8.0, 2.0], "evaluate": [2.0, 0.0], "cpu": [3.0], "steal": [None]}
     assert _totals(resumed) == {"total": 12.0, "cpu_total": None, "steal_share": None}
+
+
+
+def test_steal_share_is_stolen_over_elapsed_ticks(monkeypatch):
+    from ragstereo import timing
+
+    ticks = iter([(5, 100), (15, 140), (15, 140), (15, 140)])
+    monkeypatch.setattr(timing, "_cpu_jiffies", lambda: next(ticks))
+    assert timing.Clock().read()["steal"] == 0.25
+    assert timing.Clock().read()["steal"] == 0.0  # no tick elapsed: nothing stolen
