@@ -141,6 +141,11 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def run_setting(results: dict) -> tuple:
+    """What runs must share to be compared: benchmark, preset, scenes and supervision."""
+    return results["benchmark"], results["preset"], results["scenes"], results.get("supervision", "supervised")
+
+
 def load_results(run_dir: str | os.PathLike) -> dict:
     path = Path(run_dir) / "results.json"
     if not path.is_file():
@@ -214,10 +219,9 @@ def compare_runs(run_dirs: list[str | os.PathLike], out: str | os.PathLike) -> P
     seed studies: rows are named after the method, or after the run folder where methods repeat."""
     run_dirs = [Path(d) for d in run_dirs]
     results = [load_results(d) for d in run_dirs]
-    setting = lambda r: (r["benchmark"], r["preset"], r["scenes"], r.get("supervision", "supervised"))
-    if any(setting(r) != setting(results[0]) for r in results):
+    if any(run_setting(r) != run_setting(results[0]) for r in results):
         raise ValueError("the runs differ in benchmark, preset, scenes or supervision: "
-                         + "; ".join(f"{d}: {setting(r)}" for d, r in zip(run_dirs, results)))
+                         + "; ".join(f"{d}: {run_setting(r)}" for d, r in zip(run_dirs, results)))
     methods = [r["method"] for r in results]
     labels = methods if len(set(methods)) == len(methods) else [d.resolve().name for d in run_dirs]
     if len(set(labels)) < len(labels):

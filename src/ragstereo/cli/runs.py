@@ -138,7 +138,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
     from ragstereo.distributed import is_main
-    from ragstereo.report import markdown_table, method_row, write_comparison
+    from ragstereo.report import markdown_table, method_row, run_setting, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in STRATEGIES]
@@ -153,8 +153,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         done = run_dir / "results.json"
         if done.is_file():
             res = json.loads(done.read_text())
-            if ((res["benchmark"], res["preset"], res["scenes"], res.get("supervision", "supervised"))
-                    != (args.benchmark, args.preset, [s.name for s in stream], args.supervision)):
+            if run_setting(res) != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
                 raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
                                  "choose a new --out")
             print(f"{method}: reusing {done}")
