@@ -68,3 +68,18 @@ def test_console_script_lists_benchmarks():
     names = json.loads(res.stdout)
     assert names["synthetic-weather"]["scenes"] == ["cloudy", "foggy", "rainy", "sunny"]
     assert names["cross-dataset"]["synthetic"] is False
+
+
+def test_two_processes_rendering_the_same_benchmark_both_succeed(tmp_path):
+    # two runs started together both render the benchmark into the cache: the second to finish
+    # keeps the first one's copy instead of failing on the occupied folder
+    env = {**__import__("os").environ, "RAGSTEREO_CACHE": str(tmp_path / "cache")}
+    code = ("from ragstereo.data.benchmarks import load_benchmark; "
+            "print(len(load_benchmark('synthetic-weather', preset='smoke', progress=False)))")
+    procs = [subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
+    assert [out.strip() for out, _ in outs] == ["4", "4"]
+    synthetic = tmp_path / "cache" / "synthetic"
+    assert [p.name for p in synthetic.iterdir()] == ["synthetic-weather-smoke-seed0"]  # no partial left

@@ -209,3 +209,24 @@ def test_staged_directory_appears_whole_or_not_at_all(tmp_path):
         with staged_directory(out) as tmp:
             (tmp / "c.txt").write_text("c")
     assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
+
+
+def test_staged_directory_keeps_a_concurrent_writers_finished_copy(tmp_path):
+    from ragstereo.data.formats import staged_directory
+
+    out = tmp_path / "out"
+
+    def finished(path):
+        return (path / "done").is_file()
+
+    with staged_directory(out, finished=finished) as tmp:
+        (tmp / "mine.txt").write_text("mine")
+        out.mkdir()  # another process renders the same content and puts it in place first
+        (out / "done").write_text("theirs")
+    assert sorted(p.name for p in out.iterdir()) == ["done"]
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # our temporary folder is gone
+    with pytest.raises(OSError):  # a folder that is not a finished copy still stops us
+        with staged_directory(tmp_path / "other", finished=finished) as tmp:
+            (tmp_path / "other").mkdir()
+            (tmp_path / "other" / "half.txt").write_text("x")
+    assert sorted(p.name for p in (tmp_path / "other").iterdir()) == ["half.txt"]

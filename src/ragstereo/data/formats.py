@@ -16,7 +16,7 @@ import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
@@ -54,20 +54,29 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextmanager
-def staged_directory(path: str | os.PathLike, replace: bool = False) -> Iterator[Path]:
+def staged_directory(path: str | os.PathLike, replace: bool = False,
+                     finished: Callable[[Path], bool] | None = None) -> Iterator[Path]:
     """Yield a fresh temporary folder beside ``path``; on success it takes ``path``'s place.
 
     ``path`` may be absent or an empty folder; with ``replace`` an existing folder is removed
-    first. On failure the temporary folder goes and ``path`` is left as it was.
+    first. On failure the temporary folder goes and ``path`` is left as it was. ``finished``
+    tells whether ``path`` already holds what we wrote: when another process writing the same
+    content put its copy in place first, ours is dropped and theirs kept.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
     try:
         yield tmp
-        if path.exists():
-            shutil.rmtree(path) if replace else path.rmdir()
-        os.replace(tmp, path)
+        if finished is not None and finished(path):
+            return
+        try:
+            if path.exists():
+                shutil.rmtree(path) if replace else path.rmdir()
+            os.replace(tmp, path)
+        except OSError:
+            if finished is None or not finished(path):  # not a concurrent writer's finished copy
+                raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

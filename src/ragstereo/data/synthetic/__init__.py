@@ -129,7 +129,8 @@ def write_scenes(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         raise FileExistsError(f"{out} exists and does not hold this benchmark; choose an empty folder")
     jobs = [(spec, size, seed, i) for spec in specs for i in range(size.train + size.test)]
     start = time.perf_counter()
-    with formats.staged_directory(out) as tmp:
+    # a concurrent render of the same benchmark (two runs started together) that lands first is kept
+    with formats.staged_directory(out, finished=lambda p: is_complete(p, specs, size, seed)) as tmp:
         rows = _render(_write_pair, [(tmp, *job) for job in jobs], workers, progress, "make-synthetic", "pair")
         stats = {}
         for spec in specs:
