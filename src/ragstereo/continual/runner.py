@@ -15,7 +15,6 @@ import json
 import logging
 import math
 import os
-import time
 from pathlib import Path
 
 import torch
@@ -110,12 +109,12 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         if distributed.is_main():
             (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
-        start = time.perf_counter()
+        evaluation = Clock()
         if strategy.sees_all_scenes and i < len(stream) - 1:  # trains at the end: nothing to evaluate yet
             rows = {"epe": [math.nan] * (i + 1), "d1": [math.nan] * (i + 1), "routers": {}}
         else:
             rows = evaluate_seen(strategy, stream, i, progress)
-        seconds["evaluate"].append(round(time.perf_counter() - start, 2))
+        seconds["evaluate"].append(evaluation.read()["wall"])
         spent = clock.read()
         seconds.setdefault("cpu", []).append(spent["cpu"])
         seconds.setdefault("steal", []).append(spent["steal"])
