@@ -98,3 +98,13 @@ def test_self_mode_overrides_go_to_the_selfsup_settings():
         (7.0, 0.8, False, 5)
     default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self"]))
     assert (default.selfsup.c0, default.selfsup.phi_ratio, default.selfsup.transfer) == (5.0, 1.0, True)
+
+
+def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
+    from ragstereo.cli import build_parser, main, resolve_preset
+
+    args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--steps", "0"])
+    assert resolve_preset(args).train.steps == 0  # the proxy-only ablation: no adaptation to the scene
+    for option in ("--steps", "--search-epochs", "--growth-epochs", "--pretrain-steps"):
+        assert main(["run", "--preset", "smoke", option, "-1"]) == 2
+        assert "must be 0 or more" in capsys.readouterr().err

@@ -20,7 +20,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-root", type=Path)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's; in self mode 0 "
+                   "leaves out the adaptation to the scene)")
     p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
     p.add_argument("--c0", type=float, help="growth: iteration record of old units")
@@ -45,7 +46,10 @@ def resolve_preset(args):
     from ragstereo.presets import get_preset
 
     preset = get_preset(args.preset)
-    if getattr(args, "steps", None):
+    for option in ("steps", "search_epochs", "growth_epochs", "pretrain_steps"):
+        if (getattr(args, option, None) or 0) < 0:
+            raise ValueError(f"--{option.replace('_', '-')} must be 0 or more")
+    if getattr(args, "steps", None) is not None:  # 0 is meaningful: in self mode, the proxy's training only
         preset = replace(preset, train=replace(preset.train, steps=args.steps))
     if getattr(args, "bf16", False):
         preset = replace(preset, train=replace(preset.train, bf16=True))
