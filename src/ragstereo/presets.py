@@ -46,6 +46,7 @@ class SelfSupConfig:
     c0: float = 5.0                 # growth: iteration record of old units
     phi_ratio: float = 1.0          # growth target phi = Phi (the base network's parameters)
     transfer: bool = True           # colour-transfer the proxy to each scene (off: an ablation)
+    adapt_lr: float | None = None   # learning rate of the self-supervised adaptation (None: train.lr)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

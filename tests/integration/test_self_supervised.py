@@ -92,10 +92,11 @@ def test_self_mode_overrides_go_to_the_selfsup_settings():
     from ragstereo.cli import build_parser, resolve_preset
 
     args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--c0", "7",
-                                      "--phi-ratio", "0.8", "--no-colour-transfer", "--pretrain-steps", "5"])
+                                      "--phi-ratio", "0.8", "--no-colour-transfer", "--pretrain-steps", "5",
+                                      "--adapt-lr", "2e-4"])
     preset = resolve_preset(args)
-    assert (preset.selfsup.c0, preset.selfsup.phi_ratio, preset.selfsup.transfer, preset.selfsup.pretrain_steps) == \
-        (7.0, 0.8, False, 5)
+    assert (preset.selfsup.c0, preset.selfsup.phi_ratio, preset.selfsup.transfer, preset.selfsup.pretrain_steps,
+            preset.selfsup.adapt_lr) == (7.0, 0.8, False, 5, 2e-4)
     default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self"]))
     assert (default.selfsup.c0, default.selfsup.phi_ratio, default.selfsup.transfer) == (5.0, 1.0, True)
 
@@ -108,3 +109,16 @@ def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
     for option in ("--steps", "--search-epochs", "--growth-epochs", "--pretrain-steps"):
         assert main(["run", "--preset", "smoke", option, "-1"]) == 2
         assert "must be 0 or more" in capsys.readouterr().err
+
+
+def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(proxy):
+    from ragstereo.continual.strategies.finetune import Finetune
+
+    preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5))
+    adapt = Finetune(StrategyContext(preset, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
+    assert (adapt.lr, adapt.supervision) == (1e-5, "self")
+    default = Finetune(StrategyContext(PRESET, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
+    assert default.lr == PRESET.train.lr  # unset: the training learning rate
+    supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).train_config()
+    assert (supervised.lr, supervised.supervision) == (PRESET.train.lr, "supervised")
+    assert main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"]) == 2

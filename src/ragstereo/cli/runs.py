@@ -34,6 +34,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
                    "as it is (the ablation of the colour transfer)")
     p.add_argument("--pretrain-steps", type=int, help="self mode: supervised steps on the proxy")
+    p.add_argument("--adapt-lr", type=float, help="self mode: learning rate of the adaptation to each scene "
+                   "(default: the training one)")
     p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
@@ -69,6 +71,10 @@ def resolve_preset(args):
             selfsup["transfer"] = False
         if getattr(args, "pretrain_steps", None) is not None:
             selfsup["pretrain_steps"] = args.pretrain_steps
+        if getattr(args, "adapt_lr", None) is not None:
+            if args.adapt_lr <= 0:
+                raise ValueError("--adapt-lr must be positive")
+            selfsup["adapt_lr"] = args.adapt_lr
         preset = replace(preset, selfsup=replace(preset.selfsup, **selfsup))
     return preset
 

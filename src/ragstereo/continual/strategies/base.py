@@ -56,11 +56,15 @@ class Strategy:
         return self.context.supervision == "self"
 
     def train_config(self, steps: int | None = None) -> TrainConfig:
-        """The preset's training settings; in self mode with the photometric + smoothness loss."""
+        """The preset's training settings; in self mode with the photometric + smoothness loss (and
+        ``selfsup.adapt_lr`` where set)."""
         config = self.context.preset.train
         if steps is not None:
             config = replace(config, steps=steps)
-        return replace(config, supervision="self") if self.self_supervised else config
+        if not self.self_supervised:
+            return config
+        adapt_lr = self.context.preset.selfsup.adapt_lr
+        return replace(config, supervision="self", lr=config.lr if adapt_lr is None else adapt_lr)
 
     def train_records(self, records) -> list[StereoRecord]:
         """Training records as a strategy may use them: without ground truth in self mode."""
