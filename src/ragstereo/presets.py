@@ -47,6 +47,7 @@ class SelfSupConfig:
     phi_ratio: float = 1.0          # growth target phi = Phi (the base network's parameters)
     transfer: bool = True           # colour-transfer the proxy to each scene (off: an ablation)
     adapt_lr: float | None = None   # learning rate of the self-supervised adaptation (None: train.lr)
+    adapt_crop: tuple[int, int] | None = None  # crop of the self-supervised adaptation (None: train.crop)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -93,10 +93,10 @@ def test_self_mode_overrides_go_to_the_selfsup_settings():
 
     args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--c0", "7",
                                       "--phi-ratio", "0.8", "--no-colour-transfer", "--pretrain-steps", "5",
-                                      "--adapt-lr", "2e-4"])
+                                      "--adapt-lr", "2e-4", "--adapt-crop", "36,96"])
     preset = resolve_preset(args)
     assert (preset.selfsup.c0, preset.selfsup.phi_ratio, preset.selfsup.transfer, preset.selfsup.pretrain_steps,
-            preset.selfsup.adapt_lr) == (7.0, 0.8, False, 5, 2e-4)
+            preset.selfsup.adapt_lr, preset.selfsup.adapt_crop) == (7.0, 0.8, False, 5, 2e-4, (36, 96))
     default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self"]))
     assert (default.selfsup.c0, default.selfsup.phi_ratio, default.selfsup.transfer) == (5.0, 1.0, True)
 
@@ -114,11 +114,18 @@ def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
 def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(proxy):
     from ragstereo.continual.strategies.finetune import Finetune
 
-    preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5))
+    preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5, adapt_crop=(24, 48)))
     adapt = Finetune(StrategyContext(preset, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
-    assert (adapt.lr, adapt.supervision) == (1e-5, "self")
+    assert (adapt.lr, adapt.crop, adapt.supervision) == (1e-5, (24, 48), "self")
     default = Finetune(StrategyContext(PRESET, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
-    assert default.lr == PRESET.train.lr  # unset: the training learning rate
+    assert (default.lr, default.crop) == (PRESET.train.lr, PRESET.train.crop)  # unset: the training ones
     supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).train_config()
-    assert (supervised.lr, supervised.supervision) == (PRESET.train.lr, "supervised")
+    assert (supervised.lr, supervised.crop, supervised.supervision) == (PRESET.train.lr, PRESET.train.crop, "supervised")
     assert main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"]) == 2
+
+
+@pytest.mark.parametrize("crop", ["12", "a,b", "0,48"])
+def test_bad_adaptation_crop_is_refused(crop, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-crop", crop])
+    assert exit_.value.code == 2 and "--adapt-crop" in capsys.readouterr().err

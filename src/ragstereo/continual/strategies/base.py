@@ -57,14 +57,15 @@ class Strategy:
 
     def train_config(self, steps: int | None = None) -> TrainConfig:
         """The preset's training settings; in self mode with the photometric + smoothness loss (and
-        ``selfsup.adapt_lr`` where set)."""
+        ``selfsup.adapt_lr`` and ``adapt_crop`` where set)."""
         config = self.context.preset.train
         if steps is not None:
             config = replace(config, steps=steps)
         if not self.self_supervised:
             return config
-        adapt_lr = self.context.preset.selfsup.adapt_lr
-        return replace(config, supervision="self", lr=config.lr if adapt_lr is None else adapt_lr)
+        ss = self.context.preset.selfsup
+        return replace(config, supervision="self", lr=config.lr if ss.adapt_lr is None else ss.adapt_lr,
+                       crop=config.crop if ss.adapt_crop is None else tuple(ss.adapt_crop))
 
     def train_records(self, records) -> list[StereoRecord]:
         """Training records as a strategy may use them: without ground truth in self mode."""
