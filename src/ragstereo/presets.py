@@ -48,6 +48,7 @@ class SelfSupConfig:
     transfer: bool = True           # colour-transfer the proxy to each scene (off: an ablation)
     adapt_lr: float | None = None   # learning rate of the self-supervised adaptation (None: train.lr)
     adapt_crop: tuple[int, int] | None = None  # crop of the self-supervised adaptation (None: train.crop)
+    adapt_steps: int | None = None  # adaptation steps per scene (None: train.steps)
 
     def to_dict(self) -> dict:
         from dataclasses import asdict

@@ -105,7 +105,7 @@ def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
     from ragstereo.cli import build_parser, main, resolve_preset
 
     args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--steps", "0"])
-    assert resolve_preset(args).train.steps == 0  # the proxy-only ablation: no adaptation to the scene
+    assert resolve_preset(args).selfsup.adapt_steps == 0  # the proxy-only ablation: no adaptation to the scene
     for option in ("--steps", "--search-epochs", "--growth-epochs", "--pretrain-steps"):
         assert main(["run", "--preset", "smoke", option, "-1"]) == 2
         assert "must be 0 or more" in capsys.readouterr().err
@@ -114,11 +114,13 @@ def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
 def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(proxy):
     from ragstereo.continual.strategies.finetune import Finetune
 
-    preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5, adapt_crop=(24, 48)))
-    adapt = Finetune(StrategyContext(preset, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
-    assert (adapt.lr, adapt.crop, adapt.supervision) == (1e-5, (24, 48), "self")
+    preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5, adapt_crop=(24, 48), adapt_steps=7))
+    strategy = Finetune(StrategyContext(preset, torch.device("cpu"), supervision="self", proxy=proxy))
+    adapt = strategy.train_config()
+    assert (adapt.lr, adapt.crop, adapt.steps, adapt.supervision) == (1e-5, (24, 48), 7, "self")
+    assert strategy.train_config(steps=2).steps == 2
     default = Finetune(StrategyContext(PRESET, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
-    assert (default.lr, default.crop) == (PRESET.train.lr, PRESET.train.crop)  # unset: the training ones
+    assert (default.lr, default.crop, default.steps) == (PRESET.train.lr, PRESET.train.crop, PRESET.train.steps)
     supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).train_config()
     assert (supervised.lr, supervised.crop, supervised.supervision) == (PRESET.train.lr, PRESET.train.crop, "supervised")
     assert main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"]) == 2

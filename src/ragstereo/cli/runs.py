@@ -20,8 +20,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-root", type=Path)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's; in self mode 0 "
-                   "leaves out the adaptation to the scene)")
+    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's); in self mode the "
+                   "adaptation's, where 0 leaves the adaptation out")
     p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
     p.add_argument("--c0", type=float, help="growth: iteration record of old units")
@@ -79,6 +79,8 @@ def resolve_preset(args):
         preset = replace(preset, baselines=replace(preset.baselines, **baselines))
     if getattr(args, "supervision", "supervised") == "self":  # c0 and phi of self mode live in preset.selfsup
         selfsup = {k: v for k, v in growth.items() if k in ("c0", "phi_ratio")}
+        if getattr(args, "steps", None) is not None:  # in self mode the training per scene is the adaptation
+            selfsup["adapt_steps"] = args.steps
         if getattr(args, "no_colour_transfer", False):
             selfsup["transfer"] = False
         if getattr(args, "pretrain_steps", None) is not None:

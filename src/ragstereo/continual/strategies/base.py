@@ -57,15 +57,14 @@ class Strategy:
 
     def train_config(self, steps: int | None = None) -> TrainConfig:
         """The preset's training settings; in self mode with the photometric + smoothness loss (and
-        ``selfsup.adapt_lr`` and ``adapt_crop`` where set)."""
+        ``selfsup.adapt_lr``, ``adapt_crop`` and ``adapt_steps`` where set); ``steps`` overrides."""
         config = self.context.preset.train
-        if steps is not None:
-            config = replace(config, steps=steps)
-        if not self.self_supervised:
-            return config
-        ss = self.context.preset.selfsup
-        return replace(config, supervision="self", lr=config.lr if ss.adapt_lr is None else ss.adapt_lr,
-                       crop=config.crop if ss.adapt_crop is None else tuple(ss.adapt_crop))
+        if self.self_supervised:
+            ss = self.context.preset.selfsup
+            config = replace(config, supervision="self", lr=config.lr if ss.adapt_lr is None else ss.adapt_lr,
+                             crop=config.crop if ss.adapt_crop is None else tuple(ss.adapt_crop),
+                             steps=config.steps if ss.adapt_steps is None else ss.adapt_steps)
+        return config if steps is None else replace(config, steps=steps)
 
     def train_records(self, records) -> list[StereoRecord]:
         """Training records as a strategy may use them: without ground truth in self mode."""

@@ -26,7 +26,7 @@ class Joint(Finetune):
             return {"deferred": "joint training runs when the last scene arrives"}
         ctx = self.context
         self.pretrain_on_proxy(self.net, ctx.seed)
-        steps = ctx.preset.train.steps * len(self.stream)
+        steps = self.train_config().steps * len(self.stream)
         val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
         result = self.fit(self.net, union(self.stream, "train"), val, f"train joint ({len(self.stream)} scenes)",
                           ctx.seed, steps=steps)

@@ -103,8 +103,9 @@ class RAG(Strategy):
         steps = preset.selfsup.pretrain_steps
         pre = trainer(proxy_train, replace(preset.train, steps=steps)).run(
             steps, f"pretrain {scene.name} on proxy", ctx.progress, proxy_val, preset.train.val_every)
-        adapt = trainer(self.train_records(scene.train), self.train_config()).run(
-            preset.train.steps, f"adapt {scene.name}", ctx.progress, proxy_val, preset.train.val_every)
+        config = self.train_config()
+        adapt = trainer(self.train_records(scene.train), config).run(
+            config.steps, f"adapt {scene.name}", ctx.progress, proxy_val, preset.train.val_every)
         return {**adapt, "pretrain_val": pre.get("val")}
 
     def _add_to_routers(self, scene: Scene, seed: int) -> dict:
