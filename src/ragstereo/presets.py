@@ -80,7 +80,11 @@ PRESETS: dict[str, Preset] = {
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),
                   SearchConfig(epochs=8, steps_per_epoch=8, val_pairs=3),
-                  GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=3)),
+                  GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=3),
+                  # self-supervised adaptation: at the training's lr on 72 x 144 crops the photometric loss
+                  # shrinks near disparities and undoes the proxy pre-training; a tenth of the lr on nearly
+                  # whole images, for about the same pixels per scene, improves on it (README)
+                  selfsup=SelfSupConfig(adapt_lr=1e-4, adapt_crop=(120, 252), adapt_steps=100)),
     "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100),
                     NetConfig(maxdisp=192, feature_width=8, matching_width=8),
                     TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4),
