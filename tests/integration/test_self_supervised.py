@@ -93,7 +93,7 @@ def test_self_mode_overrides_go_to_the_selfsup_settings():
 
     args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--c0", "7",
                                       "--phi-ratio", "0.8", "--no-colour-transfer", "--pretrain-steps", "5",
-                                      "--adapt-lr", "2e-4", "--adapt-crop", "36,96"])
+                                      "--adapt-lr", "2e-4", "--adapt-crop", "36x96"])
     preset = resolve_preset(args)
     assert (preset.selfsup.c0, preset.selfsup.phi_ratio, preset.selfsup.transfer, preset.selfsup.pretrain_steps,
             preset.selfsup.adapt_lr, preset.selfsup.adapt_crop) == (7.0, 0.8, False, 5, 2e-4, (36, 96))
@@ -126,7 +126,7 @@ def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(p
     assert main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"]) == 2
 
 
-@pytest.mark.parametrize("crop", ["12", "a,b", "0,48"])
+@pytest.mark.parametrize("crop", ["12", "36,96", "0x48"])
 def test_bad_adaptation_crop_is_refused(crop, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-crop", crop])

@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, resolve_device, seed_everything
+from ragstereo.cli.common import command, load_stream, resolve_device, seed_everything, size_type
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
@@ -36,21 +36,11 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pretrain-steps", type=int, help="self mode: supervised steps on the proxy")
     p.add_argument("--adapt-lr", type=float, help="self mode: learning rate of the adaptation to each scene "
                    "(default: the training one)")
-    p.add_argument("--adapt-crop", type=_crop, metavar="H,W", help="self mode: crop of the adaptation to each "
+    p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
                    "scene (default: the training one)")
     p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
-
-
-def _crop(text: str) -> tuple[int, int]:
-    try:
-        h, w = (int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected H,W (two integers), got {text!r}") from None
-    if h < 1 or w < 1:
-        raise argparse.ArgumentTypeError(f"crop sides must be positive, got {text!r}")
-    return h, w
 
 
 def resolve_preset(args):
