@@ -1,12 +1,14 @@
-"""Known answers for the baselines' pieces: EWC's Fisher and penalty, iCaRL's herding, MoE gating."""
+"""Known answers for the baselines' pieces: EWC's Fisher and penalty, iCaRL's herding, the
+distillation of iCaRL and Expert Gate, MoE gating."""
 
 import pytest
 import torch
 
+from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
 from ragstereo.continual.strategies.ewc import diagonal_fisher, ewc_penalty
 from ragstereo.continual.strategies.icarl import herding
 from ragstereo.nn.mixture import MixtureOfExperts, cv_squared
-from ragstereo.nn.network import NetConfig
+from ragstereo.nn.network import NetConfig, StereoNet
 
 
 class Scalar(torch.nn.Module):
@@ -47,6 +49,32 @@ def test_herding_picks_the_points_that_keep_the_mean():
     best = min((i for i in range(4) if i != 2), key=lambda i: float(((mean - (normed[2] + normed[i]) / 2) ** 2).sum()))
     assert order[1] == best
     assert herding(f, 2) == order[:2]  # shrinking memory keeps a prefix
+
+
+def test_distillation_is_zero_for_the_same_weights_whatever_the_running_statistics():
+    torch.manual_seed(0)
+    net = StereoNet(NetConfig(maxdisp=12, feature_width=2, matching_width=2))
+    for module in net.modules():  # running statistics of another domain than the batch's
+        if isinstance(module, torch.nn.BatchNorm2d | torch.nn.BatchNorm3d):
+            module.running_mean.fill_(3.0)
+            module.running_var.fill_(0.1)
+    teacher = frozen_teacher(net)
+    running = {k: v.clone() for k, v in teacher.state_dict().items() if "running" in k}
+    batch = {"left": torch.rand(2, 3, 24, 48), "right": torch.rand(2, 3, 24, 48)}
+    loss = distillation_loss(teacher, weight=1.0)
+    pred = net.train()(batch["left"], batch["right"])  # the student in training mode, as the trainer has it
+    assert loss(batch, pred).item() == pytest.approx(0.0, abs=1e-6)
+    # an eval-mode teacher (running statistics) would not be: the failure this guards against
+    assert distillation_loss(net.eval(), 1.0)(batch, pred.detach()).item() > 1e-3
+    assert all(torch.equal(v, teacher.state_dict()[k]) for k, v in running.items())  # records nothing
+    assert not any(p.requires_grad for p in teacher.parameters())
+    # the student's drift is what it measures, with the weight as the scale
+    with torch.no_grad():
+        next(net.parameters()).add_(0.5)
+    moved = net.train()(batch["left"], batch["right"])
+    assert distillation_loss(teacher, 2.0)(batch, moved).item() == pytest.approx(
+        2 * torch.nn.functional.smooth_l1_loss(moved, teacher(batch["left"], batch["right"])).item())
+    assert loss(batch, moved).item() > 0
 
 
 def test_moe_gate_starts_uniform_over_top_k_and_mixes_experts():

@@ -16,10 +16,8 @@ from __future__ import annotations
 import copy
 from dataclasses import replace
 
-import torch
-import torch.nn.functional as F
-
 from ragstereo.continual.strategies.base import Strategy
+from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
 from ragstereo.data.benchmarks import Scene
 from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.nn.experts import ExpertBank
@@ -61,7 +59,7 @@ class ExpertGate(Strategy):
             net = copy.deepcopy(self.bank.experts[source]).requires_grad_(True)
             teacher = None
             if float(relatedness[source]) > cfg.relatedness:
-                teacher = copy.deepcopy(self.bank.experts[source]).eval().requires_grad_(False)
+                teacher = frozen_teacher(self.bank.experts[source])
             result = self._train(net, scene, index, teacher)
             self.bank.add(net)
             info.update(relatedness=relatedness.tolist(), initialised_from=self.scenes[source],
@@ -71,13 +69,8 @@ class ExpertGate(Strategy):
         return {"val": result["val"], **info}
 
     def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
-        ctx, weight = self.context, self.context.preset.baselines.distill_weight
-        lwf = None
-        if teacher is not None:
-            def lwf(batch, pred):
-                with torch.no_grad():
-                    target = teacher(batch["left"], batch["right"])
-                return weight * F.smooth_l1_loss(pred, target)
+        ctx = self.context
+        lwf = None if teacher is None else distillation_loss(teacher, ctx.preset.baselines.distill_weight)
         return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", ctx.seed + index,
                         extra_loss=lwf)
 

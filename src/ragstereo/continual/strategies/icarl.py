@@ -14,11 +14,10 @@ self-supervised mode exemplars are replayed without their ground truth (photomet
 
 from __future__ import annotations
 
-import copy
-
 import torch
 import torch.nn.functional as F
 
+from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
 from ragstereo.continual.strategies.finetune import Finetune
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.dataset import load_record
@@ -77,15 +76,8 @@ class ICaRL(Finetune):
         ctx, cfg = self.context, self.context.preset.baselines
         if index == 0:
             self.pretrain_on_proxy(self.net, ctx.seed)
-        distill = None  # the first scene has nothing to remember
-        if self.memory:
-            old = copy.deepcopy(self.net).eval().requires_grad_(False)
-
-            def distill(batch, pred):
-                with torch.no_grad():
-                    target = old(batch["left"], batch["right"])
-                return cfg.distill_weight * F.smooth_l1_loss(pred, target)
-
+        # the first scene has nothing to remember
+        distill = distillation_loss(frozen_teacher(self.net), cfg.distill_weight) if self.memory else None
         result = self.fit(self.net, list(scene.train) + self.memory, self.val_records(scene), f"train {scene.name}",
                           ctx.seed + index, extra_loss=distill)
         count = max(1, round(cfg.memory * len(scene.train)))
