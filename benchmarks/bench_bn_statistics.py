@@ -3,7 +3,7 @@
     python benchmarks/bench_bn_statistics.py RUN [--batches 8] [--crop 120x252] [--data-root DIR]
 
 RUN is a run folder of a one-network method (finetune, ewc, icarl, joint). For each scene of its
-benchmark it prints the EPE on training crops (batches of the preset's size, with ground truth:
+benchmark it prints the EPE on training crops (batches of the run's size, with ground truth:
 a diagnostic, not an evaluation) with the running statistics the network ended with, as every
 evaluation uses them, and with each batch's own statistics (weights unchanged). A large gap
 says the scene was forgotten in the normalisation more than in the weights.
@@ -12,7 +12,6 @@ says the scene was forgotten in the normalisation more than in the weights.
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -21,10 +20,10 @@ import yaml
 from ragstereo.cli.common import size_type
 from ragstereo.continual.strategies.distillation import frozen_teacher
 from ragstereo.data.benchmarks import load_benchmark
+from ragstereo.metrics import epe
 from ragstereo.models import load_model
 from ragstereo.nn.network import StereoNet
-from ragstereo.presets import get_preset
-from ragstereo.training import _batches
+from ragstereo.training import TrainConfig, _batches
 
 
 def main() -> None:
@@ -39,9 +38,9 @@ def main() -> None:
     if not isinstance(net, StereoNet):
         raise SystemExit(f"{args.run} holds a {type(net).__name__}, not one StereoNet")
     batch_stats = frozen_teacher(net)
-    preset = get_preset(config["preset"])
-    crop = args.crop or preset.selfsup.adapt_crop or preset.train.crop
-    train = replace(preset.train, crop=tuple(crop), augment=False)
+    settings = config["settings"]  # the run's own, overrides included
+    crop = tuple(args.crop or settings["selfsup"].get("adapt_crop") or settings["train"]["crop"])
+    train = TrainConfig(**{**settings["train"], "crop": crop, "augment": False})
     scenes = load_benchmark(config["benchmark"], args.data_root, preset=config["preset"], seed=config["seed"])
     print(f"{args.run}: EPE (px) on {args.batches} x {train.batch_size} training crops of {crop[0]} x {crop[1]}")
     print(f"{'scene':10s} {'running statistics':>20s} {'batch statistics':>18s}")
@@ -51,9 +50,9 @@ def main() -> None:
         with torch.no_grad():
             for _ in range(args.batches):
                 batch = next(batches)
-                valid, truth = batch["valid"], batch["disparity"]
-                running.append(float((net(batch["left"], batch["right"]) - truth).abs()[valid].mean()))
-                own.append(float((batch_stats(batch["left"], batch["right"]) - truth).abs()[valid].mean()))
+                pair, truth = (batch["left"], batch["right"]), (batch["disparity"], batch["valid"])
+                running.append(epe(net(*pair), *truth))
+                own.append(epe(batch_stats(*pair), *truth))
         print(f"{scene.name:10s} {sum(running) / len(running):20.3f} {sum(own) / len(own):18.3f}")
 
 
