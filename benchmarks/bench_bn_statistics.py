@@ -23,7 +23,7 @@ from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.metrics import epe
 from ragstereo.models import load_model
 from ragstereo.nn.network import StereoNet
-from ragstereo.training import TrainConfig, _batches
+from ragstereo.training import TrainConfig, batch_stream
 
 
 def main() -> None:
@@ -45,7 +45,7 @@ def main() -> None:
     print(f"{args.run}: EPE (px) on {args.batches} x {train.batch_size} training crops of {crop[0]} x {crop[1]}")
     print(f"{'scene':10s} {'running statistics':>20s} {'batch statistics':>18s}")
     for scene in scenes:
-        batches = _batches(scene.train, train, seed=0, with_labels=True)
+        batches = batch_stream(scene.train, train, seed=0, with_labels=True)
         running, own = [], []
         with torch.no_grad():
             for _ in range(args.batches):

@@ -73,14 +73,19 @@ PRESETS: dict[str, Preset] = {
     "smoke": Preset("smoke", RenderSize(height=48, width=96, train=8, test=4),
                     NetConfig(maxdisp=24, feature_width=4, matching_width=4),
                     TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
-                    SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1),
-                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1), RouterConfig(steps=30),
+                    SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1, samples_per_epoch=2, recalibrate=1),
+                    GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1, samples_per_epoch=2, recalibrate=1),
+                    RouterConfig(steps=30),
                     BaselineConfig(fisher_samples=2), SelfSupConfig(pretrain_steps=2)),
     "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),
-                  SearchConfig(epochs=8, steps_per_epoch=8, val_pairs=3),
-                  GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=3),
+                  # several samples scored per epoch on the same weights, each after its BatchNorm statistics
+                  # were rebuilt: 8 single-sample epochs leave the search at chance (README, "Cell search")
+                  SearchConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
+                               recalibrate=2),
+                  GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
+                               recalibrate=2),
                   # self-supervised adaptation: at the training's lr on 72 x 144 crops the photometric loss
                   # shrinks near disparities and undoes the proxy pre-training; a tenth of the lr on nearly
                   # whole images, for about the same pixels per scene, improves on it (README)
@@ -88,8 +93,10 @@ PRESETS: dict[str, Preset] = {
     "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100),
                     NetConfig(maxdisp=192, feature_width=8, matching_width=8),
                     TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4),
-                    SearchConfig(epochs=100, steps_per_epoch=200, val_pairs=200),
-                    GrowthConfig(epochs=100, steps_per_epoch=200, val_pairs=200)),
+                    SearchConfig(epochs=100, steps_per_epoch=200, val_pairs=200, samples_per_epoch=4, grace_epochs=10,
+                                 recalibrate=8),
+                    GrowthConfig(epochs=100, steps_per_epoch=200, val_pairs=200, samples_per_epoch=4, grace_epochs=10,
+                                 recalibrate=8)),
 }
 
 

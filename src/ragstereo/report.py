@@ -10,6 +10,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ragstereo.search_plots import plot_search
+from ragstereo.seeds import fold, group
+from ragstereo.stats import best_and_ties, pair_verdicts
+
 COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",
            "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)", "CPU time (s)")
 
@@ -36,13 +40,30 @@ def _fmt(value, kind: str) -> str:
             "int": f"{int(value):,}", "s": f"{value:.0f}", "acc": f"{100 * value:.1f}"}[kind]
 
 
-def markdown_table(rows: list[dict]) -> str:
+def _spread(value, std, kind: str) -> str:
+    """``mean +- std`` where a row folds several seeds, the value alone otherwise."""
+    text = _fmt(value, kind)
+    if std is None or text == "n/a":
+        return text
+    return f"{text} ± {_fmt(std, {'spx': 'px', 'spct': 'pct'}.get(kind, kind))}"
+
+
+def markdown_table(rows: list[dict], marks: dict[str, str] | None = None) -> str:
+    """The comparison table; rows folded over seeds show mean ± std and a seeds column."""
     kinds = ("px", "pct", "spx", "spct", "int", "acc", "acc", "px", "s", "s")
     keys = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe", "seconds",
             "cpu_seconds")
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    seeded = any("n" in r for r in rows)
+    columns = COLUMNS + (("seeds",) if seeded else ()) + (("FAE EPE vs best",) if marks is not None else ())
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
-        lines.append("| " + " | ".join([r["method"]] + [_fmt(r.get(k), kind) for k, kind in zip(keys, kinds)]) + " |")
+        std = r.get("std", {})
+        cells = [r["method"]] + [_spread(r.get(k), std.get(k), kind) for k, kind in zip(keys, kinds)]
+        if seeded:
+            cells.append(str(r.get("n", 1)) if "n" in r else "n/a")
+        if marks is not None:
+            cells.append(marks.get(r["method"], "worse (resolved)") if "n" in r else "n/a")
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -50,8 +71,22 @@ def per_scene_table(rows: list[dict]) -> str:
     scenes = rows[0]["scenes"]
     lines = ["| method | " + " | ".join(scenes) + " |", "|" + "---|" * (len(scenes) + 1)]
     for r in rows:
-        cells = [f"{_fmt(e, 'px')} / {_fmt(d, 'pct')}" for e, d in zip(r["last_epe"], r["last_d1"])]
+        std = r.get("std", {})
+        e_std, d_std = std.get("last_epe") or [None] * len(scenes), std.get("last_d1") or [None] * len(scenes)
+        cells = [f"{_spread(e, es, 'px')} / {_spread(d, ds, 'pct')}"
+                 for e, es, d, ds in zip(r["last_epe"], e_std, r["last_d1"], d_std)]
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def verdict_table(verdicts: list[dict]) -> str:
+    """Per pair of methods: the mean paired FAE EPE difference, t, p and the verdict."""
+    lines = ["| a | b | mean a - b (px) | seeds | t | p | verdict |", "|---|---|---|---|---|---|---|"]
+    for v in verdicts:
+        t = "n/a" if v["t"] is None else f"{v['t']:+.2f}"
+        p = "n/a" if v["p"] is None else f"{v['p']:.3f}"
+        diff = "n/a" if v["mean_diff"] is None else f"{v['mean_diff']:+.3f}"
+        lines.append(f"| {v['a']} | {v['b']} | {diff} | {len(v['seeds'])} | {t} | {p} | {v['verdict']} |")
     return "\n".join(lines)
 
 
@@ -90,10 +125,31 @@ def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
     x = np.arange(len(scenes))
     for k, r in enumerate(rows):
         values = [np.nan if v is None else v for v in r["last_epe"]]
-        ax.bar(x + (k - (len(rows) - 1) / 2) * width, values, width, label=r["method"])
+        std = (r.get("std") or {}).get("last_epe")
+        errors = None if std is None else [0.0 if v is None else v for v in std]
+        ax.bar(x + (k - (len(rows) - 1) / 2) * width, values, width, yerr=errors, capsize=2, label=r["method"])
     ax.set_xticks(x, scenes)
-    ax.set_ylabel("EPE after the last scene (px)")
+    ax.set_ylabel("EPE after the last scene (px)" + (" (mean ± std over seeds)" if any("std" in r for r in rows)
+                                                     else ""))
     ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
+    """Each method's FAE EPE at every seed (dots, joined per seed) beside its mean (bar)."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(1.5 + 1.1 * len(rows), 3.6))
+    seeds = sorted({s for r in rows for s in (r.get("per_seed") or {}).get("fae_epe", {})})
+    for k, r in enumerate(rows):
+        ax.bar(k, r["fae_epe"] if r["fae_epe"] is not None else np.nan, 0.6, color="0.85")
+    for seed in seeds:
+        values = [(r.get("per_seed") or {}).get("fae_epe", {}).get(seed) for r in rows]
+        ax.plot(range(len(rows)), [np.nan if v is None else v for v in values], "o-", lw=0.8, ms=4,
+                label=f"seed {seed}")
+    ax.set_xticks(range(len(rows)), [r["method"] for r in rows], rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("FAE EPE (px)")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     _save(fig, path)
 
@@ -168,6 +224,8 @@ def write_report(run_dir: str | os.PathLike) -> Path:
             "![last row](last_row.png)\n")
     plot_matrices([results], run_dir / "matrix.png")
     plot_last_rows([row], run_dir / "last_row.png")
+    if plot_search(run_dir, run_dir / "search.png"):
+        text += "\n## Search probabilities\n\n![search](search.png)\n"
     _write(run_dir / "report.md", text)
     return run_dir / "report.md"
 
@@ -180,26 +238,59 @@ def _time_note(rows: list[dict]) -> str:
     return note + (f", which was: {', '.join(steal)} of the cores' time." if steal else ".")
 
 
+def _mean_matrices(results: list[dict], groups: dict[str, list[int]]) -> list[dict]:
+    """Per label: its error matrix, averaged over its seeds."""
+    return [{**results[idx[0]], "method": label,
+             "epe": np.mean([np.array(results[i]["epe"], dtype=float) for i in idx], axis=0).tolist()}
+            for label, idx in groups.items()]
+
+
+def fold_results(results: list[dict], default_seed: int = 0) -> tuple[list[dict], dict]:
+    """Comparison rows, one per method label with its seeds folded, and the FAE EPE verdicts."""
+    labels = [r["method"] for r in results]
+    seeds = [r.get("seed", default_seed) for r in results]
+    groups = group(labels, seeds)
+    rows = [fold([method_row(results[i]) for i in idx], [seeds[i] for i in idx]) for idx in groups.values()]
+    per_seed = {r["method"]: r["per_seed"]["fae_epe"] for r in rows}
+    best, ties = best_and_ties(per_seed)
+    stats = {"rule": "paired two-sided t-test over shared seeds on FAE EPE, resolved at p < 0.05",
+             "pairs": pair_verdicts(per_seed), "best": best, "not_resolved_from_best": ties}
+    return rows, {**stats, "groups": groups}
+
+
 def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | None, meta: dict) -> Path:
-    """``comparison.md``, ``comparison.json``, ``last_row.png`` and ``matrices.png`` in ``out``."""
+    """``comparison.md``, ``comparison.json``, ``last_row.png``, ``fae_per_seed.png`` and ``matrices.png``.
+
+    Runs of one method at several seeds fold into one row of means with their standard deviation;
+    every pair of methods gets the verdict of :mod:`ragstereo.stats` on its FAE EPE.
+    """
     out = Path(out)
-    rows = [method_row(r) for r in results]
+    rows, stats = fold_results(results, meta.get("seed", 0) if isinstance(meta.get("seed"), int) else 0)
+    groups = stats.pop("groups")
+    marks = {stats["best"]: "best", **{m: "not resolved" for m in stats["not_resolved_from_best"]}}
     if sgbm is not None:
         rows.append({"method": "sgbm (classical)", "fae_epe": sgbm["fae"]["epe"], "fae_d1": sgbm["fae"]["d1"],
                      "bwt_epe": None, "bwt_d1": None, "params": 0, "arr": None, "routing_accuracy": None,
                      "routed_fae_epe": None, "seconds": sgbm["seconds"], "scenes": sgbm["scenes"],
                      "last_epe": sgbm["epe"], "last_d1": sgbm["d1"]})
-    _write(out / "comparison.json", json.dumps({**meta, "rows": rows}, indent=2))
+    _write(out / "comparison.json", json.dumps({**meta, "rows": rows, "statistics": stats}, indent=2))
+    seeds = sorted({seed for r in rows for seed in r.get("seeds", [])})
     text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, {meta.get('supervision', 'supervised')}, "
-            f"seed {meta['seed']})\n\n"
-            f"{markdown_table(rows)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
+            f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds)) or meta.get('seed')})\n\n"
+            f"{markdown_table(rows, marks)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
             "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
             "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "
-            "router chose instead of the true scene's. " + _time_note(rows)
-            + "\n\n## Error after the last scene (EPE px / D1 %)\n\n"
+            "router chose instead of the true scene's. Several seeds: mean ± sample standard deviation over "
+            "them. " + _time_note(rows)
+            + f"\n\n## Which differences hold (FAE EPE)\n\n{verdict_table(stats['pairs'])}\n\n"
+            f"Rule: {stats['rule']}; the same seed means the same rendered data, so runs pair by seed. "
+            "FAE EPE vs best: the lowest mean is best; a method is \"not resolved\" from it when their difference "
+            "is not resolved, \"worse (resolved)\" when it is.\n\n"
+            "![FAE per seed](fae_per_seed.png)\n\n## Error after the last scene (EPE px / D1 %)\n\n"
             f"{per_scene_table(rows)}\n\n![last row](last_row.png)\n\n![matrices](matrices.png)\n")
     plot_last_rows(rows, out / "last_row.png")
-    plot_matrices(results, out / "matrices.png")
+    plot_fae_per_seed([r for r in rows if "per_seed" in r], out / "fae_per_seed.png")
+    plot_matrices(_mean_matrices(results, groups), out / "matrices.png")
     _write(out / "comparison.md", text)
     return out / "comparison.md"
 
@@ -214,21 +305,32 @@ def _seed(results: dict, run_dir: Path):
     return yaml.safe_load(config.read_text()).get("seed", "?") if config.is_file() else "?"
 
 
+def _run_label(run_dir: Path) -> str:
+    """A run folder's name for the table; a ``seed<k>`` folder is named after its parent."""
+    run_dir = run_dir.resolve()
+    return run_dir.parent.name if run_dir.name.startswith("seed") and run_dir.name[4:].isdigit() else run_dir.name
+
+
 def compare_runs(run_dirs: list[str | os.PathLike], out: str | os.PathLike) -> Path:
     """The comparison of ``write_comparison`` over finished runs of one benchmark, for ablations and
-    seed studies: rows are named after the method, or after the run folder where methods repeat."""
+    seed studies: runs of one method that differ only by seed fold into one row; where a method
+    repeats at one seed (an ablation), rows are named after the run folder (a ``seed<k>`` folder
+    after its parent)."""
     run_dirs = [Path(d) for d in run_dirs]
     results = [load_results(d) for d in run_dirs]
     if any(run_setting(r) != run_setting(results[0]) for r in results):
         raise ValueError("the runs differ in benchmark, preset, scenes or supervision: "
                          + "; ".join(f"{d}: {run_setting(r)}" for d, r in zip(run_dirs, results)))
+    seeds = [_seed(r, d) for r, d in zip(results, run_dirs)]
     methods = [r["method"] for r in results]
-    labels = methods if len(set(methods)) == len(methods) else [d.resolve().name for d in run_dirs]
-    if len(set(labels)) < len(labels):
-        raise ValueError(f"two runs share the folder name and method ({labels}); rename a folder")
-    seeds = sorted({_seed(r, d) for r, d in zip(results, run_dirs)}, key=str)
+    pairs = list(zip(methods, seeds))
+    labels = methods if len(set(pairs)) == len(pairs) else [_run_label(d) for d in run_dirs]
+    if len(set(zip(labels, seeds))) < len(labels):
+        raise ValueError(f"two runs share the folder name, method and seed ({labels}); rename a folder")
     meta = {"benchmark": results[0]["benchmark"], "preset": results[0]["preset"],
-            "seed": seeds[0] if len(seeds) == 1 else ", ".join(map(str, seeds)), "methods": labels,
+            "seed": seeds[0] if len(set(seeds)) == 1 else ", ".join(map(str, sorted(set(seeds), key=str))),
+            "methods": list(dict.fromkeys(labels)),
             "supervision": results[0].get("supervision", "supervised"), "runs": [str(d) for d in run_dirs]}
     Path(out).mkdir(parents=True, exist_ok=True)
-    return write_comparison(out, [{**r, "method": name} for r, name in zip(results, labels)], None, meta)
+    return write_comparison(out, [{**r, "method": name, "seed": seed} for r, name, seed in zip(results, labels, seeds)],
+                            None, meta)

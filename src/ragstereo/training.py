@@ -96,14 +96,16 @@ class _RankShare:
         return len(self.batches)
 
 
-def _batches(records: Sequence[StereoRecord], config: TrainConfig, seed: int, with_labels: bool) -> Iterator[dict]:
+def batch_stream(records: Sequence[StereoRecord], config: TrainConfig, seed: int, with_labels: bool,
+                 shard: bool = True) -> Iterator[dict]:
     """Endless shuffled batches, epoch after epoch, reproducible for a seed.
 
     Under torch.distributed each rank loads its share of the same global batch of
     ``config.batch_size`` pairs (which must divide evenly), so the averaged gradient is the one
-    of the whole batch.
+    of the whole batch; ``shard=False`` gives every rank the whole batch (BatchNorm
+    recalibration, whose statistics must not depend on the number of processes).
     """
-    world = distributed.world_size()
+    world = distributed.world_size() if shard else 1
     dataset = SceneDataset(records, make_transform(config), with_labels=with_labels, seed=seed)
     size = min(config.batch_size, len(dataset))
     if size % world:
@@ -112,13 +114,40 @@ def _batches(records: Sequence[StereoRecord], config: TrainConfig, seed: int, wi
     epoch = 0
     while True:
         dataset.set_epoch(epoch)
-        sampler = _RankShare(BatchSampler(RandomSampler(dataset, generator=generator), size, drop_last=True))
+        batches = BatchSampler(RandomSampler(dataset, generator=generator), size, drop_last=True)
+        sampler = _RankShare(batches) if shard else batches
         # the loader draws its base seed from the same generator before the sampler draws the order,
         # as DataLoader(shuffle=True, generator=...) does: the batch order of earlier runs is kept
         loader = DataLoader(dataset, batch_sampler=sampler, generator=generator, collate_fn=_collate,
                             num_workers=config.workers)
         yield from loader
         epoch += 1
+
+
+@torch.no_grad()
+def recalibrate_batchnorm(modules: Iterable[torch.nn.Module], predict: Predictor, batches: Iterator[dict],
+                          steps: int, device: torch.device) -> None:
+    """Re-estimate the BatchNorm statistics of ``modules`` on ``steps`` batches through ``predict``.
+
+    Single-path one-shot NAS scores a sampled subnet of a weight-sharing supernet only after its
+    BatchNorm statistics were rebuilt for that subnet: the running ones mix every subnet trained
+    before it. The statistics are reset and averaged over the batches (momentum None), every other
+    module keeps its mode (frozen units stay in eval mode), and the caller's modes are restored.
+    """
+    norms = [m for module in modules for m in module.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if steps <= 0 or not norms:
+        return
+    saved = [(m.momentum, m.training) for m in norms]
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None
+        m.train()
+    for _ in range(steps):
+        batch = to_device(next(batches), device)
+        predict(batch["left"], batch["right"])
+    for m, (momentum, training) in zip(norms, saved):
+        m.momentum = momentum
+        m.train(training)
 
 
 def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, maxdisp: int) -> torch.Tensor:
@@ -181,7 +210,7 @@ class Trainer:
         schedule = replace(config, steps=total_steps or config.steps)
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr, weight_decay=config.weight_decay)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda s: lr_factor(s, schedule))
-        self.batches = _batches(train, config, seed, config.supervision == "supervised")
+        self.batches = batch_stream(train, config, seed, config.supervision == "supervised")
         self.logger = logger or JsonlLog(None)
         self.set_train_mode = set_train_mode or model.train
         self.step, self.running = 0, None

@@ -31,15 +31,42 @@ def test_validation_scores():
         validation_score("other", 0.1, 1, 1)
 
 
-def test_derive_genotype_ranks_edges_by_their_best_op_including_skip():
+def _search_with_node2(best):
     search = MultinomialSearch([2] * len(CHOICES), torch.Generator())
     for k, (part, (node, state)) in enumerate(CHOICES):
         if part == "feature" and node == 2:
-            # node 2: states 3 and 0 have the most confident choices; state 3 prefers skip
-            best = {3: [0.1, 0.9], 0: [0.8, 0.2], 1: [0.6, 0.4], 2: [0.55, 0.45]}[state]
-            search.probs[k] = torch.tensor(best, dtype=torch.float64)
-    genotype = derive_genotype(search)
+            search.probs[k] = torch.tensor(best[state], dtype=torch.float64)
+    return search
+
+
+# feature node 2: per input state, (p conv, p skip); state 3 is the most confident edge, but for skip
+NODE2 = {3: [0.1, 0.9], 0: [0.8, 0.2], 1: [0.6, 0.4], 2: [0.55, 0.45]}
+
+
+def test_derive_genotype_ranks_edges_by_their_non_skip_op_as_the_references():
+    genotype = derive_genotype(_search_with_node2(NODE2))
+    assert genotype.feature[2] == ((0, "conv"), (1, "conv"))
+    # every other node is at 0.5 / 0.5: the lowest states win the tie, conv wins the op tie
+    assert genotype.feature[0] == ((0, "conv"), (1, "conv"))
+
+
+def test_derive_genotype_by_the_best_op_including_skip():
+    genotype = derive_genotype(_search_with_node2(NODE2), edge_ranking="max")
     assert genotype.feature[2] == ((0, "conv"), (3, "skip"))
+
+
+def test_derive_genotype_caps_skip_edges_per_cell():
+    skip_everywhere = MultinomialSearch([2] * len(CHOICES), torch.Generator(),
+                                        probs=[[0.3 - 0.01 * k, 0.7 + 0.01 * k] for k in range(len(CHOICES))])
+    free = derive_genotype(skip_everywhere)
+    capped = derive_genotype(skip_everywhere, max_skip=2)
+    count = lambda g, part: sum(op == "skip" for node in g.part(part) for _, op in node)
+    assert count(free, "feature") == 6 and count(free, "matching") == 6
+    assert count(capped, "feature") == 2 and count(capped, "matching") == 2
+    # node 2 takes its states 0 and 1 (highest p conv); their skips are the most confident of the
+    # chosen edges, so they are the two kept
+    kept = [(j, s) for j, node in enumerate(capped.feature) for s, op in node if op == "skip"]
+    assert kept == [(2, 0), (2, 1)]
 
 
 def test_growing_net_paths_owners_and_accounting():

@@ -56,11 +56,11 @@ def test_training_batches_keep_the_order_of_a_shuffled_loader():
     from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.data.dataset import SceneDataset
     from ragstereo.presets import get_preset
-    from ragstereo.training import _batches, _collate, make_transform
+    from ragstereo.training import batch_stream, _collate, make_transform
 
     records = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0].train
     config = get_preset("smoke").train
-    got = [b["name"] for b in itertools.islice(_batches(records, config, 5, True), 6)]
+    got = [b["name"] for b in itertools.islice(batch_stream(records, config, 5, True), 6)]
     dataset = SceneDataset(records, make_transform(config), seed=5)
     generator, want = torch.Generator().manual_seed(5), []
     for epoch in range(2):

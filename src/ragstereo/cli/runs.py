@@ -20,10 +20,22 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-root", type=Path)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each its own run (and rendering of a procedural "
+                   "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")
     p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's); in self mode the "
                    "adaptation's, where 0 leaves the adaptation out")
     p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
+    p.add_argument("--update-rule", choices=["additive", "softmax"], help="search and growth: keep probabilities "
+                   "additive (default, as the MdeNAS and RAG references) or replace them by their softmax "
+                   "(equation 7 as written; stays near uniform)")
+    p.add_argument("--search-samples", type=int, help="search and growth: samples scored per epoch on the same "
+                   "weights (1: only the trained one)")
+    p.add_argument("--grace-epochs", type=int, help="search and growth: epochs of uniform sampling before ranking")
+    p.add_argument("--recalibrate", type=int, help="search and growth: training batches that rebuild a sample's "
+                   "BatchNorm statistics before it is scored (0: off)")
+    p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
+                   "search supernet's")
     p.add_argument("--c0", type=float, help="growth: iteration record of old units")
     p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
@@ -59,6 +71,13 @@ def resolve_preset(args):
         preset = replace(preset, train=replace(preset.train, bf16=True))
     if getattr(args, "search_epochs", None) is not None:
         preset = replace(preset, search=replace(preset.search, epochs=args.search_epochs))
+    shared = {k: getattr(args, a) for k, a in (("rule", "update_rule"), ("samples_per_epoch", "search_samples"),
+                                               ("grace_epochs", "grace_epochs"), ("recalibrate", "recalibrate"))
+              if getattr(args, a, None) is not None}  # the loop both searches run
+    if shared:
+        preset = replace(preset, search=replace(preset.search, **shared), growth=replace(preset.growth, **shared))
+    if getattr(args, "no_inherit", False):
+        preset = replace(preset, search=replace(preset.search, inherit=False))
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"))
               if getattr(args, a, None) is not None}
@@ -119,6 +138,15 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     return results
 
 
+def _seed_list(args) -> list[tuple[int, Path | None]]:
+    """(seed, sub-folder) per run: ``--seeds`` gives each seed ``seed<k>/``; ``--seed`` none (as before)."""
+    from ragstereo.seeds import parse_seeds
+
+    if getattr(args, "seeds", None) is None:
+        return [(args.seed, None)]
+    return [(seed, Path(f"seed{seed}")) for seed in parse_seeds(args.seeds)]
+
+
 @command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
 def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.continual.runner import format_results
@@ -126,13 +154,27 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
+    seeds = _seed_list(args)
     suffix = "-self" if args.supervision == "self" else ""
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
-    seed_everything(args.seed)
     device = resolve_device(args.device)
-    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
-    print(format_results(_run_method(args.method, preset, stream, out, args, device)))
-    print(f"tables and plots: {out / 'report.md'}, matrix.png, last_row.png")
+    folders = []
+    for seed, sub in seeds:
+        args.seed = seed
+        seed_everything(seed)
+        stream = load_stream(args.benchmark, args.data_root, args.preset, seed)
+        folder = out / sub if sub else out
+        print(format_results(_run_method(args.method, preset, stream, folder, args, device)))
+        print(f"tables and plots: {folder / 'report.md'}, matrix.png, last_row.png")
+        folders.append(folder)
+    if len(folders) > 1:
+        from ragstereo.distributed import is_main
+        from ragstereo.report import compare_runs
+
+        if is_main():
+            path = compare_runs(folders, out)
+            print(path.read_text().split("\n## Which differences")[0])
+            print(f"over seeds: {path}, comparison.json, fae_per_seed.png, last_row.png")
     return 0
 
 
@@ -145,6 +187,9 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data-root", type=Path)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each method and seed its own run in "
+                   "OUT/<method>/seed<k>/ (each seed renders its own copy of a procedural benchmark); the table "
+                   "gives mean ± std and a verdict per pair of methods")
     p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
@@ -154,7 +199,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
     from ragstereo.distributed import is_main
-    from ragstereo.report import markdown_table, method_row, run_setting, write_comparison
+    from ragstereo.report import run_setting, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in STRATEGIES]
@@ -162,29 +207,33 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
     preset = resolve_preset(args)
     device = resolve_device(args.device)
-    stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
-    results = []
-    for method in methods:
-        run_dir = args.out / method
-        done = run_dir / "results.json"
-        if done.is_file():
-            res = json.loads(done.read_text())
-            if run_setting(res) != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
-                raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
-                                 "choose a new --out")
-            print(f"{method}: reusing {done}")
-        else:
-            seed_everything(args.seed)
-            res = _run_method(method, preset, stream, run_dir, args, device)
-        results.append(res)
-    sgbm = None if args.no_sgbm or not is_main() else _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
-    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": args.seed, "methods": methods,
-            "supervision": args.supervision}
+    results, sgbm = [], None
+    for seed, sub in _seed_list(args):
+        args.seed = seed
+        stream = load_stream(args.benchmark, args.data_root, args.preset, seed)
+        for method in methods:
+            run_dir = args.out / method / sub if sub else args.out / method
+            done = run_dir / "results.json"
+            if done.is_file():
+                res = json.loads(done.read_text())
+                if run_setting(res) != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
+                    raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
+                                     "choose a new --out")
+                print(f"{method}: reusing {done}")
+            else:
+                seed_everything(seed)
+                res = _run_method(method, preset, stream, run_dir, args, device)
+            results.append({**res, "seed": res.get("seed", seed)})
+        if sgbm is None and not args.no_sgbm and is_main():  # the classical row on the first seed's rendering
+            sgbm = _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
+    seeds = [seed for seed, _ in _seed_list(args)]
+    meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": seeds[0] if len(seeds) == 1 else seeds,
+            "seeds": seeds, "methods": methods, "supervision": args.supervision}
     if not is_main():
         return 0
     path = write_comparison(args.out, results, sgbm, meta)
-    print(markdown_table([method_row(r) for r in results]))
-    print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
+    print(path.read_text().split("\n\nFAE: mean error")[0])
+    print(f"wrote {path}, comparison.json, last_row.png, fae_per_seed.png, matrices.png")
     return 0
 
 

@@ -140,8 +140,29 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
                         routed, continual=not strategy.sees_all_scenes)
     results["supervision"] = strategy.context.supervision
     results["seed"] = seed
+    results["environment"] = environment()
     _write_json(out / "results.json", results)
     return results
+
+
+def environment() -> dict:
+    """What tells runs of the same seed apart: the thread count, torch, and the code's commit (None
+    outside a git checkout, with ``dirty`` when it has uncommitted changes)."""
+    import subprocess
+
+    from ragstereo import __version__
+
+    commit, dirty = None, None
+    source = Path(__file__).resolve().parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=source, capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=source,
+                                    capture_output=True, text=True, timeout=10, check=True).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return {"threads": torch.get_num_threads(), "torch": torch.__version__, "ragstereo": __version__,
+            "commit": commit, "dirty": dirty}
 
 
 def _totals(seconds: dict) -> dict:

@@ -136,3 +136,30 @@ class SuperCell(_CellBase):
     def _edge(self, node, state, x):
         key = edge_key(node, state)
         return self.edges[key][self.choice[key]](x)
+
+    def active(self) -> list[nn.Module]:
+        """The modules the sampled ops run (the input maps and each edge's chosen op)."""
+        return [self.pre0, self.pre1] + [self.edges[key][op] for key, op in self.choice.items()]
+
+
+def inherit_weights(unit: nn.Module, source: nn.Module) -> None:
+    """Copy a supernet unit's weights (and BatchNorm statistics) into ``unit`` of the same layer.
+
+    For a :class:`Cell` each edge takes the weights of the op its genotype chose on that edge; a
+    stem or the head is the same module in both and is copied whole.
+    """
+    if not isinstance(source, SuperCell):
+        unit.load_state_dict(source.state_dict())
+        return
+    if not isinstance(unit, Cell) or unit.part != source.part:
+        raise ValueError("a supernet cell passes its weights to a cell of the same part only")
+    ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
+    have = source.state_dict()
+    state = {}
+    for key in unit.state_dict():
+        if key.startswith("edges."):
+            _, edge, rest = key.split(".", 2)
+            state[key] = have[f"edges.{edge}.{ops[edge]}.{rest}"]
+        else:
+            state[key] = have[key]
+    unit.load_state_dict(state)

@@ -244,6 +244,11 @@ class StereoNet(nn.Module):
             if isinstance(unit, SuperCell):
                 unit.sample(choice[unit.part])
 
+    def active_modules(self) -> list[nn.Module]:
+        """The modules that run for the current sample (every unit of a plain network)."""
+        return [m for unit in self.units.values()
+                for m in (unit.active() if isinstance(unit, SuperCell) else [unit])]
+
 
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())

@@ -2,16 +2,17 @@
 
 The supernet holds every candidate op on every edge of the Feature Net and Matching Net cells
 (cells of one part share one genotype, so the choice points are the edges of the two cell
-types). Each search epoch samples one op per edge, trains the supernet with it for
-``steps_per_epoch`` iterations, validates on held-out training pairs (never test pairs, never
-augmented crops), and feeds 1 - D1 to the multinomial update. The derived genotype keeps, per
-node, the two incoming edges whose most probable op is most probable (over all ops, skip
-included) and the most probable op on each.
+types). Each search epoch samples one op per edge and trains the supernet with it for
+``steps_per_epoch`` iterations; then samples are scored on held-out training pairs (never test
+pairs, never augmented crops) with 1 - D1, after their BatchNorm statistics were rebuilt for the
+sample (:mod:`ragstereo.search.loop`). The derived genotype keeps, per node, the two incoming
+edges whose non-skip op is most probable (as the LEAStereo and RAG reference decoders rank them)
+and the most probable op on each, optionally with at most ``max_skip`` skip edges per cell.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Sequence
 
 import torch
@@ -20,20 +21,25 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import STEPS, Genotype, all_edges, edges_of_node
 from ragstereo.nn.network import NetConfig, StereoNet
 from ragstereo.nn.ops import PARTS, op_names
+from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.search.mdenas import MultinomialSearch
-from ragstereo.training import JsonlLog, TrainConfig, Trainer
+from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
+
+EDGE_RANKINGS = ("non-skip", "max")
 
 
 @dataclass(frozen=True)
-class SearchConfig:
-    epochs: int = 20
-    steps_per_epoch: int = 20
-    val_pairs: int = 8
-    alpha: float = 0.01
-    update: str = "sampled"
+class SearchConfig(MdenasConfig):
+    edge_ranking: str = "non-skip"  # rank a node's edges by their non-skip op (references) | by their best op
+    max_skip: int | None = None     # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
+    inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def __post_init__(self):
+        super().__post_init__()
+        if self.edge_ranking not in EDGE_RANKINGS:
+            raise ValueError(f"edge_ranking must be one of {EDGE_RANKINGS}, got {self.edge_ranking!r}")
+        if self.max_skip is not None and self.max_skip < 0:
+            raise ValueError("max_skip must be 0 or more")
 
 
 CHOICES = [(part, edge) for part in PARTS for edge in all_edges()]
@@ -47,39 +53,60 @@ def choice_dict(sampled: Sequence[int]) -> dict[str, dict[tuple[int, int], str]]
     return out
 
 
-def derive_genotype(search: MultinomialSearch) -> Genotype:
+def derive_genotype(search: MultinomialSearch, edge_ranking: str = "non-skip",
+                    max_skip: int | None = None) -> Genotype:
+    """The genotype of the most probable ops (see the module docstring for the edge ranking)."""
     probs = {choice: p for choice, p in zip(CHOICES, search.probs)}
     parts = {}
     for part in PARTS:
-        nodes = []
+        names = op_names(part)
+        ops = [k for k, name in enumerate(names) if name != "skip"]
+
+        def strength(edge):
+            p = probs[(part, edge)]
+            return float(p[ops].max() if edge_ranking == "non-skip" and ops else p.max())
+
+        chosen = {}
         for j in range(STEPS):
-            ranked = sorted(edges_of_node(j), key=lambda i: (-float(probs[(part, (j, i))].max()), i))
-            nodes.append(tuple((i, op_names(part)[int(torch.argmax(probs[(part, (j, i))]))])
-                               for i in sorted(ranked[:2])))
-        parts[part] = tuple(nodes)
+            ranked = sorted(edges_of_node(j), key=lambda i: (-strength((j, i)), i))
+            for i in ranked[:2]:
+                chosen[(j, i)] = names[int(torch.argmax(probs[(part, (j, i))]))]
+        skips = sorted((e for e, op in chosen.items() if op == "skip"), key=lambda e: float(probs[(part, e)][
+            names.index("skip")]))
+        while max_skip is not None and len(skips) > max_skip and ops:
+            edge = skips.pop(0)  # the least confident skip becomes its best other op
+            chosen[edge] = names[max(ops, key=lambda k: float(probs[(part, edge)][k]))]
+        parts[part] = tuple(tuple((i, chosen[(j, i)]) for i in sorted(i for (jj, i) in chosen if jj == j))
+                            for j in range(STEPS))
     return Genotype(**parts)
 
 
 def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net_config: NetConfig,
                  train_config: TrainConfig, config: SearchConfig, device: torch.device, seed: int,
-                 logger: JsonlLog | None = None, progress: bool = True, desc: str = "search") -> tuple[Genotype, dict]:
-    """Search the cells for one scene; returns the genotype and the search log."""
+                 logger: JsonlLog | None = None, progress: bool = True,
+                 desc: str = "search") -> tuple[Genotype, dict, StereoNet]:
+    """Search the cells for one scene; returns the genotype, the search log and the trained supernet."""
     if not val:
         raise ValueError("cell search needs held-out validation pairs")
-    generator = torch.Generator().manual_seed(seed)
-    search = MultinomialSearch([len(op_names(part)) for part, _ in CHOICES], generator, config.alpha,
-                               update=config.update)
+    search = config.new_search([len(op_names(part)) for part, _ in CHOICES], torch.Generator().manual_seed(seed))
     supernet = StereoNet(net_config, supernet=True).to(device)
-    trainer = Trainer(supernet, supernet, supernet.parameters(), train, train_config, net_config.maxdisp, device,
+    phase = config.phase_training(train_config)
+    trainer = Trainer(supernet, supernet, supernet.parameters(), train, phase, net_config.maxdisp, device,
                       seed, logger, total_steps=config.epochs * config.steps_per_epoch)
-    history = []
-    for epoch in range(config.epochs):
-        sampled = search.sample()
-        supernet.sample(choice_dict(sampled))
+    calibration = batch_stream(train, phase, seed + 1, with_labels=False, shard=False)
+    val_pairs = list(val)[: config.val_pairs]
+
+    def train_epoch(sample, epoch):
         trainer.run(config.steps_per_epoch, f"{desc} {epoch + 1}/{config.epochs}", progress)
-        d1 = trainer.validate(list(val)[: config.val_pairs], desc)["d1"]
-        search.update(sampled, 1.0 - d1)
-        history.append({"epoch": epoch, "sampled": sampled, "val_d1": d1, "probs": [p.tolist() for p in search.probs]})
-    genotype = derive_genotype(search)
+
+    def score(sample):
+        supernet.eval()
+        recalibrate_batchnorm(supernet.active_modules(), supernet, calibration, config.recalibrate, device)
+        d1 = trainer.validate(val_pairs, desc)["d1"]
+        return 1.0 - d1, {"val_d1": d1}
+
+    history = run_mdenas(search, config, lambda s: supernet.sample(choice_dict(s)), train_epoch, score)
+    genotype = derive_genotype(search, config.edge_ranking, config.max_skip)
+    supernet.eval()
     return genotype, {"config": config.to_dict(), "choices": [[p, list(e)] for p, e in CHOICES], "epochs": history,
-                      "genotype": genotype.to_dict(), "state": search.state_dict()}
+                      "genotype": genotype.to_dict(), "state": search.state_dict()}, supernet

@@ -18,7 +18,7 @@ layer is kept and the new units that lost are deleted.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Sequence
 
 import torch
@@ -26,31 +26,30 @@ import torch
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
-from ragstereo.search.mdenas import MultinomialSearch
-from ragstereo.training import JsonlLog, TrainConfig, Trainer
+from ragstereo.search.loop import MdenasConfig, run_mdenas
+from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
 
 SCORES = ("error", "linear", "reuse")
 
 
 @dataclass(frozen=True)
-class GrowthConfig:
-    epochs: int = 20
-    steps_per_epoch: int = 20
-    val_pairs: int = 8
+class GrowthConfig(MdenasConfig):
     c0: float = 10.0
     gamma: float = 2.0
     score: str = "reuse"
     mu: float = 0.9
     phi_ratio: float = 0.5
-    alpha: float = 0.01
-    update: str = "sampled"
+    ranking: str = "dominance"  # MdeNAS's count-aware rule: the old units' record c0 keeps its meaning
 
     def __post_init__(self):
+        super().__post_init__()
         if self.score not in SCORES:
             raise ValueError(f"growth score must be one of {SCORES}, got {self.score!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+        for name in ("c0", "gamma", "mu", "phi_ratio"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"growth {name} must be a finite number, got {getattr(self, name)}")
+        if self.gamma <= 0 or self.phi_ratio <= 0 or self.c0 < 0:
+            raise ValueError("growth needs gamma > 0, phi_ratio > 0 and c0 >= 0")
 
 
 def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: float = 0.9) -> float:
@@ -79,46 +78,53 @@ def initial_state(num_old: Sequence[int], c0: float, gamma: float) -> tuple[list
 def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[StereoRecord],
          val: Sequence[StereoRecord], train_config: TrainConfig, config: GrowthConfig, base_params: int,
          device: torch.device, seed: int, logger: JsonlLog | None = None, progress: bool = True,
-         desc: str = "growth") -> tuple[list[int], dict]:
+         desc: str = "growth", new_units: dict[str, torch.nn.Module] | None = None) -> tuple[list[int], dict]:
     """Grow ``model`` for scene ``scene``; returns the scene's path and the growth log.
 
-    Every unit already in ``model`` must be frozen. On return the chosen new units are in the
-    banks (trained during growth) and the losing ones are gone.
+    Every unit already in ``model`` must be frozen. ``new_units`` (default: fresh units of
+    ``genotype``) are the candidates added to every layer. On return the chosen new units are in
+    the banks (trained during growth) and the losing ones are gone.
     """
     if not val:
         raise ValueError("growth needs held-out validation pairs")
     num_old = [len(model.banks[name]) for name in model.layers]
-    new_units = model.new_units(genotype)
+    new_units = new_units or model.new_units(genotype)
     genotype_index = len(model.scene_genotypes) - 1
     for name, unit in new_units.items():
         model.add_unit(name, unit.to(device), scene, genotype_index)
     probs, counts = initial_state(num_old, config.c0, config.gamma)
-    search = MultinomialSearch([n + 1 for n in num_old], torch.Generator().manual_seed(seed), config.alpha,
-                               probs, counts, config.update)
+    search = config.new_search([n + 1 for n in num_old], torch.Generator().manual_seed(seed), probs, counts)
     phi = config.phi_ratio * base_params
     state = {"path": [n for n in num_old]}  # the sampled path the trainer's predictor runs
 
     def predict(left, right):
         return model.forward_path(state["path"], left, right)
 
-    def train_mode():
-        model.train_only([model.banks[name][i] for name, i in zip(model.layers, state["path"])
-                          if model.owners[name][i] == scene])
+    def on_path():
+        return [model.banks[name][i] for name, i in zip(model.layers, state["path"]) if model.owners[name][i] == scene]
 
     params = [p for unit in new_units.values() for p in unit.parameters()]
-    trainer = Trainer(model, predict, params, train, train_config, model.config.maxdisp, device, seed, logger,
-                      train_mode, total_steps=config.epochs * config.steps_per_epoch)
-    history = []
-    for epoch in range(config.epochs):
-        state["path"] = search.sample()
-        if any(model.owners[name][i] == scene for name, i in zip(model.layers, state["path"])):
+    phase = config.phase_training(train_config)
+    trainer = Trainer(model, predict, params, train, phase, model.config.maxdisp, device, seed, logger,
+                      lambda: model.train_only(on_path()), total_steps=config.epochs * config.steps_per_epoch)
+    calibration = batch_stream(train, phase, seed + 1, with_labels=False, shard=False)
+    val_pairs = list(val)[: config.val_pairs]
+
+    def apply(path):
+        state["path"] = list(path)
+
+    def train_epoch(path, epoch):
+        if on_path():  # an all-old path has nothing to train
             trainer.run(config.steps_per_epoch, f"{desc} {epoch + 1}/{config.epochs}", progress)
-        sigma = trainer.validate(list(val)[: config.val_pairs], desc)["d1"]
-        _, phi_m = model.path_parameters(state["path"], scene)
-        score = validation_score(config.score, sigma, phi_m, phi, config.mu)
-        search.update(state["path"], score)
-        history.append({"epoch": epoch, "path": list(state["path"]), "val_d1": sigma, "phi_m": phi_m,
-                        "score": score, "probs": [p.tolist() for p in search.probs]})
+
+    def score(path):
+        model.eval()
+        recalibrate_batchnorm(on_path(), predict, calibration, config.recalibrate, device)  # new units only
+        sigma = trainer.validate(val_pairs, desc)["d1"]
+        _, phi_m = model.path_parameters(path, scene)
+        return validation_score(config.score, sigma, phi_m, phi, config.mu), {"val_d1": sigma, "phi_m": phi_m}
+
+    history = run_mdenas(search, config, apply, train_epoch, score)
     path = search.best()
     for name, k, n in zip(model.layers, path, num_old):
         if k != n:  # the new unit of this layer lost: delete it

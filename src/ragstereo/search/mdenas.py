@@ -1,17 +1,31 @@
 """The multinomial update shared by the cell search and the network growth (MdeNAS, eq. 6-7).
 
 Each choice point (an edge of a cell, or a layer of the network) holds, per candidate, a
-probability ``p``, the latest validation score ``delta`` and an iteration record ``count``.
-After a sampled candidate set m* was trained and validated with score s, every sampled candidate
-gets ``count += 1`` and ``delta = s`` (the latest result overwrites, as in the reference). Then
-a candidate j moves by
+probability ``p``, an iteration record ``count`` (for growth it starts at ``c0`` for old units)
+and a validation score. After a sampled candidate set m* was validated with score s, every
+sampled candidate gets ``count += 1`` and its score is updated; then every candidate (or only
+the sampled one, ``update="sampled"``) moves by ``alpha * delta`` and the vector is renormalised.
 
-    alpha * (#{k: count_j < count_k and delta_j > delta_k} - #{k: count_j > count_k and delta_j < delta_k})
+Three readings are switches, so their difference can be measured (README, "Cell search"):
 
-(it gains for every candidate it beats with fewer iterations, and loses for every candidate that
-beats it with fewer), and the vector is renormalised with a softmax, as the paper's equation 7
-says (MdeNAS's own code shifts and renormalises instead). By default only the sampled candidate
-moves, as equation 7 is written; ``update="all"`` moves every candidate, as MdeNAS's reference does.
+- ``estimator``: ``"mean"`` (default) keeps each candidate's running mean score over its
+  visits; ``"latest"`` overwrites it with the last one, as the MdeNAS reference does. The latest
+  score of a candidate is one noisy sample of a supernet that changes between epochs, so the
+  comparison cannot accumulate evidence.
+- ``ranking``: ``"mean"`` (default) gives candidate j ``delta_j = #{k: s_j > s_k} - #{k: s_j < s_k}``
+  over the candidates visited at least once; ``"dominance"`` is MdeNAS's count-aware rule
+  ``#{k: count_j < count_k and s_j > s_k} - #{k: count_j > count_k and s_j < s_k}`` (a candidate
+  gains for every one it beats with fewer iterations), which growth uses so that the prior
+  record ``c0`` of old units keeps its meaning.
+- ``rule``: ``"additive"`` (default) keeps probabilities additive, clamped at ``floor`` and
+  renormalised to sum 1, as the MdeNAS and RAG reference implementations do; ``"softmax"`` replaces
+  the vector by ``softmax(p)`` as the paper's equation 7 is written. Applied to probabilities,
+  that softmax pulls every vector back to uniform (two candidates: it roughly halves the gap at
+  each update), so with alpha 0.01 no probability leaves 0.5 +- 0.005.
+
+With the defaults, on a simulated supernet whose score rises with the share of conv edges
+(``benchmarks/bench_search_simulation.py``), conv ends most probable on about 15 of 18 choice
+points after 30 single-sample epochs; the reference's reading reaches about 10.
 """
 
 from __future__ import annotations
@@ -20,22 +34,39 @@ from typing import Sequence
 
 import torch
 
+RULES = ("additive", "softmax")
+ESTIMATORS = ("mean", "latest")
+RANKINGS = ("mean", "dominance")
+UPDATES = ("all", "sampled")
+
+
+def _check(name: str, value: str, known: tuple[str, ...]) -> None:
+    if value not in known:
+        raise ValueError(f"{name} must be one of {known}, got {value!r}")
+
 
 class MultinomialSearch:
     def __init__(self, num_candidates: Sequence[int], generator: torch.Generator, alpha: float = 0.01,
                  probs: Sequence[Sequence[float]] | None = None, counts: Sequence[Sequence[float]] | None = None,
-                 update: str = "sampled"):
-        if update not in ("sampled", "all"):
-            raise ValueError("update must be 'sampled' or 'all'")
+                 update: str = "all", rule: str = "additive", estimator: str = "mean", ranking: str = "mean",
+                 floor: float = 1e-3):
+        for name, value, known in (("update", update, UPDATES), ("rule", rule, RULES),
+                                   ("estimator", estimator, ESTIMATORS), ("ranking", ranking, RANKINGS)):
+            _check(name, value, known)
         if any(n < 1 for n in num_candidates):
             raise ValueError("every choice point needs at least one candidate")
+        if not alpha > 0:
+            raise ValueError(f"alpha must be positive, got {alpha}")
         self.alpha, self.update_mode, self.generator = alpha, update, generator
+        self.rule, self.estimator, self.ranking, self.floor = rule, estimator, ranking, floor
         n = list(num_candidates)
         self.probs = [torch.tensor(p, dtype=torch.float64) for p in probs] if probs else \
             [torch.full((k,), 1.0 / k, dtype=torch.float64) for k in n]
         self.counts = [torch.tensor(c, dtype=torch.float64) for c in counts] if counts else \
             [torch.zeros(k, dtype=torch.float64) for k in n]
         self.scores = [torch.zeros(k, dtype=torch.float64) for k in n]
+        self.visits = [torch.zeros(k, dtype=torch.float64) for k in n]  # samples seen in this search
+        self.sums = [torch.zeros(k, dtype=torch.float64) for k in n]
         for p, c, k in zip(self.probs, self.counts, n):
             if p.numel() != k or c.numel() != k:
                 raise ValueError("probs and counts need one entry per candidate")
@@ -43,9 +74,10 @@ class MultinomialSearch:
     def __len__(self) -> int:
         return len(self.probs)
 
-    def sample(self) -> list[int]:
-        """One candidate index per choice point, drawn from its probabilities."""
-        return [int(torch.multinomial(p.float(), 1, generator=self.generator)) for p in self.probs]
+    def sample(self, uniform: bool = False) -> list[int]:
+        """One candidate index per choice point, drawn from its probabilities (or uniformly)."""
+        return [int(torch.multinomial(torch.ones_like(p).float() if uniform else p.float(), 1,
+                                      generator=self.generator)) for p in self.probs]
 
     @staticmethod
     def dominance(counts: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
@@ -56,19 +88,33 @@ class MultinomialSearch:
         losses = ((c_j > c_k) & (s_j < s_k)).sum(1)
         return (wins - losses).to(torch.float64)
 
+    @staticmethod
+    def rank_delta(visits: torch.Tensor, scores: torch.Tensor) -> torch.Tensor:
+        """Per candidate j: #visited candidates it beats minus #visited candidates beating it."""
+        seen = (visits[:, None] > 0) & (visits[None, :] > 0)
+        s_j, s_k = scores[:, None], scores[None, :]
+        return (((s_j > s_k) & seen).sum(1) - ((s_j < s_k) & seen).sum(1)).to(torch.float64)
+
     def update(self, sampled: Sequence[int], score: float) -> None:
-        """Record ``score`` for the sampled candidates and move the probabilities (eq. 7)."""
+        """Record ``score`` for the sampled candidates and move the probabilities."""
         if len(sampled) != len(self.probs):
             raise ValueError(f"expected one sampled candidate per choice point ({len(self.probs)})")
-        for p, c, s, j in zip(self.probs, self.counts, self.scores, sampled):
+        for k, j in enumerate(sampled):
+            p, c, s = self.probs[k], self.counts[k], self.scores[k]
             c[j] += 1
-            s[j] = score
-            delta = self.dominance(c, s)
+            self.visits[k][j] += 1
+            self.sums[k][j] += score
+            s[j] = score if self.estimator == "latest" else self.sums[k][j] / self.visits[k][j]
+            delta = self.dominance(c, s) if self.ranking == "dominance" else self.rank_delta(self.visits[k], s)
             if self.update_mode == "sampled":
                 p[j] += self.alpha * delta[j]
             else:
                 p += self.alpha * delta
-            p.copy_(torch.softmax(p, dim=0))
+            if self.rule == "softmax":
+                p.copy_(torch.softmax(p, dim=0))
+            else:
+                p.clamp_(min=self.floor)
+                p.div_(p.sum())
 
     def best(self) -> list[int]:
         """The most probable candidate of each choice point (ties: the lowest index)."""
@@ -76,12 +122,20 @@ class MultinomialSearch:
 
     def state_dict(self) -> dict:
         return {"probs": [p.tolist() for p in self.probs], "counts": [c.tolist() for c in self.counts],
-                "scores": [s.tolist() for s in self.scores], "alpha": self.alpha, "update": self.update_mode,
+                "scores": [s.tolist() for s in self.scores], "visits": [v.tolist() for v in self.visits],
+                "sums": [s.tolist() for s in self.sums], "alpha": self.alpha, "update": self.update_mode,
+                "rule": self.rule, "estimator": self.estimator, "ranking": self.ranking, "floor": self.floor,
                 "generator": self.generator.get_state().tolist()}
 
     def load_state_dict(self, state: dict) -> None:
-        self.probs = [torch.tensor(p, dtype=torch.float64) for p in state["probs"]]
-        self.counts = [torch.tensor(c, dtype=torch.float64) for c in state["counts"]]
-        self.scores = [torch.tensor(s, dtype=torch.float64) for s in state["scores"]]
+        tensors = lambda key: [torch.tensor(v, dtype=torch.float64) for v in state[key]]
+        self.probs, self.counts, self.scores = tensors("probs"), tensors("counts"), tensors("scores")
+        # logs written before the mean estimator existed hold no visits or sums
+        self.visits = tensors("visits") if "visits" in state else [torch.zeros_like(p) for p in self.probs]
+        self.sums = tensors("sums") if "sums" in state else [torch.zeros_like(p) for p in self.probs]
         self.alpha, self.update_mode = state["alpha"], state["update"]
+        self.rule = state.get("rule", "softmax")
+        self.estimator = state.get("estimator", "latest")
+        self.ranking = state.get("ranking", "dominance")
+        self.floor = state.get("floor", 1e-3)
         self.generator.set_state(torch.tensor(state["generator"], dtype=torch.uint8))

@@ -19,7 +19,7 @@ import torch
 from ragstereo.continual.strategies.finetune import Finetune
 from ragstereo.data.benchmarks import Scene
 from ragstereo.models import model_tensors
-from ragstereo.training import _batches, stereo_loss, to_device
+from ragstereo.training import batch_stream, stereo_loss, to_device
 
 Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
 
@@ -82,7 +82,7 @@ class EWC(Finetune):
         """Diagonal Fisher on ``fisher_samples`` training crops of ``scene`` (train-mode BN off)."""
         ctx = self.context
         config = replace(self.train_config(), batch_size=1)
-        batches = _batches(self.train_records(scene.train), config, seed, config.supervision == "supervised")
+        batches = batch_stream(self.train_records(scene.train), config, seed, config.supervision == "supervised")
         self.net.eval()  # BatchNorm with its running statistics: the model as it will be used
 
         def one(batch):

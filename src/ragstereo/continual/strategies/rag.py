@@ -1,7 +1,8 @@
 """RAG: task-specific cell search, reusable network growth, and training of the new units only.
 
-For scene t: search its cells on the supernet (or take the base genotype when the search is off),
-then, from the second scene on, grow the network over the frozen units of earlier scenes, and
+For scene t: search its cells on the supernet (or take the base genotype when the search is off);
+the new units of the derived genotype start from the supernet's weights of their ops
+(``search.inherit``); then, from the second scene on, grow the network over the frozen units of earlier scenes, and
 finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
 so their outputs never change (backward transfer exactly 0).
 
@@ -23,6 +24,7 @@ from dataclasses import replace
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.colour import scene_colour_stats, with_colour_target
+from ragstereo.nn.cell import inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
@@ -56,21 +58,27 @@ class RAG(Strategy):
             search_val = with_colour_target(ctx.proxy.val, target)
             growth_config = replace(preset.growth, c0=ss.c0, phi_ratio=ss.phi_ratio)
             proxy_log = {"proxy": ctx.proxy.name, "colour_target": target.to_dict() if target else None}
+        supernet = None
         if preset.search.epochs > 0:
-            genotype, search_log = search_cells(search_train, search_val, preset.net, preset.train, preset.search,
-                                                ctx.device, seed, ctx.logger, ctx.progress, f"search {scene.name}")
+            genotype, search_log, supernet = search_cells(search_train, search_val, preset.net, preset.train,
+                                                          preset.search, ctx.device, seed, ctx.logger, ctx.progress,
+                                                          f"search {scene.name}")
         else:
             genotype, search_log = BASE_GENOTYPE, None
         self.model.freeze_all()
         self.model.scene_genotypes.append(genotype)
+        units = self.model.new_units(genotype)
+        if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
+            for name, unit in units.items():
+                inherit_weights(unit, supernet.units[name])
         if index == 0 or growth_config.epochs == 0:  # nothing to reuse, or growth switched off
             path = [self.model.add_unit(name, unit.to(ctx.device), index, len(self.model.scene_genotypes) - 1)
-                    for name, unit in self.model.new_units(genotype).items()]
+                    for name, unit in units.items()]
             growth_log = None
         else:
             path, growth_log = grow(self.model, genotype, index, search_train, search_val, preset.train,
                                     growth_config, self.base_params, ctx.device, seed, ctx.logger, ctx.progress,
-                                    f"growth {scene.name}")
+                                    f"growth {scene.name}", new_units=units)
         self.model.paths.append(path)
         new = [self.model.banks[name][i] for name, i in zip(self.model.layers, path)
                if self.model.owners[name][i] == index]

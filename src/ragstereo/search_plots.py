@@ -1,0 +1,63 @@
+"""How the search probabilities moved, from a run's ``scenes/<i>-<scene>.json`` logs.
+
+One panel per scene: the probability of the conv op on each of the 18 choice points of the cell
+search (Feature Net edges solid, Matching Net edges dashed) over the search epochs, and, from
+the second scene, the probability of the new unit on each layer over the growth epochs. Flat
+lines at 0.5 are a search that learnt nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+
+def search_logs(run_dir: str | os.PathLike) -> list[dict]:
+    """The scene logs of a run folder, in scene order (empty when there are none)."""
+    folder = Path(run_dir) / "scenes"
+    if not folder.is_dir():
+        return []
+    files = sorted(folder.glob("*.json"), key=lambda p: int(p.name.split("-", 1)[0]) if p.name[0].isdigit() else 0)
+    return [json.loads(p.read_text()) for p in files]
+
+
+def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
+    """Write the figure; False (nothing written) when no scene holds a search or growth log."""
+    logs = [log for log in search_logs(run_dir) if log.get("search") or log.get("growth")]
+    if not logs:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(logs), figsize=(3.2 * len(logs), 5.4), squeeze=False, sharey=True)
+    for k, log in enumerate(logs):
+        top, bottom = axes[0][k], axes[1][k]
+        search = log.get("search")
+        if search:
+            epochs = search["epochs"]
+            for c, (part, _) in enumerate(search["choices"]):
+                top.plot([e["epoch"] + 1 for e in epochs], [e["probs"][c][0] for e in epochs],
+                         "-" if part == "feature" else "--", lw=0.8)
+        top.set_title(f"{log['scene']}: cell search", fontsize=9)
+        top.axhline(0.5, color="0.6", lw=0.5)
+        top.set_xlabel("epoch", fontsize=8)
+        growth = log.get("growth")
+        if growth:
+            epochs = growth["epochs"]
+            for layer in range(len(epochs[0]["probs"])):
+                bottom.plot([e["epoch"] + 1 for e in epochs], [e["probs"][layer][-1] for e in epochs], lw=0.8)
+            bottom.set_title(f"{log['scene']}: growth", fontsize=9)
+        else:
+            bottom.axis("off")
+        bottom.set_xlabel("epoch", fontsize=8)
+    axes[0][0].set_ylabel("p(conv) per edge", fontsize=8)
+    axes[1][0].set_ylabel("p(new unit) per layer", fontsize=8)
+    fig.tight_layout()
+    tmp = Path(path).with_name(f".{Path(path).stem}.tmp.png")
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    os.replace(tmp, path)
+    plt.close(fig)
+    return True

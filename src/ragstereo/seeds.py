@@ -1,0 +1,66 @@
+"""Runs repeated over seeds: grouping them and folding their comparison rows into mean and spread.
+
+A comparison row (``report.method_row``) holds one run's figures. :func:`fold` turns the rows of
+one method's seeds into one row of the same keys holding the means, plus ``std`` (per key, None
+with one seed), ``n`` (seeds), ``seeds`` and ``per_seed`` (per key, ``{seed: value}``), so every
+table and plot reads single-seed and multi-seed rows alike.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+from ragstereo.stats import summary
+
+FIGURES = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe",
+           "seconds", "cpu_seconds")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``"0,1,2"`` -> ``[0, 1, 2]``; duplicates and negative seeds are refused."""
+    try:
+        seeds = [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds takes comma-separated integers such as 0,1,2, got {text!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
+        raise ValueError(f"--seeds needs distinct seeds >= 0, got {text!r}")
+    return seeds
+
+
+def seed_folder(out: Path, seed: int) -> Path:
+    return out / f"seed{seed}"
+
+
+def _mean_list(lists: Sequence[Sequence[float | None]]) -> tuple[list, list]:
+    columns = [summary(list(column)) for column in zip(*lists)]
+    return [c["mean"] for c in columns], [c["std"] for c in columns]
+
+
+def fold(rows: Sequence[dict], seeds: Sequence[int]) -> dict:
+    """One row of means over the rows of one method's seeds (see the module docstring)."""
+    if len(rows) != len(seeds) or not rows:
+        raise ValueError("one seed per row")
+    out = dict(rows[0])
+    out["std"], out["per_seed"] = {}, {}
+    for key in FIGURES:
+        values = [r.get(key) for r in rows]
+        s = summary(values)
+        out[key], out["std"][key] = (s["mean"], s["std"]) if s["n"] else (None, None)
+        out["per_seed"][key] = {seed: v for seed, v in zip(seeds, values)}
+    out["last_epe"], out["std"]["last_epe"] = _mean_list([r["last_epe"] for r in rows])
+    out["last_d1"], out["std"]["last_d1"] = _mean_list([r["last_d1"] for r in rows])
+    steal = [r.get("steal") for r in rows]
+    out["steal"] = summary(steal)["mean"]
+    out["n"], out["seeds"] = len(rows), list(seeds)
+    return out
+
+
+def group(labels: Sequence[str], seeds: Sequence[int]) -> dict[str, list[int]]:
+    """Positions of the runs of each label, in first-seen order; a label may hold a seed once."""
+    groups: dict[str, list[int]] = {}
+    for k, (label, seed) in enumerate(zip(labels, seeds)):
+        if any(seeds[i] == seed for i in groups.get(label, [])):
+            raise ValueError(f"two runs of {label!r} with seed {seed}")
+        groups.setdefault(label, []).append(k)
+    return groups
