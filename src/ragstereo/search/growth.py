@@ -3,7 +3,9 @@
 Every layer holding a unit is a choice point whose candidates are the frozen units of earlier
 scenes plus one new unit built from the new scene's genotype. Old units start with iteration
 record ``c0`` and ``gamma`` times the new unit's probability; the new unit with record 0. Each
-growth epoch samples a path, trains the new units on it, validates, and scores it:
+growth epoch samples a path and trains the new units on it; then paths are scored on the same
+weights, each after its new units' BatchNorm statistics were rebuilt (the loop of
+:mod:`ragstereo.search.loop`, shared with the cell search), with:
 
 - ``error``  (eq. 5): 1 - sigma
 - ``linear`` (eq. 8): mu sqrt(1 - sigma) + (1 - mu) log(phi_m / phi + 1)
