@@ -94,3 +94,46 @@ def test_growing_net_paths_owners_and_accounting():
     net.eval(), rebuilt.eval()
     with torch.no_grad():
         assert torch.equal(net.forward_scene(1, x, x), rebuilt.forward_scene(1, x, x))
+
+
+def test_new_units_inherit_the_supernet_weights_of_their_ops():
+    from ragstereo.nn.cell import inherit_weights
+    from ragstereo.nn.genotype import Genotype
+    from ragstereo.nn.network import StereoNet
+
+    torch.manual_seed(0)
+    supernet = StereoNet(TINY, supernet=True)
+    mixed = Genotype(feature=(((0, "conv"), (1, "skip")), ((1, "conv"), (2, "conv")), ((0, "skip"), (3, "conv"))),
+                     matching=(((0, "conv"), (1, "conv")), ((0, "conv"), (2, "skip")), ((2, "conv"), (3, "conv"))))
+    net = StereoNet(TINY, mixed)
+    for name, unit in net.units.items():
+        inherit_weights(unit, supernet.units[name])
+    have = supernet.state_dict()
+    for key, value in net.state_dict().items():
+        parts = key.split(".")
+        if parts[2] == "edges":  # units.<layer>.edges.<node>_<state>.<rest>: the supernet keys the op too
+            node, state = (int(x) for x in parts[3].split("_"))
+            op = dict(mixed.part(parts[1].split("_")[0])[node])[state]
+            key = ".".join(parts[:4] + [op] + parts[4:])
+        assert torch.equal(value, have[key]), key
+    with pytest.raises(ValueError):
+        inherit_weights(net.units["feature_cell0"], supernet.units["matching_cell0"])
+
+
+def test_recalibrate_batchnorm_rebuilds_only_the_given_units_and_restores_modes():
+    from ragstereo.nn.network import StereoNet
+    from ragstereo.training import recalibrate_batchnorm
+
+    torch.manual_seed(0)
+    net = StereoNet(TINY)
+    net.eval()
+    target, other = net.units["feature_stem0"].conv[1], net.units["feature_stem1"].conv[1]
+    other_before = other.running_mean.clone()
+    x = torch.rand(2, 3, 24, 48)
+    batches = iter([{"left": x, "right": x}] * 3)
+    recalibrate_batchnorm([net.units["feature_stem0"]], net, batches, 3, torch.device("cpu"))
+    # three identical batches, momentum None: the running mean is that batch's channel mean of the conv output
+    conv_out = net.units["feature_stem0"].conv[0](torch.cat([x, x]))
+    assert torch.allclose(target.running_mean, conv_out.mean((0, 2, 3)), atol=1e-6)
+    assert torch.equal(other.running_mean, other_before)
+    assert not target.training and target.momentum == 0.1
