@@ -32,7 +32,7 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, len(logs), figsize=(3.2 * len(logs), 5.4), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(2, len(logs), figsize=(3.2 * len(logs), 5.4), squeeze=False, sharey="row")
     for k, log in enumerate(logs):
         top, bottom = axes[0][k], axes[1][k]
         search = log.get("search")
@@ -50,11 +50,14 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
             for layer in range(len(epochs[0]["probs"])):
                 bottom.plot([e["epoch"] + 1 for e in epochs], [e["probs"][layer][-1] for e in epochs], lw=0.8)
             bottom.set_title(f"{log['scene']}: growth", fontsize=9)
+            bottom.yaxis.set_tick_params(labelleft=True)  # the first scene has no growth panel to carry them
         else:
             bottom.axis("off")
         bottom.set_xlabel("epoch", fontsize=8)
     axes[0][0].set_ylabel("p(conv) per edge", fontsize=8)
-    axes[1][0].set_ylabel("p(new unit) per layer", fontsize=8)
+    first_growth = next((k for k, log in enumerate(logs) if log.get("growth")), None)
+    if first_growth is not None:
+        axes[1][first_growth].set_ylabel("p(new unit) per layer", fontsize=8)
     fig.tight_layout()
     tmp = Path(path).with_name(f".{Path(path).stem}.tmp.png")
     fig.savefig(tmp, dpi=110, bbox_inches="tight")

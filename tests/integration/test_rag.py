@@ -91,6 +91,9 @@ def test_cli_run_smoke_end_to_end(tmp_path, capsys):
     log = json.loads((out / "scenes" / "1-foggy.json").read_text())
     assert len(log["search"]["epochs"]) == 2 and "probs" in log["search"]["epochs"][0]
     assert len(log["growth"]["epochs"]) == 3 and len(log["path"]) == 18
+    # each scored sample's validation is logged, and the report plots how the probabilities moved
+    assert all(len(e["samples"]) == 2 for e in log["search"]["epochs"])
+    assert (out / "search.png").stat().st_size > 1000 and "![search](search.png)" in (out / "report.md").read_text()
 
 
 def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, capsys, stream):
