@@ -83,6 +83,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
     ``results.json`` is written and None is returned.
     """
     out.mkdir(parents=True, exist_ok=True)
+    started_with = environment()  # the code that starts the run, not what the checkout holds when it ends
     names = [s.name for s in stream]
     epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": [], "cpu": [], "steal": []}, {}
     done = 0
@@ -140,7 +141,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
                         routed, continual=not strategy.sees_all_scenes)
     results["supervision"] = strategy.context.supervision
     results["seed"] = seed
-    results["environment"] = environment()
+    results["environment"] = started_with
     _write_json(out / "results.json", results)
     return results
 
