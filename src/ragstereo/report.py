@@ -265,7 +265,7 @@ def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | N
     every pair of methods gets the verdict of :mod:`ragstereo.stats` on its FAE EPE.
     """
     out = Path(out)
-    rows, stats = fold_results(results, meta.get("seed", 0) if isinstance(meta.get("seed"), int) else 0)
+    rows, stats = fold_results(results)  # every caller's results carry their seed
     groups = stats.pop("groups")
     marks = {stats["best"]: "best", **{m: "not resolved" for m in stats["not_resolved_from_best"]}}
     if sgbm is not None:

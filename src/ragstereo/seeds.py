@@ -8,7 +8,6 @@ table and plot reads single-seed and multi-seed rows alike.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Sequence
 
 from ragstereo.stats import summary
@@ -26,10 +25,6 @@ def parse_seeds(text: str) -> list[int]:
     if not seeds or len(set(seeds)) != len(seeds) or min(seeds) < 0:
         raise ValueError(f"--seeds needs distinct seeds >= 0, got {text!r}")
     return seeds
-
-
-def seed_folder(out: Path, seed: int) -> Path:
-    return out / f"seed{seed}"
 
 
 def _mean_list(lists: Sequence[Sequence[float | None]]) -> tuple[list, list]:

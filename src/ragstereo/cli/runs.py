@@ -207,8 +207,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
     preset = resolve_preset(args)
     device = resolve_device(args.device)
-    results, sgbm = [], None
-    for seed, sub in _seed_list(args):
+    results, sgbm, runs = [], None, _seed_list(args)
+    for seed, sub in runs:
         args.seed = seed
         stream = load_stream(args.benchmark, args.data_root, args.preset, seed)
         for method in methods:
@@ -226,7 +226,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             results.append({**res, "seed": res.get("seed", seed)})
         if sgbm is None and not args.no_sgbm and is_main():  # the classical row on the first seed's rendering
             sgbm = _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
-    seeds = [seed for seed, _ in _seed_list(args)]
+    seeds = [seed for seed, _ in runs]
     meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": seeds[0] if len(seeds) == 1 else seeds,
             "seeds": seeds, "methods": methods, "supervision": args.supervision}
     if not is_main():
