@@ -47,7 +47,7 @@ class TrainConfig:
     supervision: str = "supervised"  # supervised | self
     smooth_weight: float = 0.1
     workers: int = 0
-    bf16: bool = False           # CUDA only: bfloat16 autocast for forward and loss; CPU stays fp32
+    bf16: bool = False           # bfloat16 autocast (CPU or CUDA) for forward and loss, and for evaluation; fp32 weights
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -158,6 +158,17 @@ def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, maxdisp: i
     raise ValueError(f"unknown supervision {config.supervision!r}; use supervised or self")
 
 
+def precision(device: torch.device, bf16: bool):
+    """The autocast context of a forward pass: bfloat16 on ``device`` when ``bf16``, else a no-op."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=bf16)
+
+
+def make_optimizer(params: list[torch.nn.Parameter], config: TrainConfig) -> torch.optim.Optimizer:
+    """Adam; the fused kernel where every parameter allows it (3-4x faster on CPU than the per-tensor loop)."""
+    fused = all(p.dtype.is_floating_point and p.device.type in ("cpu", "cuda") for p in params)
+    return torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay, fused=fused)
+
+
 def to_device(batch: dict, device: torch.device) -> dict:
     return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
 
@@ -208,7 +219,7 @@ class Trainer:
         if not self.params:
             raise ValueError("nothing to train: no parameter requires a gradient")
         schedule = replace(config, steps=total_steps or config.steps)
-        self.optimizer = torch.optim.Adam(self.params, lr=config.lr, weight_decay=config.weight_decay)
+        self.optimizer = make_optimizer(self.params, config)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda s: lr_factor(s, schedule))
         self.batches = batch_stream(train, config, seed, config.supervision == "supervised")
         self.logger = logger or JsonlLog(None)
@@ -216,7 +227,6 @@ class Trainer:
         self.step, self.running = 0, None
         self.extra_loss = extra_loss
         self.phase = distributed.wrap(_Phase(model, predict), device)  # DDP when distributed, rebuilt per phase
-        self.autocast = config.bf16 and device.type == "cuda"
 
     def run(self, steps: int, desc: str = "train", progress: bool = True, val: Sequence[StereoRecord] = (),
             val_every: int | None = None) -> dict:
@@ -227,7 +237,7 @@ class Trainer:
                    dynamic_ncols=True, leave=False)
         for i in bar:
             batch = to_device(next(self.batches), self.device)
-            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=self.autocast):
+            with precision(self.device, self.config.bf16):
                 pred = self.phase(batch["left"], batch["right"])
                 loss = stereo_loss(pred.float(), batch, self.config, self.maxdisp)
                 if self.extra_loss is not None:
@@ -254,7 +264,7 @@ class Trainer:
 
     def validate(self, records: Sequence[StereoRecord], desc: str = "val") -> dict:
         self.model.eval()
-        result = evaluate(self.predict, records, self.device, progress=False)
+        result = evaluate(self.predict, records, self.device, progress=False, bf16=self.config.bf16)
         self.logger(event="val", phase=desc, step=self.step, **result)
         self.set_train_mode()
         return result
@@ -273,8 +283,10 @@ def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Pa
 
 @torch.no_grad()
 def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.device,
-             progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None) -> dict:
-    """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``.
+             progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None,
+             bf16: bool = False) -> dict:
+    """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``
+    (``bf16``: under bfloat16 autocast).
 
     Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
     so every rank returns the same result.
@@ -286,6 +298,7 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
     for record in tqdm(distributed.shard(records), desc=desc, unit="pair", disable=quiet, leave=False):
         sample = load_record(record)
         left, right = sample["left"][None].to(device), sample["right"][None].to(device)
-        pred = predict(left, right).cpu()
+        with precision(device, bf16):
+            pred = predict(left, right).float().cpu()
         meter.update(pred, sample["disparity"][None], sample["valid"][None])
     return meter.gathered().result()

@@ -4,8 +4,8 @@ import torch
 from ragstereo.nn.cell import Cell, SuperCell, resample
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, all_edges
 from ragstereo.nn.network import (LAYOUTS, NetConfig, StereoNet, cost_volume, count_parameters, from_layout,
-                                  soft_argmin, to_layout)
-from ragstereo.nn.ops import ConvBNReLU
+                                  linear_resize_matrix, soft_argmin, to_layout)
+from ragstereo.nn.ops import Conv3d, ConvBNReLU
 
 TINY = NetConfig(maxdisp=24, feature_width=2, matching_width=2)
 
@@ -56,11 +56,12 @@ def test_cell_resamples_previous_output_to_its_level(scale, size):
     assert out.shape[2:4] == size
 
 
-def test_fast_resampling_equals_interpolation():
-    x = torch.randn(2, 3, 6, 8, 4)
-    for size in [(12, 16, 8), (3, 4, 2)]:
-        ref = torch.nn.functional.interpolate(x, size=size, mode="trilinear", align_corners=False)
-        assert torch.allclose(resample(x, size), ref, atol=1e-6)
+def test_resampling_by_two_is_averaging_and_linear_upsampling():
+    x = torch.randn(2, 3, 6, 8, 4).contiguous(memory_format=torch.channels_last_3d)
+    assert torch.allclose(resample(x, (3, 4, 2)), torch.nn.functional.avg_pool3d(x, 2), atol=1e-6)
+    row = torch.tensor([[[[0.0, 4.0, 8.0]]]])  # (1, 1, 1, 3) -> width 6: 0.75 / 0.25 mixes, edges clamped
+    assert torch.allclose(resample(row, (1, 6))[0, 0, 0], torch.tensor([0.0, 1.0, 3.0, 5.0, 7.0, 8.0]))
+    assert resample(x, (12, 16, 8)).is_contiguous(memory_format=torch.channels_last_3d)
 
 
 @pytest.mark.parametrize("hw", [(37, 61), (24, 48), (13, 29)])
@@ -147,3 +148,51 @@ def test_config_validation():
         NetConfig(feature_path=(0, 1, 1, 1))
     with pytest.raises(ValueError, match="one level"):
         NetConfig(matching_path=(0, 2, 2, 2, 1, 1, 0, 0))
+
+
+def _soft_argmin_reference(score, maxdisp, size):
+    up = torch.nn.functional.interpolate(score, size=(maxdisp, *size), mode="trilinear", align_corners=False)[:, 0]
+    prob = torch.softmax(up, dim=1)
+    return (prob * torch.arange(maxdisp, dtype=prob.dtype).view(1, -1, 1, 1)).sum(1)
+
+
+@pytest.mark.parametrize("shape,maxdisp,size", [((2, 1, 4, 5, 7), 12, (15, 21)), ((1, 1, 3, 4, 4), 9, (12, 12)),
+                                                ((1, 1, 2, 3, 5), 6, (7, 11))])
+def test_soft_argmin_is_trilinear_upsampling_then_the_expectation(shape, maxdisp, size):
+    torch.manual_seed(0)
+    score = 3 * torch.randn(shape, dtype=torch.float64)
+    exact = _soft_argmin_reference(score, maxdisp, size)
+    assert torch.allclose(soft_argmin(score, maxdisp, size).double(), exact, atol=1e-4)
+    assert torch.allclose(soft_argmin(score.float(), maxdisp, size).double(), exact, atol=1e-4)
+
+
+def test_linear_resize_matrix_is_one_axis_of_interpolate():
+    x = torch.randn(3, 7, dtype=torch.float64)
+    for n_out in (21, 14, 3, 7):
+        ref = torch.nn.functional.interpolate(x[None], size=n_out, mode="linear", align_corners=False)[0]
+        matrix = linear_resize_matrix(7, n_out, dtype=torch.float64)
+        assert torch.allclose(x @ matrix.t(), ref, atol=1e-12)
+        assert torch.allclose(matrix.sum(1), torch.ones(n_out, dtype=torch.float64))
+
+
+def test_soft_argmin_stays_float32_under_bfloat16_autocast():
+    score = torch.randn(1, 1, 4, 5, 7)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        disp = soft_argmin(score, 12, (15, 21))
+    assert disp.dtype == torch.float32
+    assert torch.equal(disp, soft_argmin(score, 12, (15, 21)))
+
+
+def test_small_batch1_volumes_take_the_same_convolution():
+    # batch-1 volumes this small go to oneDNN directly (PyTorch would take its slow native kernel)
+    torch.manual_seed(0)
+    conv = Conv3d(6, 5, 3, 1, 1, bias=True)
+    x = torch.randn(1, 6, 7, 5, 3, requires_grad=True)
+    y = conv(x)
+    ref = torch.nn.functional.conv3d(x, conv.weight, conv.bias, 1, 1)
+    assert torch.allclose(y, ref, atol=1e-5)
+    (g,) = torch.autograd.grad(y.sum(), x)
+    (g_ref,) = torch.autograd.grad(ref.sum(), x)
+    assert torch.allclose(g, g_ref, atol=1e-5)
+    strided = Conv3d(6, 5, 3, 2, 1, bias=False)
+    assert torch.allclose(strided(x), torch.nn.functional.conv3d(x, strided.weight, None, 2, 1), atol=1e-5)

@@ -18,6 +18,8 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
                    "chooses; a model without a router runs the last scene's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
+                   "with AVX512-BF16 or AMX; see the README for its accuracy cost")
 
 
 @command("predict", "disparity of one stereo pair")(_predict_options)
@@ -27,6 +29,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     from ragstereo.data import formats
     from ragstereo.models import load_model
+    from ragstereo.training import precision
 
     device = resolve_device(args.device)
     left, right = formats.read_image(args.left), formats.read_image(args.right)
@@ -44,7 +47,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError("--scene applies to continual models with one path per scene; this model has one")
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     start = time.perf_counter()
-    with torch.inference_mode():
+    with torch.inference_mode(), precision(device, args.bf16):
         disp = model(to_t(left), to_t(right))[0].float().cpu().numpy()
     seconds = time.perf_counter() - start
     note = _path_note(model)
@@ -136,6 +139,7 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights)")
 
 
 @command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
@@ -154,7 +158,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         for scene in stream:
             if hasattr(model, "select") and scene.name in model.scenes:
                 model.select(scene.name)  # a continual model runs each known scene's own path
-            rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}")
+            rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
+                                        bf16=args.bf16)
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
     for name, r in rows.items():
         print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")

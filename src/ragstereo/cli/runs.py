@@ -50,7 +50,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "(default: the training one)")
     p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
                    "scene (default: the training one)")
-    p.add_argument("--bf16", action="store_true", help="CUDA: bfloat16 autocast in training (CPU stays fp32)")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
+                   "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
     p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 

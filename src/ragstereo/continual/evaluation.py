@@ -16,6 +16,7 @@ from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.data.dataset import load_record
 from ragstereo.metrics import StereoMeter
+from ragstereo.training import precision
 
 
 def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress: bool = True) -> dict:
@@ -28,7 +29,7 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
     n = learned + 1
     result = {"epe": [], "d1": [], "routers": {name: {"epe": [], "d1": [], "confusion": [[0] * n for _ in range(n)]}
                                                for name in routers}}
-    with torch.inference_mode():
+    with torch.inference_mode(), precision(device, strategy.context.preset.train.bf16):
         for j in range(n):
             oracle = StereoMeter()
             routed = {name: StereoMeter() for name in routers}
@@ -39,13 +40,13 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
                 sample = load_record(record)
                 left, right = sample["left"][None].to(device), sample["right"][None].to(device)
                 target, valid = sample["disparity"][None], sample["valid"][None]
-                preds = {j: strategy.predict(left, right, j).cpu()}
+                preds = {j: strategy.predict(left, right, j).float().cpu()}
                 oracle.update(preds[j], target, valid)
                 for name, route in routers.items():
                     k = int(route(left)[0])
                     result["routers"][name]["confusion"][j][k] += 1
                     if k not in preds:
-                        preds[k] = strategy.predict(left, right, k).cpu()
+                        preds[k] = strategy.predict(left, right, k).float().cpu()
                     routed[name].update(preds[k], target, valid)
             for res, meter in [(result, oracle)] + [(result["routers"][m], routed[m]) for m in routers]:
                 value = meter.gathered().result()

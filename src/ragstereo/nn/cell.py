@@ -27,35 +27,14 @@ def edge_key(node: int, state: int) -> str:
     return f"{node}_{state}"
 
 
-def _upsample2_axis(x: torch.Tensor, axis: int) -> torch.Tensor:
-    """Linear x2 upsampling along one axis, align_corners=False, edges clamped.
-
-    Output 2i is 0.75 x[i] + 0.25 x[i-1] and 2i+1 is 0.75 x[i] + 0.25 x[i+1]: what
-    ``F.interpolate(scale_factor=2, align_corners=False)`` computes, a few times faster on CPU.
-    """
-    n = x.shape[axis]
-    prev = torch.cat([x.narrow(axis, 0, 1), x.narrow(axis, 0, n - 1)], axis)
-    nxt = torch.cat([x.narrow(axis, 1, n - 1), x.narrow(axis, n - 1, 1)], axis)
-    even, odd = 0.75 * x + 0.25 * prev, 0.75 * x + 0.25 * nxt
-    out = torch.stack([even, odd], axis + 1)
-    return out.flatten(axis, axis + 1)
-
-
 def resample(x: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
     """Bilinear / trilinear resampling of the spatial dims to ``size`` (align_corners=False).
 
-    Exact halving is 2x average pooling and exact doubling separable linear upsampling, which
-    equal the interpolation and run faster on CPU; other sizes use ``F.interpolate``.
+    ``F.interpolate`` keeps channels-last volumes channels-last; on them it is 5-10x faster than
+    2x average pooling or separable linear upsampling (``benchmarks/bench_network.py``).
     """
-    have = tuple(x.shape[2:])
     size = tuple(size)
-    if have == size:
-        return x
-    if all(s * 2 == h for s, h in zip(size, have)):
-        return (F.avg_pool2d if x.dim() == 4 else F.avg_pool3d)(x, 2)
-    if all(s == 2 * h for s, h in zip(size, have)) and min(have) > 1:
-        for axis in range(2, x.dim()):
-            x = _upsample2_axis(x, axis)
+    if tuple(x.shape[2:]) == size:
         return x
     mode = "bilinear" if x.dim() == 4 else "trilinear"
     return F.interpolate(x, size=size, mode=mode, align_corners=False)

@@ -11,6 +11,24 @@ from typing import Callable
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
+
+
+class Conv3d(nn.Conv3d):
+    """``nn.Conv3d`` that keeps batch-1 CPU volumes on oneDNN.
+
+    ``F.conv3d`` sends a float32 batch-1 volume with C * S1 * S2 <= 20480 to a native kernel
+    4-7x slower than oneDNN's: the 1/6 and 1/12 levels of a 120 x 264 pair at inference. Those
+    call oneDNN's op directly; every other case is ``F.conv3d``, which picks oneDNN itself.
+    """
+
+    def _conv_forward(self, x, weight, bias):
+        n, c, s1, s2 = x.shape[:4]
+        if (n == 1 and c * s1 * s2 <= 20480 and x.device.type == "cpu" and x.dtype == weight.dtype == torch.float32
+                and self.groups == 1 and self.padding_mode == "zeros" and self.dilation == (1, 1, 1)
+                and not torch.is_autocast_enabled("cpu") and torch.backends.mkldnn.is_available()):
+            return torch.ops.aten.mkldnn_convolution(x, weight, bias, self.padding, self.stride, self.dilation, 1)
+        return F.conv3d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
 
 
 class ConvBNReLU(nn.Sequential):
@@ -18,7 +36,7 @@ class ConvBNReLU(nn.Sequential):
 
     def __init__(self, c_in: int, c_out: int, dims: int, kernel: int = 3, stride: int = 1,
                  bn: bool = True, relu: bool = True):
-        conv = (nn.Conv2d if dims == 2 else nn.Conv3d)(c_in, c_out, kernel, stride, kernel // 2, bias=not bn)
+        conv = (nn.Conv2d if dims == 2 else Conv3d)(c_in, c_out, kernel, stride, kernel // 2, bias=not bn)
         if dims == 3:  # channels-last kernels: CPU conv3d backward is about 2x faster with them
             conv.weight.data = conv.weight.data.contiguous(memory_format=torch.channels_last_3d)
         layers: list[nn.Module] = [conv]
