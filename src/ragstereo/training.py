@@ -48,6 +48,7 @@ class TrainConfig:
     smooth_weight: float = 0.1
     workers: int = 0
     bf16: bool = False           # bfloat16 autocast (CPU or CUDA) for forward and loss, and for evaluation; fp32 weights
+    eval_batch: int = 4          # evaluation pairs per forward pass (pairs of one size only); results do not depend on it
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -264,7 +265,8 @@ class Trainer:
 
     def validate(self, records: Sequence[StereoRecord], desc: str = "val") -> dict:
         self.model.eval()
-        result = evaluate(self.predict, records, self.device, progress=False, bf16=self.config.bf16)
+        result = evaluate(self.predict, records, self.device, progress=False, bf16=self.config.bf16,
+                          batch_size=self.config.eval_batch)
         self.logger(event="val", phase=desc, step=self.step, **result)
         self.set_train_mode()
         return result
@@ -281,12 +283,30 @@ def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Pa
     return trainer.run(config.steps, desc, progress, val, config.val_every)
 
 
+def eval_batches(records: Sequence[StereoRecord], batch_size: int) -> Iterator[dict]:
+    """Full-size samples of ``records`` stacked ``batch_size`` at a time, in order; a batch holds
+    pairs of one size only (it closes early where the size changes)."""
+    pending: list[dict] = []
+    for record in records:
+        sample = load_record(record)
+        if pending and (len(pending) == batch_size or sample["left"].shape != pending[0]["left"].shape):
+            yield _stack(pending)
+            pending = []
+        pending.append(sample)
+    if pending:
+        yield _stack(pending)
+
+
+def _stack(samples: list[dict]) -> dict:
+    return {key: torch.stack([s[key] for s in samples]) for key in ("left", "right", "disparity", "valid")}
+
+
 @torch.no_grad()
 def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.device,
              progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None,
-             bf16: bool = False) -> dict:
+             bf16: bool = False, batch_size: int = 1) -> dict:
     """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``
-    (``bf16``: under bfloat16 autocast).
+    (``bf16``: under bfloat16 autocast; ``batch_size`` pairs of one size per forward pass).
 
     Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
     so every rank returns the same result.
@@ -295,10 +315,11 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
         module.eval()
     meter = StereoMeter()
     quiet = not progress or not distributed.is_main()
-    for record in tqdm(distributed.shard(records), desc=desc, unit="pair", disable=quiet, leave=False):
-        sample = load_record(record)
-        left, right = sample["left"][None].to(device), sample["right"][None].to(device)
-        with precision(device, bf16):
-            pred = predict(left, right).float().cpu()
-        meter.update(pred, sample["disparity"][None], sample["valid"][None])
+    records = distributed.shard(records)
+    with tqdm(total=len(records), desc=desc, unit="pair", disable=quiet, leave=False) as bar:
+        for batch in eval_batches(records, batch_size):
+            with precision(device, bf16):
+                pred = predict(batch["left"].to(device), batch["right"].to(device)).float().cpu()
+            meter.update(pred, batch["disparity"], batch["valid"])
+            bar.update(len(pred))
     return meter.gathered().result()

@@ -14,9 +14,8 @@ from tqdm import tqdm
 from ragstereo import distributed
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
-from ragstereo.data.dataset import load_record
 from ragstereo.metrics import StereoMeter
-from ragstereo.training import precision
+from ragstereo.training import eval_batches, precision
 
 
 def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress: bool = True) -> dict:
@@ -29,25 +28,18 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
     n = learned + 1
     result = {"epe": [], "d1": [], "routers": {name: {"epe": [], "d1": [], "confusion": [[0] * n for _ in range(n)]}
                                                for name in routers}}
-    with torch.inference_mode(), precision(device, strategy.context.preset.train.bf16):
+    train = strategy.context.preset.train
+    with torch.inference_mode(), precision(device, train.bf16):
         for j in range(n):
             oracle = StereoMeter()
             routed = {name: StereoMeter() for name in routers}
             desc = f"after {stream[learned].name}: test {stream[j].name}"
             records = distributed.shard(stream[j].test)  # each rank its share; metrics gathered below
-            for record in tqdm(records, desc=desc, unit="pair", disable=not progress or not distributed.is_main(),
-                               leave=False):
-                sample = load_record(record)
-                left, right = sample["left"][None].to(device), sample["right"][None].to(device)
-                target, valid = sample["disparity"][None], sample["valid"][None]
-                preds = {j: strategy.predict(left, right, j).float().cpu()}
-                oracle.update(preds[j], target, valid)
-                for name, route in routers.items():
-                    k = int(route(left)[0])
-                    result["routers"][name]["confusion"][j][k] += 1
-                    if k not in preds:
-                        preds[k] = strategy.predict(left, right, k).float().cpu()
-                    routed[name].update(preds[k], target, valid)
+            with tqdm(total=len(records), desc=desc, unit="pair", leave=False,
+                      disable=not progress or not distributed.is_main()) as bar:
+                for batch in eval_batches(records, train.eval_batch):
+                    _evaluate_batch(strategy, routers, j, batch, device, oracle, routed, result["routers"])
+                    bar.update(len(batch["left"]))
             for res, meter in [(result, oracle)] + [(result["routers"][m], routed[m]) for m in routers]:
                 value = meter.gathered().result()
                 res["epe"].append(value["epe"])
@@ -55,6 +47,25 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
     for res in result["routers"].values():
         res["confusion"] = [[sum(col) for col in zip(*distributed.gather_lists([row]))] for row in res["confusion"]]
     return result
+
+
+def _evaluate_batch(strategy: Strategy, routers: dict, scene: int, batch: dict, device: torch.device,
+                    oracle: StereoMeter, routed: dict[str, StereoMeter], counts: dict) -> None:
+    """One batch of scene ``scene``'s test pairs: the oracle's prediction, then each router's, which
+    runs another path only for the frames it sends elsewhere."""
+    left, right = batch["left"].to(device), batch["right"].to(device)
+    target, valid = batch["disparity"], batch["valid"]
+    oracle_pred = strategy.predict(left, right, scene).float().cpu()
+    oracle.update(oracle_pred, target, valid)
+    for name, route in routers.items():
+        chosen = route(left).cpu()
+        pred = oracle_pred.clone()
+        for k in chosen.unique().tolist():
+            frames = (chosen == k).nonzero()[:, 0]
+            counts[name]["confusion"][scene][k] += len(frames)
+            if k != scene:
+                pred[frames] = strategy.predict(left[frames.to(device)], right[frames.to(device)], k).float().cpu()
+        routed[name].update(pred, target, valid)
 
 
 def routing_summary(confusion: list[list[int]]) -> dict:
