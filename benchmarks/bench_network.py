@@ -5,7 +5,7 @@ the ops that take the time.
     python benchmarks/bench_network.py [--presets smoke,cpu] [--precisions fp32,bf16]
         [--against 94ddcfc] [--infer-size 120x264] [--repeats 5] [--profile]
 
-The training step is the one the runner takes: Adam, smooth L1 against a target disparity, a batch
+The training step is the one the runner takes: its Adam, smooth L1 against a target disparity, a batch
 of the preset's crops, channels-last volumes. Inference is one pair at ``--infer-size`` under
 ``torch.inference_mode``. ``bf16`` wraps both in ``torch.autocast("cpu", torch.bfloat16)``
 (fp32 weights). ``--against REV`` measures the same with the package as it was at commit REV
@@ -86,7 +86,11 @@ def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repea
     h, w = preset.train.crop
     bs = preset.train.batch_size
     net = StereoNet(cfg)
-    opt = torch.optim.Adam(net.parameters(), preset.train.lr)
+    try:  # the runner's optimizer (fused Adam since this benchmark's revision; plain Adam before)
+        from ragstereo.training import make_optimizer
+        opt = make_optimizer(list(net.parameters()), preset.train)
+    except ImportError:
+        opt = torch.optim.Adam(net.parameters(), preset.train.lr)
     x = torch.rand(bs, 3, h, w)
     target = torch.rand(bs, h, w) * (cfg.maxdisp - 1)
     autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
