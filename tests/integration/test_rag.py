@@ -37,6 +37,15 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream):
     with torch.no_grad():
         before = rag.predict(x, x, 0)
     old = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
+    added = {}  # the weights each unit of scene 1 had when it joined the model
+    add_unit = rag.model.add_unit
+
+    def record(layer, unit, owner, genotype_index):
+        index = add_unit(layer, unit, owner, genotype_index)
+        added[layer] = {k: v.detach().clone() for k, v in unit.named_parameters()}
+        return index
+
+    rag.model.add_unit = record
     info = rag.learn(stream[1], 1)
     path = rag.model.paths[1]
     owners = [rag.model.owners[n][i] for n, i in zip(rag.model.layers, path)]
@@ -52,8 +61,13 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream):
     now = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
     for key, hashes in old.items():
         assert now[key] == hashes, f"unit {key} of scene 1 changed"
-    # the new units did train
-    assert any(rag.model.owners[n][i] == 1 for n, i in zip(rag.model.layers, path))
+    # the new units on the path did train: their weights moved from those they joined with
+    new_layers = [n for n, owner in zip(rag.model.layers, owners) if owner == 1]
+    for name in new_layers:
+        unit = rag.model.banks[name][-1]
+        moved = [k for k, v in unit.named_parameters() if not torch.equal(v, added[name][k])]
+        assert moved or not added[name], f"the new unit of {name} did not train"
+    assert any(added[name] for name in new_layers), "no new unit with weights on the path"
 
 
 def test_resume_equals_an_uninterrupted_run(stream, tmp_path):

@@ -70,8 +70,13 @@ def test_any_input_size_gives_a_full_size_disparity(hw):
     left, right = torch.rand(1, 3, *hw), torch.rand(1, 3, *hw)
     with torch.no_grad():
         disp = net(left, right)
+        # the same as replicate-padding by hand to the stride and cropping the result
+        ph, pw = (-hw[0]) % TINY.stride, (-hw[1]) % TINY.stride
+        pad = lambda x: torch.nn.functional.pad(x, (0, pw, 0, ph), mode="replicate")
+        padded = net(pad(left), pad(right))
     assert disp.shape == (1, *hw)
-    assert torch.all(disp >= 0) and torch.all(disp <= TINY.maxdisp - 1)
+    assert padded.shape[1:] == (hw[0] + ph, hw[1] + pw)
+    assert torch.allclose(disp, padded[:, : hw[0], : hw[1]], atol=1e-5)
 
 
 def test_cost_volume_known_entries():
