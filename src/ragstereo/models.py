@@ -1,4 +1,5 @@
-"""Saving and loading whole models through checkpoints, by a registered model type."""
+"""Saving and loading whole models through checkpoints, by a registered model type, and the one
+interface (:class:`ContinualModel`) every loaded model has."""
 
 from __future__ import annotations
 
@@ -31,64 +32,141 @@ def save_stereonet(directory: str | os.PathLike, net: StereoNet, extra: dict | N
     save_checkpoint(directory, net.state_dict(), manifest)
 
 
-def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> StereoNet:
+def load_stereonet(manifest: dict, tensors: dict[str, torch.Tensor]) -> OnePath:
     spec = manifest["model"]
     net = StereoNet(NetConfig.from_dict(spec["config"]), Genotype.from_dict(spec["genotype"]))
     missing, unexpected = net.load_state_dict(model_tensors(tensors), strict=False)
     if missing or unexpected:
         raise CheckpointError(f"weights do not match the manifest's model (missing {missing[:3]}, "
                               f"unexpected {unexpected[:3]})")
-    return net
+    return OnePath(net, model_scenes(manifest))
 
 
-class ScenePaths(torch.nn.Module):
-    """A continual model as a predictor: one path per learned scene, chosen per frame by a router.
+class ContinualModel(torch.nn.Module):
+    """Every model a checkpoint holds, behind one interface: what ``predict``, ``stream`` and
+    ``evaluate`` program against.
 
-    ``net`` is a :class:`GrowingNet` (RAG) or an :class:`ExpertBank` (Expert Gate): anything with
-    ``forward_scene``, ``router_units`` and ``config``. ``routers`` maps a name to a
-    :class:`SceneRouter` over the features of the first scene's frozen Feature Net; the first is
-    the one used. Without a router, or after
-    :meth:`select`, the chosen scene's path runs (default: the last scene's).
+    - ``scenes``: the learned scenes in order; ``paths``: the names of the model's paths (its
+      scenes when each scene has its own path, ``["model"]`` when one network answers all);
+    - ``per_scene_paths``; ``config``: the network's :class:`NetConfig`;
+    - ``routers`` (name -> :class:`SceneRouter`) and ``default_router``, the one used unless
+      another is named (the first saved, or the one :meth:`use_router` chose);
+    - ``selected``: the index of the path that runs while not routing, ``None`` while routing;
+      :meth:`select` forces a scene's path and ``select(None)`` goes back to the default;
+    - ``routed``: whether :meth:`forward` routes each frame; ``last_route``: the last routing.
     """
 
-    def __init__(self, net: GrowingNet, scenes: list[str], routers: dict[str, SceneRouter] | None = None):
+    per_scene_paths = False
+
+    def __init__(self, scenes: list[str], routers: dict[str, SceneRouter] | None = None):
         super().__init__()
-        self.net, self.scenes = net, list(scenes)
+        self.scenes = list(scenes)
         self.routers = torch.nn.ModuleDict(routers or {})
-        self.scene: int | None = None if self.routers else len(scenes) - 1
+        self.default_router: str | None = next(iter(self.routers), None)
+        self.selected: int | None = self._default_path()
         self.last_route: Route | None = None
 
+    @property
+    def config(self) -> NetConfig:
+        raise NotImplementedError
+
+    @property
+    def paths(self) -> list[str]:
+        return ["model"]
+
+    @property
+    def routed(self) -> bool:
+        return self.selected is None
+
+    def _default_path(self) -> int | None:
+        return None if self.routers else len(self.paths) - 1
+
+    def forward_scene(self, scene: int, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
     def select(self, name: str | None) -> None:
-        """Force the path of scene ``name``; ``None`` goes back to routing."""
+        """Force the path of scene ``name``; ``None`` goes back to routing (or the default path)."""
         if name is None:
-            self.scene = None if self.routers else len(self.scenes) - 1
+            self.selected = self._default_path()
             return
+        if not self.per_scene_paths:
+            raise ValueError("choosing a scene's path applies to continual models with one path per scene; "
+                             "this model has one network for every scene")
         if name not in self.scenes:
             raise ValueError(f"the model knows the scenes {self.scenes}, not {name!r}")
-        self.scene = self.scenes.index(name)
+        self.selected = self.scenes.index(name)
 
     def use_router(self, name: str) -> None:
-        """Route with the router ``name`` (RAG models carry ``scene-router`` and ``expert-gate``)."""
+        """Route with the router ``name`` from now on (RAG models carry ``scene-router`` and ``expert-gate``)."""
+        if not self.routers:
+            raise ValueError("choosing a router applies to continual models with routers; this model has none")
         if name not in self.routers:
             raise ValueError(f"the model has the routers {list(self.routers)}, not {name!r}")
-        order = [name] + [n for n in self.routers if n != name]
-        self.routers = torch.nn.ModuleDict({n: self.routers[n] for n in order})
+        self.default_router = name
 
-    def features(self) -> SceneFeatures:
-        scale = next(iter(self.routers.values())).config.scale if self.routers else 0.5
-        return SceneFeatures(self.net.router_units(), self.net.config, scale)
-
-    def route(self, left: torch.Tensor, router: str | None = None) -> Route:
+    def router(self, name: str | None = None) -> SceneRouter:
         if not self.routers:
             raise RuntimeError("this model has no scene router")
-        name = router or next(iter(self.routers))
-        return self.routers[name].route(self.features()(left))
+        return self.routers[name or self.default_router]
+
+    def features(self) -> SceneFeatures:
+        raise RuntimeError("this model has no scene router")
+
+    def route(self, left: torch.Tensor, router: str | None = None) -> Route:
+        chosen = self.router(router)
+        return chosen.route(self.features()(left))
 
     def forward(self, left: torch.Tensor, right: torch.Tensor, scene: int | None = None) -> torch.Tensor:
-        if scene is None and self.scene is None:
+        if scene is None and self.selected is None:
             self.last_route = self.route(left)
-            return run_per_scene(self.net.forward_scene, self.last_route.scene, left, right)
-        return self.net.forward_scene(self.scene if scene is None else scene, left, right)
+            return run_per_scene(self.forward_scene, self.last_route.scene, left, right)
+        return self.forward_scene(self.selected if scene is None else scene, left, right)
+
+
+class OnePath(ContinualModel):
+    """One network for every scene (a single StereoNet, or the mixture of experts with its gate)."""
+
+    def __init__(self, net: torch.nn.Module, scenes: list[str] | None = None):
+        super().__init__(scenes or [])
+        self.net = net
+
+    @property
+    def config(self) -> NetConfig:
+        return self.net.config
+
+    def forward_scene(self, scene, left, right):
+        return self.net(left, right)
+
+
+class ScenePaths(ContinualModel):
+    """A continual model with one path per learned scene, chosen per frame by a router.
+
+    ``net`` is a :class:`GrowingNet` (RAG) or an :class:`ExpertBank` (Expert Gate): anything with
+    ``forward_scene``, ``router_units`` and ``config``. ``routers`` run over the features of the
+    first scene's frozen Feature Net. Without a router the last scene's path runs.
+    """
+
+    per_scene_paths = True
+
+    def __init__(self, net: GrowingNet | ExpertBank, scenes: list[str], routers: dict[str, SceneRouter] | None = None):
+        super().__init__(scenes, routers)
+        self.net = net
+
+    @property
+    def config(self) -> NetConfig:
+        return self.net.config
+
+    @property
+    def paths(self) -> list[str]:
+        return self.scenes
+
+    def features(self) -> SceneFeatures:
+        """The routers' image features (before the first router exists: at the default scale 0.5)."""
+        scale = self.router().config.scale if self.routers else 0.5
+        return SceneFeatures(self.net.router_units(), self.net.config, scale)
+
+    def forward_scene(self, scene, left, right):
+        return self.net.forward_scene(scene, left, right)
 
 
 def run_per_scene(forward_scene, scenes: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
@@ -134,17 +212,18 @@ def load_experts(manifest: dict, tensors: dict[str, torch.Tensor]) -> ScenePaths
     return ScenePaths(bank, spec["scenes"], load_routers(spec.get("routers", {}), tensors))
 
 
-def load_mixture(manifest: dict, tensors: dict[str, torch.Tensor]) -> MixtureOfExperts:
+def load_mixture(manifest: dict, tensors: dict[str, torch.Tensor]) -> OnePath:
     model = MixtureOfExperts.from_structure(manifest["model"])
     model.load_state_dict(tensors)
-    return model
+    return OnePath(model, model_scenes(manifest))
 
 
 LOADERS = {"stereonet": load_stereonet, "growing": load_growing, "experts": load_experts, "moe": load_mixture}
 
 
-def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu"):
-    """Rebuild the model a checkpoint describes, in eval mode on ``device``; returns (model, manifest)."""
+def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu") -> tuple[ContinualModel, dict]:
+    """Rebuild the model a checkpoint describes as a :class:`ContinualModel`, in eval mode on
+    ``device``; returns (model, manifest)."""
     manifest, tensors = load_checkpoint(directory)
     kind = manifest.get("model", {}).get("type")
     if kind not in LOADERS:

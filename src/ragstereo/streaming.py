@@ -102,8 +102,8 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
-    ``model`` is what :func:`ragstereo.models.load_model` returns; a continual model without a
-    forced scene is routed; with ``oracle`` each frame runs the path of its labelled scene (the
+    ``model`` is a :class:`ragstereo.models.ContinualModel` (what ``load_model`` returns); one with
+    routers and no forced scene is routed; with ``oracle`` each frame runs the path of its labelled scene (the
     reference the routed error is compared with; every frame needs a known scene label). Everything is written into a temporary sibling folder that replaces
     ``out`` at the end, so a failed run leaves nothing half-written.
     """
@@ -112,14 +112,14 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; choose a new --out")
-    scenes = list(getattr(model, "scenes", [])) or ["model"]
-    routed = hasattr(model, "routers") and len(model.routers) > 0 and model.scene is None
+    scenes = model.paths
+    routed = model.routed
     if oracle:
         missing = [f.name for f in frames if f.scene not in scenes]
-        if missing or not hasattr(model, "select"):
+        if missing or not model.per_scene_paths:
             raise ValueError(f"the oracle path needs every frame labelled with a scene the model knows "
                              f"({len(missing)} frames are not)")
-    maxdisp = model.net.config.maxdisp if hasattr(model, "net") else model.config.maxdisp
+    maxdisp = model.config.maxdisp
     rows, raw = [], []
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     with formats.staged_directory(out) as tmp, torch.inference_mode():
@@ -140,7 +140,7 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
                 k = scenes.index(frame.scene) if oracle else k
                 disp, stereo_ms = _timed(lambda: model(left, right, k), device)
             else:
-                k, route_ms = (model.scene if hasattr(model, "scene") else 0), 0.0
+                k, route_ms = model.selected, 0.0
                 disp, stereo_ms = _timed(lambda: model(left, right), device)
             row.update({"routed": scenes[raw[-1]] if routed else scenes[k], "scene": scenes[k],
                         "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),

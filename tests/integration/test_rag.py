@@ -162,3 +162,7 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
     for name, route in rag.routers().items():
         loaded = model.route(x, name)
         assert torch.equal(loaded.scene, route(x)) and loaded.errors.shape == (3, 2)
+    assert model.default_router == "scene-router"
+    model.use_router("expert-gate")  # the default changes; the saved order does not
+    assert list(model.routers) == ["scene-router", "expert-gate"]
+    assert torch.equal(model.route(x).scene, rag.routers()["expert-gate"](x))

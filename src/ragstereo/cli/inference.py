@@ -40,11 +40,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     model, manifest = load_model(model_dir(args.model), device)
-    if hasattr(model, "select"):
-        if args.scene:
-            model.select(args.scene)
-    elif args.scene:
-        raise ValueError("--scene applies to continual models with one path per scene; this model has one")
+    if args.scene:
+        model.select(args.scene)
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     start = time.perf_counter()
     with torch.inference_mode(), precision(device, args.bf16):
@@ -62,17 +59,17 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
 def _path_note(model) -> str:
     """How a continual model chose its path for the last frame (empty for a one-path model)."""
-    if not hasattr(model, "select"):
+    if not model.per_scene_paths:
         return ""
-    route = getattr(model, "last_route", None)
-    if model.scene is not None or route is None:
-        return f", path of scene {model.scenes[model.scene]}"
+    route = model.last_route
+    if model.selected is not None or route is None:
+        return f", path of scene {model.scenes[model.selected]}"
     k = int(route.scene[0])
     errors = ", ".join(f"{name} {float(e):.4f}" for name, e in zip(model.scenes, route.errors[0]))
     note = f", routed to scene {model.scenes[k]} (reconstruction errors: {errors})"
     if bool(route.unknown[0]):
         note += (f"; the frame is unlike every known scene (calibrated error {float(route.z[0, k]):.1f} > "
-                 f"{model.routers[next(iter(model.routers))].config.unknown_z}), answered with the closest path")
+                 f"{model.router().config.unknown_z}), answered with the closest path")
     return note
 
 
@@ -102,15 +99,10 @@ def cmd_stream(args: argparse.Namespace) -> int:
     frames = read_frames(args.frames)
     model, _ = load_model(model_dir(args.model), device)
     if args.scene:
-        if not hasattr(model, "select"):
-            raise ValueError("--scene applies to continual models with one path per scene; this model has one")
         model.select(args.scene)
     if args.router:
-        if not hasattr(model, "use_router"):
-            raise ValueError("--router applies to continual models with routers")
         model.use_router(args.router)
-    routers = getattr(model, "routers", None)
-    window = args.window or (next(iter(routers.values())).config.window if routers else 1)
+    window = args.window or (model.router().config.window if model.routers else 1)
     s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle)
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())
@@ -156,7 +148,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     rows = {}
     with torch.inference_mode():
         for scene in stream:
-            if hasattr(model, "select") and scene.name in model.scenes:
+            if model.per_scene_paths and scene.name in model.scenes:
                 model.select(scene.name)  # a continual model runs each known scene's own path
             rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
                                         bf16=args.bf16)
