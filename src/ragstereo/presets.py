@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ragstereo.data.synthetic import RenderSize
+from ragstereo.data.synthetic import RENDER_SIZES, RenderSize
 from ragstereo.nn.network import NetConfig
 from ragstereo.router.router import RouterConfig
 from ragstereo.search.cells import SearchConfig
@@ -70,14 +70,14 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "smoke": Preset("smoke", RenderSize(height=48, width=96, train=8, test=4),
+    "smoke": Preset("smoke", RENDER_SIZES["smoke"],
                     NetConfig(maxdisp=24, feature_width=4, matching_width=4),
                     TrainConfig(steps=4, batch_size=2, crop=(36, 72), val_every=4, warmup=1),
                     SearchConfig(epochs=2, steps_per_epoch=1, val_pairs=1, samples_per_epoch=2, recalibrate=1),
                     GrowthConfig(epochs=3, steps_per_epoch=1, val_pairs=1, samples_per_epoch=2, recalibrate=1),
                     RouterConfig(steps=30),
                     BaselineConfig(fisher_samples=2), SelfSupConfig(pretrain_steps=2)),
-    "cpu": Preset("cpu", RenderSize(height=120, width=264, train=100, test=25),
+    "cpu": Preset("cpu", RENDER_SIZES["cpu"],
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),
                   # several samples scored per epoch on the same weights, each after its BatchNorm statistics
@@ -90,7 +90,7 @@ PRESETS: dict[str, Preset] = {
                   # shrinks near disparities and undoes the proxy pre-training; a tenth of the lr on nearly
                   # whole images, for about the same pixels per scene, improves on it (README)
                   selfsup=SelfSupConfig(adapt_lr=1e-4, adapt_crop=(120, 252), adapt_steps=100)),
-    "paper": Preset("paper", RenderSize(height=400, width=881, train=400, test=100),
+    "paper": Preset("paper", RENDER_SIZES["paper"],
                     NetConfig(maxdisp=192, feature_width=8, matching_width=8),
                     TrainConfig(steps=20000, batch_size=4, crop=(192, 384), lr=1e-3, val_every=1000, workers=4,
                                 eval_batch=1),

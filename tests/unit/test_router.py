@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from ragstereo.router.autoencoder import scene_contrastive_loss, similarity
-from ragstereo.router.features import colour_statistics
+from ragstereo.data.transforms import colour_statistics
 from ragstereo.router.router import RouterConfig, SceneRouter, majority
 
 

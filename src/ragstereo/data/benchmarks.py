@@ -15,8 +15,7 @@ from pathlib import Path
 
 from ragstereo.data.layouts import get_layout
 from ragstereo.data.records import StereoRecord, seeded_split
-from ragstereo.data.synthetic import SceneSpec, is_complete, write_scenes
-from ragstereo.presets import get_preset
+from ragstereo.data.synthetic import RENDER_SIZES, SceneSpec, is_complete, write_scenes
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,9 @@ def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: s
     if data_root is not None and (Path(data_root) / "benchmark.json").is_file():
         return Path(data_root)  # rendered before, perhaps with its own --size/--pairs: read it as it is
     root = Path(data_root) if data_root else synthetic_root(name, preset, seed)
-    size = get_preset(preset).synthetic
+    if preset not in RENDER_SIZES:
+        raise ValueError(f"unknown preset {preset!r}; known: {sorted(RENDER_SIZES)}")
+    size = RENDER_SIZES[preset]
     if not is_complete(root, spec.synthetic, size, seed):
         if data_root is None and root.exists():  # a stale or partial cache entry: ours to replace
             shutil.rmtree(root)

@@ -1,4 +1,5 @@
-"""Sample transforms on dicts of tensors: resizing, random crops, colour augmentation.
+"""Sample transforms on dicts of tensors: resizing, random crops, colour augmentation; and the
+colour statistics of images (the Scene Router's and the mixture gate's input).
 
 A sample holds ``left``/``right`` (3, H, W) float in [0, 1] and, when labelled, ``disparity``
 (H, W) in pixels and ``valid`` (H, W) bool. Every transform keeps the two views consistent:
@@ -75,3 +76,20 @@ def color_augment(sample: Sample, generator: torch.Generator, brightness: float 
         img = ((img - mean) * c + mean) * b * gains[:, None, None]
         out[key] = img.clamp(0, 1) ** g
     return out
+
+
+BANDS = 3
+COLOUR_FEATURES = BANDS * 7  # per band: RGB means, RGB stds, mean luma gradient
+
+
+def colour_statistics(images: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) in [0, 1] -> (B, BANDS * 7): per band RGB means, RGB stds, mean gradient."""
+    luma = (images * images.new_tensor([0.299, 0.587, 0.114]).view(1, 3, 1, 1)).sum(1, keepdim=True)
+    grad = torch.zeros_like(luma)
+    grad[..., :, 1:] += (luma[..., :, 1:] - luma[..., :, :-1]).abs()
+    grad[..., 1:, :] += (luma[..., 1:, :] - luma[..., :-1, :]).abs()
+    out = []
+    for band, g in zip(images.chunk(BANDS, dim=2), grad.chunk(BANDS, dim=2)):
+        flat = band.flatten(2)
+        out += [flat.mean(2), flat.std(2, unbiased=False), g.flatten(1).mean(1, keepdim=True)]
+    return torch.cat(out, 1)

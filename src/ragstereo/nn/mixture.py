@@ -19,9 +19,9 @@ import torch.nn.functional as F
 
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.network import NetConfig
-from ragstereo.router.features import colour_statistics
+from ragstereo.data.transforms import COLOUR_FEATURES, colour_statistics
 
-GATE_FEATURES = 21
+GATE_FEATURES = COLOUR_FEATURES
 
 
 def cv_squared(x: torch.Tensor) -> torch.Tensor:

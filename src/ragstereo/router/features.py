@@ -18,23 +18,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ragstereo.data.transforms import COLOUR_FEATURES, colour_statistics
 from ragstereo.nn.network import NetConfig, forward_features, pad_to_stride
-
-BANDS = 3
-
-
-def colour_statistics(images: torch.Tensor) -> torch.Tensor:
-    """(B, 3, H, W) in [0, 1] -> (B, BANDS * 7): per band RGB means, RGB stds, mean gradient."""
-    luma = (images * images.new_tensor([0.299, 0.587, 0.114]).view(1, 3, 1, 1)).sum(1, keepdim=True)
-    grad = torch.zeros_like(luma)
-    grad[..., :, 1:] += (luma[..., :, 1:] - luma[..., :, :-1]).abs()
-    grad[..., 1:, :] += (luma[..., 1:, :] - luma[..., :-1, :]).abs()
-    out = []
-    for band, g in zip(images.chunk(BANDS, dim=2), grad.chunk(BANDS, dim=2)):
-        flat = band.flatten(2)
-        out += [flat.mean(2), flat.std(2, unbiased=False), g.flatten(1).mean(1, keepdim=True)]
-    return torch.cat(out, 1)
-
 
 class SceneFeatures(nn.Module):
     """Frozen Feature Net units -> pooled per-image features, concatenated with colour statistics.
@@ -52,7 +37,7 @@ class SceneFeatures(nn.Module):
     def dim(self) -> int:
         from ragstereo.nn.genotype import STEPS
 
-        return 2 * STEPS * self.config.feature_width + BANDS * 7
+        return 2 * STEPS * self.config.feature_width + COLOUR_FEATURES
 
     @torch.no_grad()
     def forward(self, images: torch.Tensor) -> torch.Tensor:

@@ -12,7 +12,7 @@ from ragstereo.data.benchmarks import Scene
 from ragstereo.data.dataset import load_record
 from ragstereo.nn.mixture import MixtureOfExperts
 from ragstereo.nn.network import count_parameters
-from ragstereo.router.features import colour_statistics
+from ragstereo.data.transforms import colour_statistics
 
 
 class MoE(Strategy):

@@ -56,6 +56,14 @@ class RenderSize:
         return Camera(height=self.height, width=self.width, focal=0.57 * self.width, baseline=0.54)
 
 
+RENDER_SIZES = {
+    "smoke": RenderSize(height=48, width=96, train=8, test=4),
+    "cpu": RenderSize(height=120, width=264, train=100, test=25),
+    "paper": RenderSize(height=400, width=881, train=400, test=100),
+}
+"""The procedural benchmarks' size per preset name (the presets take theirs from here)."""
+
+
 def _pair_seed(seed: int, scene: str, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, zlib.crc32(scene.encode()), index])
 
