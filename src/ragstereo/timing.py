@@ -36,3 +36,14 @@ class Clock:
         if now is not None and self._jiffies is not None:  # no tick elapsed: nothing was stolen
             steal = (now[0] - self._jiffies[0]) / max(now[1] - self._jiffies[1], 1)
         return {"wall": round(wall, 2), "cpu": round(cpu, 2), "steal": None if steal is None else round(steal, 4)}
+
+
+def run_totals(seconds: dict) -> dict:
+    """Total wall and CPU seconds and the wall-weighted steal share (None where a scene lacks them:
+    a run resumed from a checkpoint written before they were recorded, or no /proc/stat)."""
+    walls = [a + b for a, b in zip(seconds["learn"], seconds["evaluate"])]
+    cpu, steal = seconds.get("cpu", []), seconds.get("steal", [])
+    complete = lambda v: len(v) == len(walls) and None not in v
+    return {"total": round(sum(walls), 2), "cpu_total": round(sum(cpu), 2) if complete(cpu) else None,
+            "steal_share": round(sum(w * s for w, s in zip(walls, steal)) / max(sum(walls), 1e-9), 4)
+            if complete(steal) else None}

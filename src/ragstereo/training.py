@@ -75,7 +75,8 @@ def make_transform(config: TrainConfig):
     return transform
 
 
-def _collate(items: list[dict]) -> dict:
+def collate(items: list[dict]) -> dict:
+    """Samples -> one batch: tensors stacked, everything else (names, scenes) as lists."""
     out = {}
     for key in items[0]:
         values = [it[key] for it in items]
@@ -119,7 +120,7 @@ def batch_stream(records: Sequence[StereoRecord], config: TrainConfig, seed: int
         sampler = _RankShare(batches) if shard else batches
         # the loader draws its base seed from the same generator before the sampler draws the order,
         # as DataLoader(shuffle=True, generator=...) does: the batch order of earlier runs is kept
-        loader = DataLoader(dataset, batch_sampler=sampler, generator=generator, collate_fn=_collate,
+        loader = DataLoader(dataset, batch_sampler=sampler, generator=generator, collate_fn=collate,
                             num_workers=config.workers)
         yield from loader
         epoch += 1
@@ -290,15 +291,11 @@ def eval_batches(records: Sequence[StereoRecord], batch_size: int) -> Iterator[d
     for record in records:
         sample = load_record(record)
         if pending and (len(pending) == batch_size or sample["left"].shape != pending[0]["left"].shape):
-            yield _stack(pending)
+            yield collate(pending)
             pending = []
         pending.append(sample)
     if pending:
-        yield _stack(pending)
-
-
-def _stack(samples: list[dict]) -> dict:
-    return {key: torch.stack([s[key] for s in samples]) for key in ("left", "right", "disparity", "valid")}
+        yield collate(pending)
 
 
 @torch.no_grad()

@@ -1,7 +1,7 @@
 import time
 
 from ragstereo.timing import Clock
-from ragstereo.continual.runner import _totals
+from ragstereo.timing import run_totals
 
 
 def test_clock_counts_busy_cpu_and_not_sleep():
@@ -18,9 +18,9 @@ def test_clock_counts_busy_cpu_and_not_sleep():
 
 def test_totals_weight_steal_by_wall_time_and_skip_incomplete_records():
     full = {"learn": [8.0, 2.0], "evaluate": [2.0, 0.0], "cpu": [15.0, 3.0], "steal": [0.5, 0.0]}
-    assert _totals(full) == {"total": 12.0, "cpu_total": 18.0, "steal_share": round(0.5 * 10 / 12, 4)}
+    assert run_totals(full) == {"total": 12.0, "cpu_total": 18.0, "steal_share": round(0.5 * 10 / 12, 4)}
     resumed = {"learn": [8.0, 2.0], "evaluate": [2.0, 0.0], "cpu": [3.0], "steal": [None]}
-    assert _totals(resumed) == {"total": 12.0, "cpu_total": None, "steal_share": None}
+    assert run_totals(resumed) == {"total": 12.0, "cpu_total": None, "steal_share": None}
 
 
 

@@ -56,7 +56,7 @@ def test_training_batches_keep_the_order_of_a_shuffled_loader():
     from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.data.dataset import SceneDataset
     from ragstereo.presets import get_preset
-    from ragstereo.training import batch_stream, _collate, make_transform
+    from ragstereo.training import batch_stream, collate, make_transform
 
     records = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0].train
     config = get_preset("smoke").train
@@ -66,5 +66,5 @@ def test_training_batches_keep_the_order_of_a_shuffled_loader():
     for epoch in range(2):
         dataset.set_epoch(epoch)
         want += [b["name"] for b in DataLoader(dataset, batch_size=2, shuffle=True, drop_last=True,
-                                               generator=generator, collate_fn=_collate)]
+                                               generator=generator, collate_fn=collate)]
     assert got == want[:6]

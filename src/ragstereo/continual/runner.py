@@ -25,7 +25,7 @@ from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
-from ragstereo.timing import Clock
+from ragstereo.timing import Clock, run_totals
 
 log = logging.getLogger(__name__)
 
@@ -136,7 +136,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
         distributed.barrier()
-    seconds = dict(seconds, **_totals(seconds))
+    seconds = dict(seconds, **run_totals(seconds))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes)
     results["supervision"] = strategy.context.supervision
@@ -164,17 +164,6 @@ def environment() -> dict:
         pass
     return {"threads": torch.get_num_threads(), "torch": torch.__version__, "ragstereo": __version__,
             "commit": commit, "dirty": dirty}
-
-
-def _totals(seconds: dict) -> dict:
-    """Total wall and CPU seconds and the wall-weighted steal share (None where a scene lacks them:
-    a run resumed from a checkpoint written before they were recorded, or no /proc/stat)."""
-    walls = [a + b for a, b in zip(seconds["learn"], seconds["evaluate"])]
-    cpu, steal = seconds.get("cpu", []), seconds.get("steal", [])
-    complete = lambda v: len(v) == len(walls) and None not in v
-    return {"total": round(sum(walls), 2), "cpu_total": round(sum(cpu), 2) if complete(cpu) else None,
-            "steal_share": round(sum(w * s for w, s in zip(walls, steal)) / max(sum(walls), 1e-9), 4)
-            if complete(steal) else None}
 
 
 def _cpu_note(seconds: dict) -> str:
