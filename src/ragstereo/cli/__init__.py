@@ -50,6 +50,10 @@ def main(argv: list[str] | None = None) -> int:
             RuntimeError) as exc:
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a full disk, a read-only folder, ...: the file and the cause, no traceback
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"ragstereo {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

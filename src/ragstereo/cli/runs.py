@@ -107,7 +107,6 @@ def resolve_preset(args):
 
 def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     """Run (or resume) one method over ``stream`` into ``out``; returns its results."""
-    import yaml
     from dataclasses import asdict
 
     from ragstereo.continual.runner import run_stream
@@ -121,8 +120,6 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
                 "supervision": args.supervision, "seed": args.seed, "device": str(device),
                 "scenes": [s.name for s in stream],
                 "settings": json.loads(json.dumps(asdict(preset)))}
-    if is_main():
-        (out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
     proxy = None
     if args.supervision == "self":
         proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
@@ -131,7 +128,7 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
     results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed,
-                         progress=is_main())
+                         progress=is_main(), config=resolved)
     if is_main():
         from ragstereo.report import write_report
 

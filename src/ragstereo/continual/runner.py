@@ -11,10 +11,12 @@ seed and the scene's index alone, the results equal those of an uninterrupted ru
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
 import os
+from dataclasses import asdict
 from pathlib import Path
 
 import torch
@@ -24,6 +26,7 @@ from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
+from ragstereo.locks import folder_lock
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
 from ragstereo.timing import Clock, run_totals
 
@@ -76,28 +79,67 @@ def _write_json(path: Path, data: dict) -> None:
 
 
 def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str, preset: str,
-               seed: int = 0, progress: bool = True, stop_after: int | None = None) -> dict | None:
+               seed: int = 0, progress: bool = True, stop_after: int | None = None,
+               config: dict | None = None) -> dict | None:
     """Learn ``stream`` with ``strategy``, resuming from ``out/model`` when it holds an earlier part.
 
-    ``stop_after`` ends the run after that many scenes (for tests of resuming); then no
-    ``results.json`` is written and None is returned.
+    The run holds ``out``'s lock for its life (a second process on the folder fails at once). A
+    resume must have the same scenes, method, seed and the same resolved settings (the strategy's
+    preset with every override); ``config`` (the command line's view of them) is written to
+    ``out/config.yaml`` once that check has passed. ``stop_after`` ends the run after that many
+    scenes (for tests of resuming); then no ``results.json`` is written and None is returned.
     """
     out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out) if distributed.is_main() else contextlib.nullcontext():
+        return _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_after, config)
+
+
+def resolved_settings(strategy: Strategy, benchmark: str, preset: str) -> dict:
+    """Everything that decides a run's numbers besides its seed, as plain data."""
+    return {"benchmark": benchmark, "preset": preset, "supervision": strategy.context.supervision,
+            "settings": json.loads(json.dumps(asdict(strategy.context.preset)))}
+
+
+def _differences(saved, now, prefix: str = "") -> list[str]:
+    """Dotted keys where two plain-data trees differ."""
+    if isinstance(saved, dict) and isinstance(now, dict):
+        keys = sorted(set(saved) | set(now))
+        return [d for k in keys for d in _differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
+    return [] if saved == now else [prefix.rstrip(".")]
+
+
+def _check_resume(out: Path, run: dict, strategy: Strategy, names: list[str], seed: int, settings: dict) -> None:
+    if run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed:
+        raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
+    if "settings" not in run:  # written before settings were recorded: only supervision to compare
+        if run.get("supervision", "supervised") != settings["supervision"]:
+            raise ValueError(f"{out} holds a run of another supervision; choose a new --out")
+        return
+    changed = _differences(run["settings"], settings)
+    if changed:
+        shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+        raise ValueError(f"{out} holds a run with other settings ({shown}); resume it with the same options "
+                         "or choose a new --out")
+
+
+def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_after, config):
     started_with = environment()  # the code that starts the run, not what the checkout holds when it ends
     names = [s.name for s in stream]
+    settings = resolved_settings(strategy, benchmark, preset)
     epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": [], "cpu": [], "steal": []}, {}
     done = 0
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
         run = manifest.get("run", {})
-        supervision = run.get("supervision", "supervised")
-        if (run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed
-                or supervision != strategy.context.supervision):
-            raise ValueError(f"{out} holds a run of another stream, method, seed or supervision; choose a new --out")
+        _check_resume(out, run, strategy, names, seed, settings)
         strategy.load_state(manifest["model"], tensors)
         epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
         routed = run.get("routed", {})
         log.info("resuming %s after %d of %d scenes", out, done, len(stream))
+    if config is not None and distributed.is_main():
+        import yaml
+
+        (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
     strategy.begin(stream)
     for i in range(done, len(stream)):
         if stop_after is not None and i >= stop_after:
@@ -132,7 +174,7 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
-               "supervision": strategy.context.supervision}
+               "supervision": strategy.context.supervision, "settings": settings}
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
         distributed.barrier()

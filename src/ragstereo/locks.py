@@ -1,0 +1,41 @@
+"""One writer per output folder: an OS file lock held for the writer's life.
+
+The lock is ``flock`` on ``<folder>/.lock``, so it dies with its process (a crashed or killed run
+leaves no stale lock behind); the file holds the owner's pid for the message a second writer gets.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from pathlib import Path
+from typing import Iterator
+
+
+class FolderBusy(RuntimeError):
+    """Another process writes into the folder."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | os.PathLike, what: str = "run folder") -> Iterator[Path]:
+    """Hold the lock of ``folder`` (created if needed) for the ``with`` block.
+
+    Raises :class:`FolderBusy`, naming the holder's pid, when another process holds it.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / ".lock"
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            raise FolderBusy(f"{folder}: this {what} is in use by process {holder}; wait for it to end "
+                             "or choose another folder") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield folder
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock

@@ -1,0 +1,51 @@
+"""One writer per run folder, and a resume only with the settings the run started with."""
+
+import os
+import subprocess
+import sys
+
+import yaml
+
+from ragstereo.cli import main
+from ragstereo.locks import folder_lock
+
+
+def test_a_second_run_on_a_busy_folder_exits_2_naming_the_holder(tmp_path, capsys):
+    out = tmp_path / "run"
+    with folder_lock(out):
+        code = main(["run", "--method", "finetune", "--preset", "smoke", "--steps", "1", "--out", str(out)])
+    assert code == 2
+    assert f"in use by process {os.getpid()}" in capsys.readouterr().err
+    assert not (out / "results.json").exists() and not (out / "config.yaml").exists()
+
+
+def test_the_lock_dies_with_its_process(tmp_path):
+    out = tmp_path / "run"
+    code = f"from ragstereo.locks import folder_lock\nwith folder_lock({str(out)!r}):\n    print('held', flush=True)\n" \
+           "    import time; time.sleep(30)"
+    holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    try:
+        try:
+            with folder_lock(out):
+                raise AssertionError("a held lock was granted twice")
+        except RuntimeError as exc:
+            assert str(holder.pid) in str(exc)
+    finally:
+        holder.kill()
+        holder.wait()
+    with folder_lock(out):  # the killed holder left no stale lock
+        pass
+
+
+def test_resume_refuses_other_settings_and_keeps_the_config(tmp_path, capsys):
+    out = tmp_path / "run"
+    base = ["run", "--method", "finetune", "--preset", "smoke", "--out", str(out)]
+    assert main(base + ["--steps", "1"]) == 0
+    before = (out / "config.yaml").read_text()
+    assert yaml.safe_load(before)["settings"]["train"]["steps"] == 1
+    assert main(base + ["--steps", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "other settings" in err and "settings.train.steps" in err
+    assert (out / "config.yaml").read_text() == before
+    assert main(base + ["--steps", "1"]) == 0  # the same settings resume (here: nothing left to do)
