@@ -230,3 +230,26 @@ def test_staged_directory_keeps_a_concurrent_writers_finished_copy(tmp_path):
             (tmp_path / "other").mkdir()
             (tmp_path / "other" / "half.txt").write_text("x")
     assert sorted(p.name for p in (tmp_path / "other").iterdir()) == ["half.txt"]
+
+
+@pytest.mark.parametrize("header", [b"Pf\r\n5 3\r\n-1.0\r\n", b"Pf\n5 3\n-1.0 \n", b"Pf \n 5 3\n-1.000000\n"])
+def test_pfm_headers_with_cr_lf_and_spaces_read_the_same_data(tmp_path, header):
+    a = np.random.default_rng(0).random((3, 5)).astype(np.float32)
+    (tmp_path / "a.pfm").write_bytes(header + np.flipud(a).astype("<f4").tobytes())
+    assert np.array_equal(formats.read_pfm(tmp_path / "a.pfm"), a)
+
+
+@pytest.mark.parametrize("scale", [b"nan", b"inf", b"-inf", b"1e999", b"0"])
+def test_pfm_scale_must_be_finite_and_non_zero(tmp_path, scale):
+    (tmp_path / "a.pfm").write_bytes(b"Pf\n2 2\n" + scale + b"\n" + bytes(16))
+    with pytest.raises(formats.FormatError, match="scale"):
+        formats.read_pfm(tmp_path / "a.pfm")
+
+
+@pytest.mark.parametrize("extra", [b"xyzw", b"", b"\n"])
+def test_pfm_data_length_must_be_exact(tmp_path, extra):
+    body = bytes(4 * 6)
+    data = body + extra if extra else body[:-4]
+    (tmp_path / "a.pfm").write_bytes(b"Pf\n3 2\n-1.0\n" + data)
+    with pytest.raises(formats.FormatError, match="expected for 3 x 2 x 1"):
+        formats.read_pfm(tmp_path / "a.pfm")

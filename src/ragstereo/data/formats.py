@@ -10,6 +10,7 @@ Bad input raises :class:`FormatError`, whose message names the file.
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import re
@@ -181,13 +182,15 @@ def read_vkitti2_disparity(path: str | os.PathLike, focal: float = VKITTI2_FOCAL
 # ----------------------------------------------------------------------------------------------
 # PFM (SceneFlow)
 
-_PFM_HEADER = re.compile(rb"^(PF|Pf)\s+(\d+)\s+(\d+)\s+(\S+)\s", re.S)
+_PFM_HEADER = re.compile(rb"^(PF|Pf)[ \t]*\r?\n[ \t]*(\d+)[ \t]+(\d+)[ \t]*\r?\n[ \t]*(\S+)")
 
 
 def read_pfm(path: str | os.PathLike) -> np.ndarray:
     """Read a PFM file, grey ("Pf", (H, W)) or colour ("PF", (H, W, 3)), top row first.
 
     The scale's sign gives the byte order (negative = little-endian); rows are stored bottom-up.
+    The header's lines may end in CR LF and carry spaces; the scale must be finite and non-zero
+    and the data exactly width x height x channels floats, or the file is refused.
     """
     path = Path(path)
     if not path.is_file():
@@ -201,16 +204,21 @@ def read_pfm(path: str | os.PathLike) -> np.ndarray:
         scale = float(scale_txt)
     except ValueError as exc:
         raise FormatError(path, f"bad PFM scale {scale_txt!r}") from exc
-    if scale == 0:
-        raise FormatError(path, "PFM scale must be non-zero")
+    if scale == 0 or not math.isfinite(scale):
+        raise FormatError(path, f"PFM scale must be finite and non-zero, got {scale_txt.decode(errors='replace')!r}")
     channels = 3 if kind == b"PF" else 1
     w, h = int(width), int(height)
+    if w == 0 or h == 0:
+        raise FormatError(path, f"PFM of size {w} x {h}")
     count = w * h * channels
-    data = raw[match.end():]
-    if len(data) < 4 * count:
-        raise FormatError(path, f"truncated PFM: {len(data)} bytes of data, need {4 * count}")
+    start = len(raw) - 4 * count  # the data ends the file; the header ends in whitespace before it
+    if start <= match.end() or raw[match.end():start].strip(b" \t\r\n") or raw[start - 1:start] not in (b"\n", b"\r"):
+        newline = raw.find(b"\n", match.end())
+        have = len(raw) - (newline + 1 if newline >= 0 else match.end())
+        raise FormatError(path, f"PFM data is {have} bytes after the header, {4 * count} expected for "
+                                f"{w} x {h} x {channels} floats")
     dtype = np.dtype("<f4" if scale < 0 else ">f4")
-    arr = np.frombuffer(data, dtype=dtype, count=count).astype(np.float32)
+    arr = np.frombuffer(raw, dtype=dtype, count=count, offset=start).astype(np.float32)
     shape = (h, w, 3) if channels == 3 else (h, w)
     return np.ascontiguousarray(np.flipud(arr.reshape(shape)))
 
