@@ -59,18 +59,31 @@ def read_manifest(directory: str | os.PathLike) -> dict[str, Any]:
         raise CheckpointError(f"{directory}: not a ragstereo model folder (no {MANIFEST})")
     try:
         manifest = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise CheckpointError(f"{path}: corrupt manifest ({exc})") from exc
+    if not isinstance(manifest, dict):
+        raise CheckpointError(f"{path}: corrupt manifest (a JSON object expected, got {type(manifest).__name__})")
     if manifest.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path}: checkpoint format {manifest.get('format_version')!r}, "
                               f"this ragstereo reads {FORMAT_VERSION}")
     return manifest
 
 
+def _weights_path(directory: Path, name) -> Path:
+    """The weights file a manifest names: a plain file name inside the model folder, nothing else
+    (no path separators, no ``..``, no symlink leading out of the folder)."""
+    if not isinstance(name, str) or not name or name in (".", "..") or "/" in name or "\\" in name:
+        raise CheckpointError(f"{directory}: the manifest's weights entry {name!r} is not a file name in the folder")
+    path = directory / name
+    if path.is_symlink() and path.resolve().parent != directory.resolve():
+        raise CheckpointError(f"{directory}: the weights file {name!r} links outside the model folder")
+    return path
+
+
 def load_checkpoint(directory: str | os.PathLike) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
     """The manifest and the tensors (on CPU) of a checkpoint folder."""
     manifest = read_manifest(directory)
-    weights = Path(directory) / manifest.get("weights", "")
+    weights = _weights_path(Path(directory), manifest.get("weights"))
     if not weights.is_file():
         raise CheckpointError(f"{directory}: manifest names {manifest.get('weights')!r}, which is missing")
     try:

@@ -228,7 +228,14 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
     kind = manifest.get("model", {}).get("type")
     if kind not in LOADERS:
         raise CheckpointError(f"{directory}: unknown model type {kind!r}; known: {sorted(LOADERS)}")
-    model = LOADERS[kind](manifest, tensors)
+    try:
+        model = LOADERS[kind](manifest, tensors)
+    except CheckpointError as exc:
+        raise CheckpointError(f"{directory}: {exc}") from None
+    except (RuntimeError, KeyError, TypeError, ValueError, IndexError) as exc:  # a manifest edited or cut short
+        detail = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+        raise CheckpointError(f"{directory}: the manifest's {kind} model does not match its weights or is "
+                              f"malformed ({detail})") from None
     return model.to(device).eval(), manifest
 
 

@@ -72,3 +72,45 @@ def test_bad_checkpoints(tmp_path):
         w.write_bytes(b"garbage")
     with pytest.raises(CheckpointError, match="unreadable"):
         load_model(tmp_path / "ok")
+
+
+@pytest.mark.parametrize("weights", ["../outside.safetensors", "/etc/passwd", "", None, ["a"], "sub/w.safetensors"])
+def test_the_weights_entry_names_a_file_in_the_folder_only(tmp_path, weights):
+    save_stereonet(tmp_path / "m", _trained_net())
+    manifest = json.loads((tmp_path / "m" / "manifest.json").read_text())
+    (tmp_path / "outside.safetensors").write_bytes((next((tmp_path / "m").glob("weights-*"))).read_bytes())
+    manifest["weights"] = weights
+    (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError, match="not a file name in the folder"):
+        load_model(tmp_path / "m")
+
+
+def test_weights_linked_from_outside_the_folder_are_refused(tmp_path):
+    save_stereonet(tmp_path / "m", _trained_net())
+    (weights,) = (tmp_path / "m").glob("weights-*")
+    outside = tmp_path / "elsewhere.safetensors"
+    weights.rename(outside)
+    weights.symlink_to(outside)
+    with pytest.raises(CheckpointError, match="links outside"):
+        load_model(tmp_path / "m")
+
+
+@pytest.mark.parametrize("text", ["[1, 2]", "null", "\"text\"", "7"])
+def test_a_manifest_that_is_not_an_object_is_corrupt(tmp_path, text):
+    (tmp_path / "manifest.json").write_text(text)
+    with pytest.raises(CheckpointError, match="corrupt manifest"):
+        load_model(tmp_path)
+
+
+def test_a_manifest_that_does_not_fit_its_weights_is_one_short_error(tmp_path):
+    save_stereonet(tmp_path / "m", _trained_net())
+    manifest = json.loads((tmp_path / "m" / "manifest.json").read_text())
+    manifest["model"]["config"]["matching_width"] = 6  # other tensor shapes than the saved ones
+    (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError) as info:
+        load_model(tmp_path / "m")
+    assert str(tmp_path / "m") in str(info.value) and len(str(info.value)) < 600
+    manifest["model"]["config"] = None
+    (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError, match="malformed|does not match"):
+        load_model(tmp_path / "m")
