@@ -202,11 +202,21 @@ def run_setting(results: dict) -> tuple:
     return results["benchmark"], results["preset"], results["scenes"], results.get("supervision", "supervised")
 
 
+RESULT_KEYS = ("benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "params")
+
+
 def load_results(run_dir: str | os.PathLike) -> dict:
     path = Path(run_dir) / "results.json"
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
-    return json.loads(path.read_text())
+    try:
+        results = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a results file ({exc})") from None
+    missing = [k for k in RESULT_KEYS if not isinstance(results, dict) or k not in results]
+    if missing:
+        raise ValueError(f"{path}: not a results file (no {', '.join(missing)})")
+    return results
 
 
 def write_report(run_dir: str | os.PathLike) -> Path:

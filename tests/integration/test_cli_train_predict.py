@@ -79,6 +79,10 @@ def test_predict_bad_inputs(trained, tmp_path, capsys):
     assert main(["predict", "--model", str(tmp_path), "--left", str(left), "--right", str(left),
                  "--out", str(tmp_path / "x.png")]) == 2
     assert not (tmp_path / "x.png").exists()
+    before = left.read_bytes()
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(left),
+                 "--out", str(left)]) == 2
+    assert "would overwrite an input image" in capsys.readouterr().err and left.read_bytes() == before
 
 
 def test_sgbm_command(capsys):

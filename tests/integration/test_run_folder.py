@@ -4,6 +4,7 @@ import os
 import subprocess
 import sys
 
+import pytest
 import yaml
 
 from ragstereo.cli import main
@@ -49,3 +50,23 @@ def test_resume_refuses_other_settings_and_keeps_the_config(tmp_path, capsys):
     assert "other settings" in err and "settings.train.steps" in err
     assert (out / "config.yaml").read_text() == before
     assert main(base + ["--steps", "1"]) == 0  # the same settings resume (here: nothing left to do)
+
+
+@pytest.mark.parametrize("option,value", [("--gamma", "nan"), ("--gamma", "0"), ("--c0", "-1"), ("--c0", "inf"),
+                                          ("--phi-ratio", "-0.5"), ("--search-samples", "0"), ("--steps", "x")])
+def test_out_of_range_numbers_are_refused_before_anything_runs(tmp_path, capsys, option, value):
+    with pytest.raises(SystemExit) as exit_:
+        main(["run", "--preset", "smoke", option, value, "--out", str(tmp_path / "r")])
+    assert exit_.value.code == 2 and option in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def test_report_names_a_garbage_results_file(tmp_path, capsys):
+    run = tmp_path / "r"
+    run.mkdir()
+    (run / "results.json").write_text("{oops")
+    assert main(["report", str(run)]) == 2
+    assert f"{run / 'results.json'}: not a results file" in capsys.readouterr().err
+    (run / "results.json").write_text('{"method": "rag"}')
+    assert main(["report", str(run)]) == 2
+    assert "not a results file (no benchmark" in capsys.readouterr().err

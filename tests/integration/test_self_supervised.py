@@ -107,8 +107,9 @@ def test_zero_training_steps_are_kept_and_negative_counts_refused(capsys):
     args = build_parser().parse_args(["run", "--preset", "smoke", "--supervision", "self", "--steps", "0"])
     assert resolve_preset(args).selfsup.adapt_steps == 0  # the proxy-only ablation: no adaptation to the scene
     for option in ("--steps", "--search-epochs", "--growth-epochs", "--pretrain-steps"):
-        assert main(["run", "--preset", "smoke", option, "-1"]) == 2
-        assert "must be 0 or more" in capsys.readouterr().err
+        with pytest.raises(SystemExit) as exit_:
+            main(["run", "--preset", "smoke", option, "-1"])
+        assert exit_.value.code == 2 and "at least 0 expected" in capsys.readouterr().err
 
 
 def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(proxy):

@@ -253,3 +253,10 @@ def test_pfm_data_length_must_be_exact(tmp_path, extra):
     (tmp_path / "a.pfm").write_bytes(b"Pf\n3 2\n-1.0\n" + data)
     with pytest.raises(formats.FormatError, match="expected for 3 x 2 x 1"):
         formats.read_pfm(tmp_path / "a.pfm")
+
+
+def test_an_image_bomb_is_a_format_error(tmp_path, monkeypatch):
+    Image.new("RGB", (64, 64)).save(tmp_path / "big.png")
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 100)  # 64 x 64 is then over twice the limit
+    with pytest.raises(FormatError, match="too large"):
+        formats.read_image(tmp_path / "big.png")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Callable
 
@@ -27,6 +28,26 @@ def size_type(text: str) -> tuple[int, int]:
     if h < 8 or w < 8:
         raise argparse.ArgumentTypeError(f"size {text} is too small (at least 8x8)")
     return h, w
+
+
+def number(kind=float, at_least: float | None = None, above: float | None = None):
+    """An argparse type: a finite ``kind`` (int or float), at least ``at_least`` / above ``above``."""
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind.__name__} expected, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"a finite number expected, got {text!r}")
+        if at_least is not None and value < at_least:
+            raise argparse.ArgumentTypeError(f"at least {at_least:g} expected, got {text}")
+        if above is not None and value <= above:
+            raise argparse.ArgumentTypeError(f"more than {above:g} expected, got {text}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse names the type in its messages
+    return parse
 
 
 def resolve_device(name: str):

@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, model_dir, resolve_device
+from ragstereo.cli.common import command, load_stream, model_dir, number, resolve_device
 
 
 def _predict_options(p: argparse.ArgumentParser) -> None:
@@ -39,6 +39,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     fmt = args.format or (args.out.suffix.lstrip(".").lower() if args.out.suffix.lower() in (".png", ".pfm", ".npy")
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
+    colour = out.with_name(out.stem + "_color.png")
+    inputs = {args.left.resolve(), args.right.resolve()}
+    if out.resolve() in inputs or colour.resolve() in inputs:
+        raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     model, manifest = load_model(model_dir(args.model), device)
     if args.scene:
         model.select(args.scene)
@@ -50,7 +54,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
     note = _path_note(model)
     disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)
-    colour = out.with_name(out.stem + "_color.png")
     formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
           f"{seconds * 1000:.0f} ms on {device}{note})")
@@ -79,7 +82,7 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
                    help="a folder with left/ and right/ (optional disparity/), or a list file of "
                    "'left right [disparity [scene]]' lines (a folder holding frames.txt is read as one)")
     p.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty or absent)")
-    p.add_argument("--window", type=int, help="majority window over the last routing decisions "
+    p.add_argument("--window", type=number(int, at_least=1), help="majority window over the last routing decisions "
                    "(default: the model's router setting; 1: off)")
     p.add_argument("--scene", help="force the path of this scene instead of routing")
     p.add_argument("--router", help="which of the model's routers decides (default: its first, the Scene Router; "
@@ -102,7 +105,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         model.select(args.scene)
     if args.router:
         model.use_router(args.router)
-    window = args.window or (model.router().config.window if model.routers else 1)
+    window = args.window if args.window is not None else (model.router().config.window if model.routers else 1)
     s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle)
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())

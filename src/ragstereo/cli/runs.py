@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, resolve_device, seed_everything, size_type
+from ragstereo.cli.common import command, load_stream, number, resolve_device, seed_everything, size_type
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
@@ -22,37 +22,37 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each its own run (and rendering of a procedural "
                    "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")
-    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's); in self mode the "
+    p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's); in self mode the "
                    "adaptation's, where 0 leaves the adaptation out")
-    p.add_argument("--search-epochs", type=int, help="cell-search epochs per scene (0: base genotype)")
-    p.add_argument("--growth-epochs", type=int, help="growth epochs per scene")
+    p.add_argument("--search-epochs", type=number(int, at_least=0), help="cell-search epochs per scene (0: base genotype)")
+    p.add_argument("--growth-epochs", type=number(int, at_least=0), help="growth epochs per scene")
     p.add_argument("--update-rule", choices=["additive", "softmax"], help="search and growth: keep probabilities "
                    "additive (default, as the MdeNAS and RAG references) or replace them by their softmax "
                    "(equation 7 as written; stays near uniform)")
-    p.add_argument("--search-samples", type=int, help="search and growth: samples scored per epoch on the same "
+    p.add_argument("--search-samples", type=number(int, at_least=1), help="search and growth: samples scored per epoch on the same "
                    "weights (1: only the trained one)")
-    p.add_argument("--grace-epochs", type=int, help="search and growth: epochs of uniform sampling before ranking")
-    p.add_argument("--recalibrate", type=int, help="search and growth: training batches that rebuild a sample's "
+    p.add_argument("--grace-epochs", type=number(int, at_least=0), help="search and growth: epochs of uniform sampling before ranking")
+    p.add_argument("--recalibrate", type=number(int, at_least=0), help="search and growth: training batches that rebuild a sample's "
                    "BatchNorm statistics before it is scored (0: off)")
     p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
                    "search supernet's")
-    p.add_argument("--c0", type=float, help="growth: iteration record of old units")
-    p.add_argument("--gamma", type=float, help="growth: old units' probability over the new one's")
+    p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
+    p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
-    p.add_argument("--phi-ratio", type=float, help="growth: target reused parameters / base parameters")
+    p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
                    help="self: no training labels of the scenes; search and growth on the colour-transferred "
                    "proxy (synthetic-proxy), training with the photometric loss")
     p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
                    "as it is (the ablation of the colour transfer)")
-    p.add_argument("--pretrain-steps", type=int, help="self mode: supervised steps on the proxy")
-    p.add_argument("--adapt-lr", type=float, help="self mode: learning rate of the adaptation to each scene "
+    p.add_argument("--pretrain-steps", type=number(int, at_least=0), help="self mode: supervised steps on the proxy")
+    p.add_argument("--adapt-lr", type=number(above=0), help="self mode: learning rate of the adaptation to each scene "
                    "(default: the training one)")
     p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
                    "scene (default: the training one)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
                    "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
-    p.add_argument("--ewc-lambda", type=float, help="EWC penalty weight")
+    p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
 
@@ -188,7 +188,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each method and seed its own run in "
                    "OUT/<method>/seed<k>/ (each seed renders its own copy of a procedural benchmark); the table "
                    "gives mean ± std and a verdict per pair of methods")
-    p.add_argument("--steps", type=int, help="training iterations per scene (default: the preset's)")
+    p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
@@ -197,7 +197,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
     from ragstereo.distributed import is_main
-    from ragstereo.report import run_setting, write_comparison
+    from ragstereo.report import load_results, run_setting, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in STRATEGIES]
@@ -213,7 +213,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             run_dir = args.out / method / sub if sub else args.out / method
             done = run_dir / "results.json"
             if done.is_file():
-                res = json.loads(done.read_text())
+                res = load_results(run_dir)
                 if run_setting(res) != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
                     raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
                                      "choose a new --out")

@@ -91,6 +91,8 @@ def _open_image(path: str | os.PathLike) -> Image.Image:
         img.load()
     except UnidentifiedImageError as exc:
         raise FormatError(path, "not an image file (corrupt or unknown format)") from exc
+    except Image.DecompressionBombError as exc:
+        raise FormatError(path, f"image too large to decode safely ({exc})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise FormatError(path, f"cannot decode image ({exc})") from exc
     return img
