@@ -18,6 +18,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 import ragstereo
+from ragstereo.data.formats import file_mode
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -36,6 +37,7 @@ def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tenso
     os.close(fd)
     try:
         save_file(flat, tmp)
+        os.chmod(tmp, file_mode())  # mkstemp's (and safetensors') 0600 -> what the umask gives a new file
         digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()[:16]
         weights = f"weights-{digest}.safetensors"
         os.replace(tmp, directory / weights)
@@ -44,9 +46,14 @@ def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tenso
             os.unlink(tmp)
     full = {"format_version": FORMAT_VERSION, "package_version": ragstereo.__version__, **manifest, "weights": weights}
     fd, tmp_manifest = tempfile.mkstemp(prefix=".manifest.", suffix=".json", dir=directory)
-    with os.fdopen(fd, "w") as fh:
-        json.dump(full, fh, indent=2)
-    os.replace(tmp_manifest, directory / MANIFEST)
+    os.fchmod(fd, file_mode())
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(full, fh, indent=2)
+        os.replace(tmp_manifest, directory / MANIFEST)
+    finally:
+        if os.path.exists(tmp_manifest):
+            os.unlink(tmp_manifest)
     for stale in directory.glob("weights-*.safetensors"):
         if stale.name != weights:
             stale.unlink()

@@ -114,3 +114,24 @@ def test_a_manifest_that_does_not_fit_its_weights_is_one_short_error(tmp_path):
     (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(CheckpointError, match="malformed|does not match"):
         load_model(tmp_path / "m")
+
+
+def test_saved_files_take_the_umask_mode_and_a_failed_manifest_leaves_no_temporary(tmp_path, monkeypatch):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        save_stereonet(tmp_path / "m", _trained_net())
+        for name in ("manifest.json", next((tmp_path / "m").glob("weights-*")).name):
+            assert (tmp_path / "m" / name).stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(checkpoint.json, "dump", full_disk)
+    with pytest.raises(OSError):
+        save_stereonet(tmp_path / "m", StereoNet(CFG))
+    assert [p.name for p in (tmp_path / "m").iterdir() if p.name.startswith(".")] == []
+    load_model(tmp_path / "m")  # the previous checkpoint is intact
