@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from ragstereo.data import formats
 from ragstereo.data.records import IMAGE_SUFFIXES, LayoutError
+from ragstereo.locks import folder_lock
 from ragstereo.metrics import d1_all, epe
 from ragstereo.router.router import majority
 
@@ -97,73 +98,126 @@ def _timed(fn, device: torch.device):
     return value, 1000 * (time.perf_counter() - start)
 
 
+PROGRESS = "progress.jsonl"  # the settings, then one row per finished frame: what a resume continues from
+
+
 def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: torch.device, window: int = 1,
-                 fmt: str = "png", progress: bool = True, oracle: bool = False) -> dict:
+                 fmt: str = "png", progress: bool = True, oracle: bool = False, skip_bad: bool = False,
+                 settings: dict | None = None) -> dict:
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
     ``model`` is a :class:`ragstereo.models.ContinualModel` (what ``load_model`` returns); one with
-    routers and no forced scene is routed; with ``oracle`` each frame runs the path of its labelled scene (the
-    reference the routed error is compared with; every frame needs a known scene label). Everything is written into a temporary sibling folder that replaces
-    ``out`` at the end, so a failed run leaves nothing half-written.
+    routers and no forced scene is routed; with ``oracle`` each frame runs the path of its labelled
+    scene (the reference the routed error is compared with; every frame needs a known scene label).
+
+    Frames are written as they finish, each recorded in ``out/progress.jsonl`` after its files, so
+    an interrupted stream keeps its frames and the same call (same frames, window, format, oracle
+    and ``settings``, the caller's description of the model) continues after the last one.
+    ``skip_bad`` records an unreadable frame in the summary and goes on instead of stopping.
     """
     if window < 1:
         raise ValueError("the majority window is at least 1 frame")
-    out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise FileExistsError(f"{out} is not empty; choose a new --out")
     scenes = model.paths
-    routed = model.routed
     if oracle:
         missing = [f.name for f in frames if f.scene not in scenes]
         if missing or not model.per_scene_paths:
             raise ValueError(f"the oracle path needs every frame labelled with a scene the model knows "
                              f"({len(missing)} frames are not)")
-    maxdisp = model.config.maxdisp
-    rows, raw = [], []
-    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
-    with formats.staged_directory(out) as tmp, torch.inference_mode():
-        (tmp / "disparity").mkdir()
-        (tmp / "color").mkdir()
-        for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
-            left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
-            if left.shape != right.shape:
-                raise formats.FormatError(frame.left, "left and right images differ in size")
-            row = {"frame": frame.name, "left": str(frame.left)}
-            if routed:
-                route, route_ms = _timed(lambda: model.route(left), device)
-                raw.append(int(route.scene[0]))
-                k = majority(raw, window)
-                row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
-                row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
-                row["unknown"] = int(bool(route.unknown[0]))
-                k = scenes.index(frame.scene) if oracle else k
-                disp, stereo_ms = _timed(lambda: model(left, right, k), device)
-            else:
-                k, route_ms = model.selected, 0.0
-                disp, stereo_ms = _timed(lambda: model(left, right), device)
-            row.update({"routed": scenes[raw[-1]] if routed else scenes[k], "scene": scenes[k],
-                        "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
-                        "total_ms": round(route_ms + stereo_ms, 2)})
-            d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
-            formats.write_disparity(tmp / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
-            formats.write_color_disparity(tmp / "color" / f"{frame.name}.png", d, max_disp=maxdisp)
-            if frame.disparity is not None:
-                gt, valid = formats.read_kitti_disparity(frame.disparity)
-                if valid.any():
-                    row["epe"] = round(epe(d, gt, valid), 4)
-                    row["d1"] = round(d1_all(d, gt, valid), 4)
-            if frame.scene is not None:
-                row["true_scene"] = frame.scene
-            rows.append(row)
-        summary = summarise_stream(rows, scenes, window if routed else None)
+    out = Path(out)
+    identity = {"frames": [f.name for f in frames], "window": window, "format": fmt, "oracle": oracle,
+                "routed": model.routed, "settings": settings or {}}
+    with folder_lock(out, "stream folder"):
+        rows = _resume_rows(out, identity)
+        done = {r["frame"] for r in rows}
+        raw = [scenes.index(r["routed"]) for r in rows if "routed" in r] if model.routed else []
+        (out / "disparity").mkdir(exist_ok=True)
+        (out / "color").mkdir(exist_ok=True)
+        with open(out / PROGRESS, "a") as log, torch.inference_mode():
+            for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
+                if frame.name in done:
+                    continue
+                try:
+                    row = _stream_frame(model, frame, out, device, raw, window, fmt, oracle)
+                except formats.FormatError as exc:
+                    if not skip_bad:
+                        raise
+                    row = {"frame": frame.name, "left": str(frame.left), "skipped": str(exc)}
+                rows.append(row)
+                log.write(json.dumps(row) + "\n")
+                log.flush()
+        finished = [r for r in rows if "skipped" not in r]
+        summary = summarise_stream(finished, scenes, window if model.routed else None)
         summary["oracle"] = oracle
-        with open(tmp / "frames.csv", "w", newline="") as fh:
-            writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in rows for c in r)))
+        summary["skipped"] = [{"frame": r["frame"], "reason": r["skipped"]} for r in rows if "skipped" in r]
+        with formats.atomic_path(out / "frames.csv") as tmp, open(tmp, "w", newline="") as fh:
+            writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in finished for c in r)))
             writer.writeheader()
-            writer.writerows(rows)
-        (tmp / "summary.json").write_text(json.dumps(summary, indent=2))
+            writer.writerows(finished)
+        with formats.atomic_path(out / "summary.json") as tmp:
+            tmp.write_text(json.dumps(summary, indent=2))
+        (out / PROGRESS).unlink()
     return summary
+
+
+def _resume_rows(out: Path, identity: dict) -> list[dict]:
+    """The rows of the frames an interrupted stream into ``out`` finished ([] for a new folder)."""
+    progress = out / PROGRESS
+    if not progress.is_file():
+        if out.exists() and any(p.name != ".lock" for p in out.iterdir()):
+            raise FileExistsError(f"{out} is not empty and holds no interrupted stream; choose a new --out")
+        out.mkdir(parents=True, exist_ok=True)
+        progress.write_text(json.dumps(identity) + "\n")
+        return []
+    entries = []
+    for line in progress.read_text().splitlines():
+        try:
+            entries.append(json.loads(line))
+        except json.JSONDecodeError:  # a row cut short by a crash: that frame and any after it run again
+            progress.write_text("".join(json.dumps(e) + "\n" for e in entries))
+            break
+    saved, rows = (entries[0] if entries else {}), entries[1:]
+    if saved != identity:
+        changed = sorted(k for k in set(saved) | set(identity) if saved.get(k) != identity.get(k))
+        raise ValueError(f"{out} holds an interrupted stream with other {', '.join(changed)}; continue it with the "
+                         "same command or choose a new --out")
+    return rows
+
+
+def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: list[int], window: int,
+                  fmt: str, oracle: bool) -> dict:
+    """Route (when the model routes) and run one frame; write its files; return its row."""
+    scenes = model.paths
+    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
+    left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
+    if left.shape != right.shape:
+        raise formats.FormatError(frame.left, "left and right images differ in size")
+    row = {"frame": frame.name, "left": str(frame.left)}
+    if model.routed:
+        route, route_ms = _timed(lambda: model.route(left), device)
+        raw.append(int(route.scene[0]))
+        k = scenes.index(frame.scene) if oracle else majority(raw, window)
+        row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
+        row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
+        row["unknown"] = int(bool(route.unknown[0]))
+        disp, stereo_ms = _timed(lambda: model(left, right, k), device)
+    else:
+        k, route_ms = model.selected, 0.0
+        disp, stereo_ms = _timed(lambda: model(left, right), device)
+    row.update({"routed": scenes[raw[-1]] if model.routed else scenes[k], "scene": scenes[k],
+                "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
+                "total_ms": round(route_ms + stereo_ms, 2)})
+    d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
+    formats.write_disparity(out / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
+    formats.write_color_disparity(out / "color" / f"{frame.name}.png", d, max_disp=model.config.maxdisp)
+    if frame.disparity is not None:
+        gt, valid = formats.read_kitti_disparity(frame.disparity)
+        if valid.any():
+            row["epe"] = round(epe(d, gt, valid), 4)
+            row["d1"] = round(d1_all(d, gt, valid), 4)
+    if frame.scene is not None:
+        row["true_scene"] = frame.scene
+    return row
 
 
 def summarise_stream(rows: list[dict], scenes: list[str], window: int | None) -> dict:

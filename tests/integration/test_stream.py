@@ -142,3 +142,38 @@ def test_stream_bad_input_exits_2_and_writes_nothing(synthetic, model, tmp_path,
     (out / "x").write_text("")
     assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out)]) == 2
     assert "not empty" in capsys.readouterr().err
+
+
+def test_an_interrupted_stream_keeps_its_frames_and_the_same_command_continues(synthetic, model, tmp_path, capsys):
+    frames_dir = tmp_path / "frames"
+    shutil.copytree(synthetic / "stream", frames_dir)
+    lines = (frames_dir / "frames.txt").read_text().splitlines()
+    broken = frames_dir / lines[4].split()[0]  # the left image of the fifth frame
+    good = broken.read_bytes()
+    broken.write_bytes(b"\x89PNG\r\n")
+    out = tmp_path / "out"
+    command = ["stream", "--model", str(model), "--frames", str(frames_dir), "--out", str(out), "--format", "npy"]
+    assert main(command) == 2
+    assert len(list((out / "disparity").iterdir())) == 4 and not (out / "summary.json").exists()
+    assert main(command + ["--window", "5"]) == 2  # other settings do not continue it
+    assert "other window" in capsys.readouterr().err
+    broken.write_bytes(good)
+    assert main(command) == 0
+    resumed = (out / "frames.csv").read_text()
+    assert main(command[:-4] + ["--out", str(tmp_path / "whole"), "--format", "npy"]) == 0
+    strip = lambda text: [row.split(",")[:2] for row in text.splitlines()]  # frame and left, not latencies
+    assert strip(resumed) == strip((tmp_path / "whole" / "frames.csv").read_text())
+    for f in (tmp_path / "whole" / "disparity").iterdir():
+        assert np.array_equal(np.load(f), np.load(out / "disparity" / f.name))
+
+
+def test_skip_bad_records_the_frame_and_goes_on(synthetic, model, tmp_path, capsys):
+    frames_dir = tmp_path / "frames"
+    shutil.copytree(synthetic / "stream", frames_dir)
+    lines = (frames_dir / "frames.txt").read_text().splitlines()
+    (frames_dir / lines[4].split()[0]).write_bytes(b"garbage")
+    out = tmp_path / "out"
+    assert main(["stream", "--model", str(model), "--frames", str(frames_dir), "--out", str(out), "--skip-bad"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert [s["frame"] for s in summary["skipped"]] == ["000004"] and "skipped 000004" in capsys.readouterr().out
+    assert summary["frames"] == len(list((out / "disparity").iterdir()))

@@ -81,13 +81,16 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frames", type=Path, required=True,
                    help="a folder with left/ and right/ (optional disparity/), or a list file of "
                    "'left right [disparity [scene]]' lines (a folder holding frames.txt is read as one)")
-    p.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty or absent)")
+    p.add_argument("--out", type=Path, required=True, help="output folder (created; must be empty or absent, or "
+                   "hold a stream this command was interrupted in, which it continues)")
     p.add_argument("--window", type=number(int, at_least=1), help="majority window over the last routing decisions "
                    "(default: the model's router setting; 1: off)")
     p.add_argument("--scene", help="force the path of this scene instead of routing")
     p.add_argument("--router", help="which of the model's routers decides (default: its first, the Scene Router; "
                    "expert-gate: the plain autoencoders)")
     p.add_argument("--format", default="png", choices=["png", "pfm", "npy"], help="disparity file format")
+    p.add_argument("--skip-bad", action="store_true", help="record an unreadable frame in the summary and go on "
+                   "(default: stop; the frames done are kept and the same command continues after them)")
     p.add_argument("--oracle", action="store_true", help="run each frame's labelled scene's path (the reference "
                    "for the routed error; the router still runs and its choices are recorded)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
@@ -106,8 +109,12 @@ def cmd_stream(args: argparse.Namespace) -> int:
     if args.router:
         model.use_router(args.router)
     window = args.window if args.window is not None else (model.router().config.window if model.routers else 1)
-    s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle)
+    settings = {"model": str(model_dir(args.model).resolve()), "scene": args.scene, "router": args.router}
+    s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle,
+                     skip_bad=args.skip_bad, settings=settings)
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
+    for bad in s["skipped"]:
+        print(f"skipped {bad['frame']}: {bad['reason']}")
     print("paths chosen: " + ", ".join(f"{k} {v}" for k, v in s["chosen"].items())
           + (f"; {s['unknown_frames']} frames unlike every known scene" if "unknown_frames" in s else ""))
     print(f"latency per frame: routing {s['route_ms']:.1f} ms + stereo {s['stereo_ms']:.1f} ms "
