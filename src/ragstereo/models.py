@@ -225,7 +225,8 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
     """Rebuild the model a checkpoint describes as a :class:`ContinualModel`, in eval mode on
     ``device``; returns (model, manifest)."""
     manifest, tensors = load_checkpoint(directory)
-    kind = manifest.get("model", {}).get("type")
+    spec = manifest.get("model")
+    kind = spec.get("type") if isinstance(spec, dict) else None
     if kind not in LOADERS:
         raise CheckpointError(f"{directory}: unknown model type {kind!r}; known: {sorted(LOADERS)}")
     try:

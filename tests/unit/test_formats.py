@@ -260,3 +260,12 @@ def test_an_image_bomb_is_a_format_error(tmp_path, monkeypatch):
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 100)  # 64 x 64 is then over twice the limit
     with pytest.raises(FormatError, match="too large"):
         formats.read_image(tmp_path / "big.png")
+
+
+def test_npy_header_promising_more_data_than_the_file_holds_is_refused_before_allocating(tmp_path):
+    path = tmp_path / "huge.npy"
+    with open(path, "wb") as fh:
+        np.lib.format.write_array_header_1_0(fh, {"descr": "<f4", "fortran_order": False, "shape": (200000, 200000)})
+        fh.write(bytes(64))
+    with pytest.raises(FormatError, match="header describes 160000000000 bytes"):
+        formats.read_npy_disparity(path)

@@ -274,11 +274,31 @@ def write_npy(path: str | os.PathLike, disparity: np.ndarray, valid: np.ndarray 
             np.save(fh, d, allow_pickle=False)
 
 
+def _check_npy_header(path: Path) -> None:
+    """Refuse a .npy whose header promises more (or less) data than the file holds, before numpy
+    allocates the array the header describes."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        try:
+            version = np.lib.format.read_magic(fh)
+            shape, _, dtype = (np.lib.format.read_array_header_1_0(fh) if version == (1, 0)
+                               else np.lib.format.read_array_header_2_0(fh))
+        except Exception as exc:  # numpy's header parser raises ValueError, SyntaxError, TokenError, ...
+            raise FormatError(path, f"not a readable .npy array ({exc})") from exc
+        data = size - fh.tell()
+    if dtype.hasobject:
+        raise FormatError(path, "a .npy of Python objects is never read (it would unpickle)")
+    need = int(np.prod(shape, dtype=np.float64)) * dtype.itemsize
+    if need != data:
+        raise FormatError(path, f"the .npy header describes {need} bytes of {dtype} {shape}, the file holds {data}")
+
+
 def read_npy_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a float (H, W) .npy disparity; NaN, inf and d <= 0 are invalid. Never unpickles."""
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, "no such file")
+    _check_npy_header(path)
     try:
         arr = np.load(path, allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
