@@ -22,6 +22,25 @@ def trained(tmp_path_factory):
 def test_train_writes_a_run_folder(trained):
     for name in ("config.yaml", "metrics.jsonl", "results.json", "model/manifest.json"):
         assert (trained / name).is_file(), name
+
+
+def test_a_failed_overwrite_leaves_the_previous_run_as_it_was(trained, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import ragstereo.training
+
+    out = tmp_path / "copy"
+    shutil.copytree(trained, out)
+    files = lambda: {p.name: p.read_bytes() for p in out.iterdir() if p.is_file() and p.name != ".lock"}
+    before = files()
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device", str(out / "metrics.jsonl"))
+
+    monkeypatch.setattr(ragstereo.training, "fit", full_disk)
+    assert main(["train", "--preset", "smoke", "--out", str(out), "--steps", "2", "--overwrite"]) == 2
+    assert "No space left on device" in capsys.readouterr().err
+    assert files() == before  # no partial config or metrics either
     lines = [json.loads(l) for l in (trained / "metrics.jsonl").read_text().splitlines()]
     assert [l["step"] for l in lines if l["event"] == "step"] == [0, 1, 2]
     assert any(l["event"] == "val" for l in lines)

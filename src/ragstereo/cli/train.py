@@ -3,22 +3,41 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 from pathlib import Path
 
-from ragstereo.cli.common import command, pick_scene, resolve_device, scene_options, seed_everything
+from ragstereo.cli.common import command, number, pick_scene, resolve_device, scene_options, seed_everything
+from ragstereo.locks import folder_lock
 
 
 def _train_options(p: argparse.ArgumentParser) -> None:
     scene_options(p)
     p.add_argument("--out", type=Path, required=True, help="run folder (model/, metrics.jsonl, config.yaml)")
-    p.add_argument("--steps", type=int, help="training iterations (default: the preset's)")
+    p.add_argument("--steps", type=number(int, at_least=1), help="training iterations (default: the preset's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
 
 
 @command("train", "train one model on one scene of a benchmark")(_train_options)
 def cmd_train(args: argparse.Namespace) -> int:
+    from ragstereo.distributed import is_main
+
+    if (args.out / "model" / "manifest.json").exists() and not args.overwrite:
+        raise FileExistsError(f"{args.out / 'model'} holds a model already; pass --overwrite to replace it")
+    with folder_lock(args.out, "model folder") if is_main() else contextlib.nullcontext():
+        partial = [args.out / ".config.yaml.partial", args.out / ".metrics.jsonl.partial"]
+        for path in partial:  # left by a killed run
+            path.unlink(missing_ok=True)
+        try:
+            return _train(args, *partial)
+        finally:  # on success they were renamed into place; on failure the old model's files stay as they were
+            for path in partial:
+                path.unlink(missing_ok=True)
+
+
+def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> int:
     from dataclasses import replace
 
     import yaml
@@ -30,24 +49,16 @@ def cmd_train(args: argparse.Namespace) -> int:
     from ragstereo.presets import get_preset
     from ragstereo.training import JsonlLog, evaluate, fit
 
-    if (args.out / "model" / "manifest.json").exists() and not args.overwrite:
-        raise FileExistsError(f"{args.out / 'model'} holds a model already; pass --overwrite to replace it")
-    if args.steps is not None and args.steps < 1:
-        raise ValueError("--steps must be at least 1")
     seed_everything(args.seed)
     device = resolve_device(args.device)
     preset = get_preset(args.preset)
     config = replace(preset.train, steps=args.steps) if args.steps else preset.train
     scene = pick_scene(args)
     net = StereoNet(preset.net).to(device)
-    args.out.mkdir(parents=True, exist_ok=True)
-    metrics_path = args.out / "metrics.jsonl"
-    if metrics_path.exists() and is_main():
-        metrics_path.unlink()
     resolved = {"command": "train", "benchmark": args.benchmark, "scene": scene.name, "preset": args.preset,
                 "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict()}
     if is_main():
-        (args.out / "config.yaml").write_text(yaml.safe_dump(resolved, sort_keys=False))
+        config_path.write_text(yaml.safe_dump(resolved, sort_keys=False))
     print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
           f"{len(scene.test)} test pairs; {count_parameters(net):,} parameters; {config.steps} steps on {device}")
     history = fit(net, net, net.parameters(), scene.train, scene.val, config, preset.net.maxdisp, device,
@@ -60,6 +71,9 @@ def cmd_train(args: argparse.Namespace) -> int:
         save_stereonet(args.out / "model", net, {"scenes": [scene.name], "benchmark": args.benchmark,
                                                  "preset": args.preset, "test": test})
         (args.out / "results.json").write_text(json.dumps(result, indent=2))
+        os.replace(config_path, args.out / "config.yaml")
+        if metrics_path.exists():
+            os.replace(metrics_path, args.out / "metrics.jsonl")
     print(f"test {scene.name}: EPE {test['epe']:.3f} px, D1 {100 * test['d1']:.2f} % over {test['images']} pairs "
           f"(mean-disparity predictor: EPE {baseline['epe']:.3f} px, D1 {100 * baseline['d1']:.2f} %); "
           f"{history['seconds']:.0f} s of training; model in {args.out / 'model'}")
