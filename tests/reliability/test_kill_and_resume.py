@@ -1,0 +1,48 @@
+"""A run killed with SIGKILL at arbitrary points and resumed with the same command ends with the
+results of a run that was never interrupted."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def _run(out, env, kill_after=None):
+    cmd = [sys.executable, "-m", "ragstereo.cli", "run", "--method", "finetune", "--preset", "smoke",
+           "--steps", "3", "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+    if kill_after is None:
+        assert proc.wait(timeout=300) == 0
+        return True
+    try:
+        proc.wait(timeout=kill_after)
+        return True  # finished before the kill
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        return False
+
+
+def test_killed_runs_resume_to_the_uninterrupted_result(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    start = time.perf_counter()
+    _run(tmp_path / "whole", env)
+    whole = json.loads((tmp_path / "whole" / "results.json").read_text())
+    duration = time.perf_counter() - start
+    rng = np.random.default_rng(7)
+    out = tmp_path / "killed"
+    kills = 0
+    for fraction in rng.uniform(0.3, 0.9, size=3):
+        if _run(out, env, kill_after=fraction * duration):
+            break
+        kills += 1
+    assert kills >= 1, "no kill landed before the run finished"
+    _run(out, env)  # the same command once more: resumes, or finds the run done
+    again = json.loads((out / "results.json").read_text())
+    assert again["epe"] == whole["epe"] and again["d1"] == whole["d1"], f"after {kills} kills"
+    assert (out / "model" / "manifest.json").is_file()
