@@ -115,3 +115,21 @@ def test_evaluate_command_covers_every_scene(trained, capsys):
     assert "trained on cloudy" in out
     for scene in ("cloudy", "foggy", "rainy", "sunny"):
         assert f"\n{scene}" in out or out.startswith(scene)
+
+
+def test_predict_with_a_camera_writes_depth_and_a_point_cloud(trained, tmp_path, capsys):
+    from ragstereo.depth import read_ply
+
+    left, right = _pair(tmp_path, 24, 40)
+    out = tmp_path / "d.npy"
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--out", str(out),
+                 "--focal", "100", "--baseline", "0.5", "--edge-threshold", "1e9"]) == 0
+    disp, valid = formats.read_npy_disparity(out)
+    depth = np.load(tmp_path / "d_depth.npy")
+    assert np.allclose(depth[valid], 50.0 / disp[valid], rtol=1e-5)
+    points, colours = read_ply(tmp_path / "d.ply")
+    assert len(points) == valid.sum() and np.allclose(np.sort(points[:, 2]), np.sort(depth[valid]), rtol=1e-5)
+    assert "points in" in capsys.readouterr().out
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--out", str(out),
+                 "--focal", "100"]) == 2
+    assert "go together" in capsys.readouterr().err

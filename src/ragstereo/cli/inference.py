@@ -20,6 +20,48 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
                    "with AVX512-BF16 or AMX; see the README for its accuracy cost")
+    camera_options(p)
+
+
+def camera_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("depth and point cloud (written when a camera is given)")
+    g.add_argument("--calib", type=Path, help="a KITTI calib_cam_to_cam.txt or a Middlebury calib.txt")
+    g.add_argument("--focal", type=number(above=0), help="focal length in px (instead of --calib)")
+    g.add_argument("--baseline", type=number(above=0), help="baseline in metres (instead of --calib)")
+    g.add_argument("--doffs", type=number(), default=0.0, help="x-offset of the principal points in px (Middlebury)")
+    g.add_argument("--edge-threshold", type=number(above=0), default=1.0, help="points whose disparity differs "
+                   "from a neighbour's by more than this many px (flying pixels at depth edges) are left out")
+
+
+def resolve_camera(args):
+    """The camera of ``--calib`` or ``--focal``/``--baseline``; None without either."""
+    from ragstereo.depth import StereoCamera, read_calib
+
+    if args.calib is not None:
+        if args.focal is not None or args.baseline is not None:
+            raise ValueError("give --calib or --focal/--baseline, not both")
+        return read_calib(args.calib)
+    if (args.focal is None) != (args.baseline is None):
+        raise ValueError("--focal and --baseline go together")
+    return StereoCamera(args.focal, args.baseline, args.doffs) if args.focal is not None else None
+
+
+def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> str:
+    """``<out>_depth.npy`` (metres, 0 where none) and ``<out>.ply``; returns what was written, for people."""
+    import numpy as np
+
+    from ragstereo.data.formats import atomic_path
+    from ragstereo.depth import depth_from_disparity, point_cloud, write_ply
+
+    depth, valid = depth_from_disparity(disparity, camera)
+    depth_path, ply = out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")
+    with atomic_path(depth_path) as tmp:
+        np.save(tmp, depth)
+    points, colours, dropped = point_cloud(disparity, image, camera, edge_threshold)
+    write_ply(ply, points, colours)
+    near = f"{depth[valid].min():.2f}..{depth[valid].max():.2f} m" if valid.any() else "no valid pixel"
+    return (f"; depth {near} in {depth_path}; {len(points):,} points in {ply} ({dropped:,} flying pixels at "
+            f"depth edges left out, threshold {edge_threshold:g} px)")
 
 
 @command("predict", "disparity of one stereo pair")(_predict_options)
@@ -40,8 +82,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     colour = out.with_name(out.stem + "_color.png")
+    camera = resolve_camera(args)
     inputs = {args.left.resolve(), args.right.resolve()}
-    if out.resolve() in inputs or colour.resolve() in inputs:
+    outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
+    if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     model, manifest = load_model(model_dir(args.model), device)
     if args.scene:
@@ -55,8 +99,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
     disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)
     formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
+    depth = write_depth(out, disp, left, camera, args.edge_threshold) if camera is not None else ""
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
-          f"{seconds * 1000:.0f} ms on {device}{note})")
+          f"{seconds * 1000:.0f} ms on {device}{note}){depth}")
     return 0
 
 
