@@ -82,6 +82,48 @@ def stereo_metrics(pred: Array, target: Array, valid: Array | None = None,
     return out
 
 
+def rms(pred: Array, target: Array, valid: Array | None = None, reduction: str = "image") -> float:
+    """Root-mean-square disparity error over valid pixels (per image, then averaged; or pooled)."""
+    p, t, m = _as_batch(pred, target, valid)
+    if reduction == "pooled":
+        mean_sq = _reduce((p - t) ** 2, m, "pooled")
+        return math.sqrt(mean_sq) if not math.isnan(mean_sq) else math.nan
+    per_image = [math.sqrt(float(((p[i] - t[i]) ** 2)[m[i]].mean())) for i in range(p.shape[0]) if m[i].any()]
+    return float(np.mean(per_image)) if per_image else math.nan
+
+
+def error_quantile(pred: Array, target: Array, valid: Array | None = None, q: float = 0.9,
+                   reduction: str = "image") -> float:
+    """The ``q`` quantile of |d_pred - d_true| over valid pixels (Middlebury's A90 is q = 0.9)."""
+    p, t, m = _as_batch(pred, target, valid)
+    err = (p - t).abs()
+    if reduction == "pooled":
+        return float(torch.quantile(err[m], q)) if m.any() else math.nan
+    per_image = [float(torch.quantile(err[i][m[i]], q)) for i in range(p.shape[0]) if m[i].any()]
+    return float(np.mean(per_image)) if per_image else math.nan
+
+
+def benchmark_metrics(pred: Array, target: Array, valid: Array | None = None, noc: Array | None = None,
+                      reduction: str = "image") -> dict[str, float]:
+    """What KITTI and Middlebury report: EPE, D1-all, bad-0.5/1/2/3/4, RMS, A90, A95, on all valid
+    pixels and, with ``noc`` (the non-occluded mask of the ground truth), on the non-occluded
+    ones too (keys ``<metric>_noc``)."""
+    def on(mask) -> dict[str, float]:
+        out = {"epe": epe(pred, target, mask, reduction), "d1": d1_all(pred, target, mask, reduction),
+               "rms": rms(pred, target, mask, reduction), "a90": error_quantile(pred, target, mask, 0.9, reduction),
+               "a95": error_quantile(pred, target, mask, 0.95, reduction)}
+        for n in (0.5, 1, 2, 3, 4):
+            out[f"bad{n:g}"] = bad_n(pred, target, mask, float(n), reduction)
+        return out
+
+    result = on(valid)
+    if noc is not None:
+        both = torch.as_tensor(noc, dtype=torch.bool) & (torch.as_tensor(valid, dtype=torch.bool)
+                                                          if valid is not None else True)
+        result.update({f"{k}_noc": v for k, v in on(both).items()})
+    return result
+
+
 class StereoMeter:
     """Accumulates per-image EPE and D1 over batches (the paper's per-image protocol)."""
 

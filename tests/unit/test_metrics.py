@@ -87,3 +87,18 @@ def test_arr_excludes_first_scene():
 def test_result_matrix_must_be_square():
     with pytest.raises(ValueError, match="square"):
         metrics.final_average_error([[1.0, 2.0]])
+
+
+def test_benchmark_metrics_known_answers():
+    from ragstereo.metrics import benchmark_metrics, error_quantile, rms
+
+    target = torch.tensor([[10.0, 10.0, 10.0, 10.0, 10.0]])
+    pred = torch.tensor([[10.0, 10.4, 11.5, 13.0, 20.0]])  # errors 0, 0.4, 1.5, 3, 10
+    assert rms(pred, target) == pytest.approx(math.sqrt((0 + 0.16 + 2.25 + 9 + 100) / 5))
+    # numpy-style linear quantile over the five errors [0, 0.4, 1.5, 3, 10]: 0.9 -> 3 + 0.6 * 7
+    assert error_quantile(pred, target, q=0.9) == pytest.approx(7.2)
+    m = benchmark_metrics(pred, target, noc=torch.tensor([[True, True, True, False, False]]))
+    assert m["bad0.5"] == pytest.approx(3 / 5) and m["bad1"] == pytest.approx(3 / 5)
+    assert m["bad2"] == pytest.approx(2 / 5) and m["bad4"] == pytest.approx(1 / 5)
+    assert m["epe_noc"] == pytest.approx((0 + 0.4 + 1.5) / 3) and m["bad1_noc"] == pytest.approx(1 / 3)
+    assert m["d1"] == pytest.approx(1 / 5)  # only the 10 px error is over 3 px and 5 %
