@@ -133,3 +133,16 @@ def test_predict_with_a_camera_writes_depth_and_a_point_cloud(trained, tmp_path,
     assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--out", str(out),
                  "--focal", "100"]) == 2
     assert "go together" in capsys.readouterr().err
+
+
+def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    out = tmp_path / "onnx"
+    assert main(["export", "--model", str(trained), "--out", str(out), "--size", "48x96"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["paths"] == {"model": "path-model.onnx"} and manifest["stride"] == 12
+    printed = capsys.readouterr().out
+    diff = float(printed.split("largest disparity difference ")[1].split(" px")[0])
+    assert diff < 1e-3, printed
+    assert main(["export", "--model", str(trained), "--out", str(out), "--size", "50x96"]) == 2
+    assert "multiple of the stride" in capsys.readouterr().err

@@ -201,3 +201,10 @@ def test_small_batch1_volumes_take_the_same_convolution():
     assert torch.allclose(g, g_ref, atol=1e-5)
     strided = Conv3d(6, 5, 3, 2, 1, bias=False)
     assert torch.allclose(strided(x), torch.nn.functional.conv3d(x, strided.weight, None, 2, 1), atol=1e-5)
+
+
+def test_the_export_cost_volume_equals_the_view_based_one(monkeypatch):
+    left, right = torch.randn(2, 3, 4, 9), torch.randn(2, 3, 4, 9)
+    fast = cost_volume(left, right, levels=5, layout="whd")
+    monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)  # the branch torch.export traces
+    assert torch.equal(cost_volume(left, right, levels=5, layout="whd"), fast)

@@ -6,7 +6,7 @@ import argparse
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, model_dir, number, resolve_device
+from ragstereo.cli.common import command, load_stream, model_dir, number, resolve_device, size_type
 
 
 def _predict_options(p: argparse.ArgumentParser) -> None:
@@ -210,4 +210,35 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
     for name, r in rows.items():
         print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+    return 0
+
+
+def _export_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--out", type=Path, required=True, help="folder for the .onnx graphs and manifest.json")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--scene", action="append", help="export this scene's path (repeatable); default: every "
+                       "scene's path of a routed model, else its one path")
+    which.add_argument("--all-scenes", action="store_true", help="every scene's path")
+    p.add_argument("--size", type=size_type, default=(48, 96), metavar="HxW", help="trace size, a multiple of the "
+                   "stride (the graphs take any multiple of it)")
+    p.add_argument("--no-check", action="store_true", help="skip running the graphs with onnxruntime against PyTorch")
+
+
+@command("export", "ONNX graphs of a saved model's paths (extra ragstereo[onnx])")(_export_options)
+def cmd_export(args: argparse.Namespace) -> int:
+    from ragstereo.export import check_export, export_model
+    from ragstereo.models import load_model
+
+    model, _ = load_model(model_dir(args.model), "cpu")
+    scenes = model.paths if args.all_scenes else args.scene
+    manifest = export_model(model, args.out, scenes, args.size)
+    print(f"wrote {', '.join(manifest['paths'].values())} and manifest.json to {args.out} "
+          f"(inputs: H and W multiples of {manifest['stride']})")
+    if not args.no_check:
+        stride = manifest["stride"]
+        sizes = [args.size, (args.size[0] + stride, args.size[1] + 2 * stride)]
+        for scene, diff in check_export(model, args.out, sizes).items():
+            print(f"{scene}: onnxruntime against PyTorch, largest disparity difference {diff:.2e} px "
+                  f"over random pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
     return 0

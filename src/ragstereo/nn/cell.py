@@ -12,7 +12,6 @@ order the genotype lists it in.
 
 from __future__ import annotations
 
-import math
 from typing import Mapping
 
 import torch
@@ -54,7 +53,8 @@ class _CellBase(nn.Module):
 
     def _inputs(self, s0: torch.Tensor, s1: torch.Tensor) -> list[torch.Tensor]:
         if self.scale != 1:
-            size = tuple(math.ceil(n * self.scale) if self.scale < 1 else n * int(self.scale) for n in s1.shape[2:])
+            # integer arithmetic (ceil of a half, or a multiple), so an exported graph keeps its sizes symbolic
+            size = tuple((n + 1) // 2 if self.scale < 1 else n * int(self.scale) for n in s1.shape[2:])
             s1 = resample(s1, size)
         s0 = resample(s0, tuple(s1.shape[2:]))
         return [self.pre0(s0), self.pre1(s1)]

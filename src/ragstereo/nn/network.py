@@ -152,8 +152,10 @@ def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: st
     order of ``layout``; entry d at column w holds left[w] and right[w - d], zero where w < d.
     """
     b, c, h, w = left.shape
-    padded = F.pad(right, (levels - 1, 0))
-    shifted = padded.unfold(3, w, 1).flip(3)                  # (B, C, H, D, W): right[w - d]
+    if torch.compiler.is_compiling():  # export: one slice per shift (the exporters lower unfold with fixed sizes)
+        shifted = torch.stack([F.pad(right[..., : w - d], (d, 0)) for d in range(levels)], 3)
+    else:
+        shifted = F.pad(right, (levels - 1, 0)).unfold(3, w, 1).flip(3)  # (B, C, H, D, W): right[w - d]
     mask = (torch.arange(w, device=left.device)[None, :] >= torch.arange(levels, device=left.device)[:, None])
     left_vol = left[:, :, :, None, :] * mask.to(left.dtype)   # (B, C, H, D, W)
     vol = torch.cat([left_vol, shifted], dim=1).permute(0, 1, 3, 2, 4)  # (B, 2C, D, H, W)

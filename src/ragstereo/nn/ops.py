@@ -26,7 +26,8 @@ class Conv3d(nn.Conv3d):
         n, c, s1, s2 = x.shape[:4]
         if (n == 1 and c * s1 * s2 <= 20480 and x.device.type == "cpu" and x.dtype == weight.dtype == torch.float32
                 and self.groups == 1 and self.padding_mode == "zeros" and self.dilation == (1, 1, 1)
-                and not torch.is_autocast_enabled("cpu") and torch.backends.mkldnn.is_available()):
+                and not torch.is_autocast_enabled("cpu") and torch.backends.mkldnn.is_available()
+                and not torch.compiler.is_compiling() and not torch.jit.is_tracing()):  # export sees plain conv3d
             return torch.ops.aten.mkldnn_convolution(x, weight, bias, self.padding, self.stride, self.dilation, 1)
         return F.conv3d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
 

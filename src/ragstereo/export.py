@@ -1,0 +1,114 @@
+"""ONNX export of a saved model: one static graph per scene path, plus a manifest.
+
+Each path of a :class:`ContinualModel` (its genotype and units are fixed once learned) becomes a
+plain network ``(left, right) -> disparity`` with inputs (1, 3, H, W) in [0, 1] and output
+(1, H, W). Height and width are dynamic, in multiples of the network's stride (12 for the
+default paths): the caller pads (replicate, bottom and right) and crops, as ``predict`` does.
+``manifest.json`` says which file serves which scene, the stride, and, for a routed model, that
+the router (not exported yet) picks the path.
+
+Needs the optional extra ``ragstereo[onnx]`` (onnx, onnxscript; onnxruntime to check the graphs).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from ragstereo.data.formats import atomic_path
+from ragstereo.models import ContinualModel
+
+
+class PathGraph(torch.nn.Module):
+    """One path of a model as a two-input network (what the exporter traces)."""
+
+    def __init__(self, model: ContinualModel, path: int):
+        super().__init__()
+        self.model, self.path = model, path
+
+    def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        return self.model.forward_scene(self.path, left, right)
+
+
+def _require_exporter() -> None:
+    try:
+        import onnx  # noqa: F401
+        import onnxscript  # noqa: F401
+    except ImportError as exc:
+        raise RuntimeError(f"ONNX export needs the extra: pip install 'ragstereo[onnx]' ({exc.name} is missing)") from None
+
+
+def export_path(model: ContinualModel, path: int, file: str | os.PathLike, size: tuple[int, int]) -> Path:
+    """Write path ``path`` of ``model`` as an ONNX graph traced at ``size`` (multiples of the stride)."""
+    _require_exporter()
+    stride = model.config.stride
+    if size[0] % stride or size[1] % stride:
+        raise ValueError(f"the trace size must be a multiple of the stride {stride}, got {size[0]} x {size[1]}")
+    h = stride * torch.export.Dim("h_blocks", min=2, max=512)
+    w = stride * torch.export.Dim("w_blocks", min=2, max=1024)
+    example = torch.rand(1, 3, *size)
+    graph = PathGraph(model.eval(), path)
+    with torch.no_grad():
+        program = torch.onnx.export(graph, (example, example), input_names=["left", "right"],
+                                    output_names=["disparity"], dynamo=True, dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
+                                    verbose=False)
+    file = Path(file)
+    with atomic_path(file) as tmp:
+        program.save(str(tmp))
+    return file
+
+
+def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str] | None = None,
+                 size: tuple[int, int] = (48, 96)) -> dict:
+    """Export the paths of ``scenes`` (default: the path the model runs when no scene is given, or
+    every scene's when it routes) into ``out``; returns the manifest written beside them."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = model.paths
+    if scenes is None:
+        scenes = names if model.routed else [names[model.selected]]
+    unknown = [s for s in scenes if s not in names]
+    if unknown:
+        raise ValueError(f"the model has the paths {names}, not {unknown}")
+    files = {}
+    for scene in scenes:
+        file = f"path-{scene}.onnx"
+        export_path(model, names.index(scene), out / file, size)
+        files[scene] = file
+    manifest = {"format": "ragstereo-onnx", "version": 1, "paths": files, "stride": model.config.stride,
+                "maxdisp": model.config.maxdisp,
+                "inputs": "left, right: float32 (1, 3, H, W) in [0, 1]; H, W multiples of the stride "
+                          "(pad bottom and right by replication, crop the output)",
+                "output": "disparity: float32 (1, H, W) in pixels",
+                "routing": ("the model routes per frame with its Scene Router, which is not exported: pick the "
+                            "path of the scene yourself" if model.routed else "one path")}
+    with atomic_path(out / "manifest.json") as tmp:
+        tmp.write_text(json.dumps(manifest, indent=2))
+    return manifest
+
+
+def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tuple[int, int]]) -> dict[str, float]:
+    """Largest |onnxruntime - PyTorch| disparity difference per exported path over random pairs of ``sizes``."""
+    try:
+        import onnxruntime as ort
+    except ImportError:
+        raise RuntimeError("checking the export needs onnxruntime: pip install 'ragstereo[onnx]'") from None
+    out = Path(out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    generator = torch.Generator().manual_seed(0)
+    worst = {}
+    for scene, file in manifest["paths"].items():
+        session = ort.InferenceSession(str(out / file), providers=["CPUExecutionProvider"])
+        k = model.paths.index(scene)
+        diffs = []
+        for h, w in sizes:
+            left, right = torch.rand(2, 1, 3, h, w, generator=generator)
+            got = session.run(None, {"left": left.numpy(), "right": right.numpy()})[0]
+            with torch.no_grad():
+                want = model.forward_scene(k, left, right).numpy()
+            diffs.append(float(abs(got - want).max()))
+        worst[scene] = max(diffs)
+    return worst
