@@ -11,9 +11,11 @@ from __future__ import annotations
 import os
 import shutil
 from dataclasses import dataclass, field, replace
+from typing import Callable
 from pathlib import Path
 
 from ragstereo.data.layouts import get_layout
+from ragstereo.data.realdata import ensure_motorcycle
 from ragstereo.data.records import StereoRecord, seeded_split
 from ragstereo.data.synthetic import RENDER_SIZES, SceneSpec, is_complete, write_scenes
 
@@ -26,6 +28,7 @@ class SceneRef:
     layout: str
     scene: str
     subdir: str = ""
+    resize: tuple[int, int] | None = None  # evaluate at this (H, W) instead of the files' size
 
 
 @dataclass(frozen=True)
@@ -34,6 +37,7 @@ class BenchmarkSpec:
     description: str
     scenes: tuple[SceneRef, ...]
     synthetic: tuple[SceneSpec, ...] | None = None  # rendered on first use when set
+    prepare: Callable[[Path], Path] | None = None   # writes shipped data into the cache on first use
 
 
 @dataclass
@@ -77,6 +81,9 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   _ds(("scene01", "scene02", "scene06", "scene18", "scene20"), "vkitti2")),
     BenchmarkSpec("cityscapes-cities", "CityScapes: bremen -> dusseldorf -> hamburg -> strasbourg",
                   _ds(("bremen", "dusseldorf", "hamburg", "strasbourg"), "cityscapes")),
+    BenchmarkSpec("middlebury-motorcycle", "Middlebury 2014 Motorcycle (scikit-image's quarter-size copy), one "
+                  "test pair evaluated at 250 x 370, where its disparities (up to 30 px) fit the cpu preset's maxdisp",
+                  (SceneRef("motorcycle", "middlebury", "motorcycle", resize=(250, 370)),), prepare=ensure_motorcycle),
     BenchmarkSpec("cross-dataset", "KITTI 2012/2015 -> DrivingStereo cloudy -> KITTI raw campus -> "
                   "CityScapes bremen (the paper's cross-dataset stream)",
                   (SceneRef("kitti", "kitti-stereo", "kitti", "kitti-stereo"),
@@ -134,11 +141,14 @@ def load_benchmark(name: str, data_root: str | os.PathLike | None = None, preset
     spec = get_benchmark(name)
     if spec.synthetic is not None:
         data_root = ensure_synthetic(name, preset, seed, data_root, progress)
+    elif spec.prepare is not None and data_root is None:
+        data_root = spec.prepare(cache_dir() / name)
     elif data_root is None:
         raise ValueError(f"benchmark {name!r} reads a real dataset: pass its --data-root")
     stream = []
     for ref in spec.scenes:
-        split = get_layout(ref.layout).scene_split(Path(data_root) / ref.subdir, ref.scene, seed)
+        extra = {"resize": ref.resize} if ref.resize else {}
+        split = get_layout(ref.layout).scene_split(Path(data_root) / ref.subdir, ref.scene, seed, **extra)
         if ref.name != ref.scene:  # records carry the stream's scene name
             split.train[:] = [replace(r, scene=ref.name) for r in split.train]
             split.test[:] = [replace(r, scene=ref.name) for r in split.test]
