@@ -106,3 +106,39 @@ def get_preset(name: str) -> Preset:
         return PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown preset {name!r}; known: {sorted(PRESETS)}") from None
+
+
+_SECTIONS = {"synthetic": RenderSize, "net": NetConfig, "train": TrainConfig, "search": SearchConfig,
+             "growth": GrowthConfig, "router": RouterConfig, "baselines": BaselineConfig, "selfsup": SelfSupConfig}
+
+
+def preset_from_dict(data: dict) -> Preset:
+    """The preset a run's ``config.yaml`` ``settings`` describe; an unknown key is an error naming it."""
+    from dataclasses import fields
+
+    if not isinstance(data, dict):
+        raise ValueError(f"settings must be a mapping, got {type(data).__name__}")
+    known = {f.name for f in fields(Preset)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"unknown settings key {unknown[0]!r}; known: {sorted(known)}")
+    values = {}
+    for key, value in data.items():
+        if key not in _SECTIONS:
+            values[key] = value
+            continue
+        cls = _SECTIONS[key]
+        if not isinstance(value, dict):
+            raise ValueError(f"settings.{key} must be a mapping, got {value!r}")
+        names = {f.name for f in fields(cls)}
+        bad = sorted(set(value) - names)
+        if bad:
+            raise ValueError(f"unknown settings key 'settings.{key}.{bad[0]}'; known: {sorted(names)}")
+        try:
+            values[key] = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"settings.{key}: {exc}") from None
+    missing = sorted(known - set(values) - {"router", "baselines", "selfsup"})
+    if missing:
+        raise ValueError(f"settings lack {missing}")
+    return Preset(**values)

@@ -1,5 +1,6 @@
 """One writer per run folder, and a resume only with the settings the run started with."""
 
+import json
 import os
 import subprocess
 import sys
@@ -70,3 +71,25 @@ def test_report_names_a_garbage_results_file(tmp_path, capsys):
     (run / "results.json").write_text('{"method": "rag"}')
     assert main(["report", str(run)]) == 2
     assert "not a results file (no benchmark" in capsys.readouterr().err
+
+
+def test_a_run_repeats_from_its_config_file_and_flags_override_it(tmp_path, capsys):
+    first = tmp_path / "first"
+    assert main(["run", "--method", "finetune", "--preset", "smoke", "--steps", "1", "--seed", "3",
+                 "--out", str(first)]) == 0
+    config = first / "config.yaml"
+    again = tmp_path / "again"
+    assert main(["run", "--config", str(config), "--out", str(again)]) == 0
+    a, b = (json.loads((d / "results.json").read_text()) for d in (first, again))
+    assert a["epe"] == b["epe"] and b["method"] == "finetune" and b["seed"] == 3
+    assert yaml.safe_load((again / "config.yaml").read_text())["settings"] == yaml.safe_load(config.read_text())["settings"]
+    edited = tmp_path / "edited.yaml"
+    data = yaml.safe_load(config.read_text())
+    data["settings"]["train"]["steps"] = 2
+    edited.write_text(yaml.safe_dump(data))
+    assert main(["run", "--config", str(edited), "--steps", "1", "--out", str(tmp_path / "flag")]) == 0
+    assert yaml.safe_load((tmp_path / "flag" / "config.yaml").read_text())["settings"]["train"]["steps"] == 1
+    data["settings"]["train"]["stepz"] = 2
+    edited.write_text(yaml.safe_dump(data))
+    assert main(["run", "--config", str(edited), "--out", str(tmp_path / "bad")]) == 2
+    assert "settings.train.stepz" in capsys.readouterr().err

@@ -10,16 +10,22 @@ from pathlib import Path
 from ragstereo.cli.common import command, load_stream, number, resolve_device, seed_everything, size_type
 
 
+RUN_DEFAULTS = {"benchmark": "synthetic-weather", "method": "rag", "preset": "cpu", "supervision": "supervised",
+                "seed": 0}
+CONFIG_KEYS = {"command", "benchmark", "method", "preset", "supervision", "seed", "device", "scenes", "settings"}
+
+
 def _run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--benchmark", default="synthetic-weather")
-    p.add_argument("--method", default="rag", help="rag (default), finetune, ewc, icarl, expert-gate, "
-                   "learn-to-grow, joint, moe")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--config", type=Path, help="a run's config.yaml: repeat that run (its benchmark, method, preset, "
+                   "seed, supervision and every setting); options given here override the file")
+    p.add_argument("--benchmark", help="default synthetic-weather")
+    p.add_argument("--method", help="rag (default), finetune, ewc, icarl, expert-gate, learn-to-grow, joint, moe")
+    p.add_argument("--preset", choices=["smoke", "cpu", "paper"], help="default cpu")
     p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
                    "an interrupted run there is resumed")
     p.add_argument("--data-root", type=Path)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, help="default 0")
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each its own run (and rendering of a procedural "
                    "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's); in self mode the "
@@ -40,9 +46,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
-    p.add_argument("--supervision", default="supervised", choices=["supervised", "self"],
+    p.add_argument("--supervision", choices=["supervised", "self"],
                    help="self: no training labels of the scenes; search and growth on the colour-transferred "
-                   "proxy (synthetic-proxy), training with the photometric loss")
+                   "proxy (synthetic-proxy), training with the photometric loss (default: supervised)")
     p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
                    "as it is (the ablation of the colour transfer)")
     p.add_argument("--pretrain-steps", type=number(int, at_least=0), help="self mode: supervised steps on the proxy")
@@ -56,13 +62,40 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
 
+def apply_config(args) -> None:
+    """Fill the run options left unset from ``--config`` (a run's config.yaml), then from the defaults."""
+    import yaml
+
+    config = {}
+    if getattr(args, "config", None) is not None:
+        try:
+            config = yaml.safe_load(args.config.read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ValueError(f"{args.config}: unreadable config ({exc})") from None
+        if not isinstance(config, dict):
+            raise ValueError(f"{args.config}: a run's config.yaml is a mapping")
+        unknown = sorted(set(config) - CONFIG_KEYS)
+        if unknown:
+            raise ValueError(f"{args.config}: unknown key {unknown[0]!r}; known: {sorted(CONFIG_KEYS)}")
+        if config.get("command", "run") != "run":
+            raise ValueError(f"{args.config}: a config of {config['command']!r}, not of run")
+    for key, default in RUN_DEFAULTS.items():
+        if getattr(args, key, None) is None:
+            setattr(args, key, config.get(key, default))
+    args.config_settings = config.get("settings")
+
+
 def resolve_preset(args):
-    """The preset with the command line's overrides applied (unset options keep the preset's values)."""
+    """The preset with the command line's overrides applied (unset options keep the preset's values,
+    or the ``--config`` file's)."""
     from dataclasses import replace
 
-    from ragstereo.presets import get_preset
+    from ragstereo.presets import get_preset, preset_from_dict
 
-    preset = get_preset(args.preset)
+    if hasattr(args, "config") and not hasattr(args, "config_settings"):  # run's options, not filled in yet
+        apply_config(args)
+    settings = getattr(args, "config_settings", None)
+    preset = preset_from_dict(settings) if settings is not None else get_preset(args.preset)
     for option in ("steps", "search_epochs", "growth_epochs", "pretrain_steps"):
         if (getattr(args, option, None) or 0) < 0:
             raise ValueError(f"--{option.replace('_', '-')} must be 0 or more")
@@ -150,6 +183,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.continual.runner import format_results
     from ragstereo.continual.strategies import get_strategy
 
+    apply_config(args)
     get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
     seeds = _seed_list(args)
