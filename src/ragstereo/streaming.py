@@ -103,7 +103,7 @@ PROGRESS = "progress.jsonl"  # the settings, then one row per finished frame: wh
 
 def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: torch.device, window: int = 1,
                  fmt: str = "png", progress: bool = True, oracle: bool = False, skip_bad: bool = False,
-                 settings: dict | None = None) -> dict:
+                 settings: dict | None = None, camera=None, edge_threshold: float = 1.0) -> dict:
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
@@ -114,7 +114,9 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     Frames are written as they finish, each recorded in ``out/progress.jsonl`` after its files, so
     an interrupted stream keeps its frames and the same call (same frames, window, format, oracle
     and ``settings``, the caller's description of the model) continues after the last one.
-    ``skip_bad`` records an unreadable frame in the summary and goes on instead of stopping.
+    ``skip_bad`` records an unreadable frame in the summary and goes on instead of stopping. With a
+    :class:`ragstereo.depth.StereoCamera`, each frame's metric depth goes to ``out/depth`` (.npy, metres)
+    and its point cloud to ``out/points`` (.ply, without flying pixels beyond ``edge_threshold`` px).
     """
     if window < 1:
         raise ValueError("the majority window is at least 1 frame")
@@ -126,19 +128,22 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
                              f"({len(missing)} frames are not)")
     out = Path(out)
     identity = {"frames": [f.name for f in frames], "window": window, "format": fmt, "oracle": oracle,
-                "routed": model.routed, "settings": settings or {}}
+                "routed": model.routed, "settings": settings or {},
+                "camera": None if camera is None else [camera.focal, camera.baseline, camera.doffs, edge_threshold]}
     with folder_lock(out, "stream folder"):
         rows = _resume_rows(out, identity)
         done = {r["frame"] for r in rows}
         raw = [scenes.index(r["routed"]) for r in rows if "routed" in r] if model.routed else []
-        (out / "disparity").mkdir(exist_ok=True)
-        (out / "color").mkdir(exist_ok=True)
+        for sub in ("disparity", "color") + (("depth", "points") if camera is not None else ()):
+            (out / sub).mkdir(exist_ok=True)
         with open(out / PROGRESS, "a") as log, torch.inference_mode():
             for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
                 if frame.name in done:
                     continue
                 try:
-                    row = _stream_frame(model, frame, out, device, raw, window, fmt, oracle)
+                    row, disparity = _stream_frame(model, frame, out, device, raw, window, fmt, oracle)
+                    if camera is not None:
+                        _write_depth(out, frame, disparity, camera, edge_threshold, row)
                 except formats.FormatError as exc:
                     if not skip_bad:
                         raise
@@ -184,9 +189,20 @@ def _resume_rows(out: Path, identity: dict) -> list[dict]:
     return rows
 
 
+def _write_depth(out: Path, frame: Frame, disparity: np.ndarray, camera, edge_threshold: float, row: dict) -> None:
+    from ragstereo.depth import depth_from_disparity, point_cloud, write_ply
+
+    depth, _ = depth_from_disparity(disparity, camera)
+    with formats.atomic_path(out / "depth" / f"{frame.name}.npy") as tmp:
+        np.save(tmp, depth)
+    points, colours, dropped = point_cloud(disparity, formats.read_image(frame.left), camera, edge_threshold)
+    write_ply(out / "points" / f"{frame.name}.ply", points, colours)
+    row.update({"points": len(points), "flying_pixels": dropped})
+
+
 def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: list[int], window: int,
-                  fmt: str, oracle: bool) -> dict:
-    """Route (when the model routes) and run one frame; write its files; return its row."""
+                  fmt: str, oracle: bool) -> tuple[dict, np.ndarray]:
+    """Route (when the model routes) and run one frame; write its files; return its row and disparity."""
     scenes = model.paths
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
@@ -217,7 +233,7 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
             row["d1"] = round(d1_all(d, gt, valid), 4)
     if frame.scene is not None:
         row["true_scene"] = frame.scene
-    return row
+    return row, d
 
 
 def summarise_stream(rows: list[dict], scenes: list[str], window: int | None) -> dict:

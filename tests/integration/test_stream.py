@@ -177,3 +177,19 @@ def test_skip_bad_records_the_frame_and_goes_on(synthetic, model, tmp_path, caps
     summary = json.loads((out / "summary.json").read_text())
     assert [s["frame"] for s in summary["skipped"]] == ["000004"] and "skipped 000004" in capsys.readouterr().out
     assert summary["frames"] == len(list((out / "disparity").iterdir()))
+
+
+def test_stream_with_a_camera_writes_depth_and_points_per_frame(synthetic, model, tmp_path):
+    from ragstereo.depth import read_ply
+
+    out = tmp_path / "out"
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out),
+                 "--format", "npy", "--focal", "80", "--baseline", "0.5"]) == 0
+    disparity = sorted((out / "disparity").iterdir())
+    assert [p.stem for p in disparity] == sorted(p.stem for p in (out / "depth").iterdir())
+    d, valid = formats.read_npy_disparity(disparity[0])
+    depth = np.load(out / "depth" / disparity[0].name)
+    assert np.allclose(depth[valid], 40.0 / d[valid], rtol=1e-5)
+    points, _ = read_ply(out / "points" / f"{disparity[0].stem}.ply")
+    row = next(csv.DictReader(open(out / "frames.csv")))
+    assert int(row["points"]) == len(points) and int(row["points"]) + int(row["flying_pixels"]) <= valid.sum()

@@ -134,6 +134,7 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--router", help="which of the model's routers decides (default: its first, the Scene Router; "
                    "expert-gate: the plain autoencoders)")
     p.add_argument("--format", default="png", choices=["png", "pfm", "npy"], help="disparity file format")
+    camera_options(p)
     p.add_argument("--skip-bad", action="store_true", help="record an unreadable frame in the summary and go on "
                    "(default: stop; the frames done are kept and the same command continues after them)")
     p.add_argument("--oracle", action="store_true", help="run each frame's labelled scene's path (the reference "
@@ -156,7 +157,8 @@ def cmd_stream(args: argparse.Namespace) -> int:
     window = args.window if args.window is not None else (model.router().config.window if model.routers else 1)
     settings = {"model": str(model_dir(args.model).resolve()), "scene": args.scene, "router": args.router}
     s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle,
-                     skip_bad=args.skip_bad, settings=settings)
+                     skip_bad=args.skip_bad, settings=settings, camera=resolve_camera(args),
+                     edge_threshold=args.edge_threshold)
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     for bad in s["skipped"]:
         print(f"skipped {bad['frame']}: {bad['reason']}")
