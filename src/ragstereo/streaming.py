@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from PIL import Image
 from tqdm import tqdm
 
 from ragstereo.data import formats
@@ -231,6 +232,9 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
         if valid.any():
             row["epe"] = round(epe(d, gt, valid), 4)
             row["d1"] = round(d1_all(d, gt, valid), 4)
+            (out / "error").mkdir(exist_ok=True)
+            with formats.atomic_path(out / "error" / f"{frame.name}.png") as tmp:
+                Image.fromarray(formats.colorize_error(d, gt, valid)).save(tmp, format="PNG")
     if frame.scene is not None:
         row["true_scene"] = frame.scene
     return row, d

@@ -193,3 +193,7 @@ def test_stream_with_a_camera_writes_depth_and_points_per_frame(synthetic, model
     points, _ = read_ply(out / "points" / f"{disparity[0].stem}.ply")
     row = next(csv.DictReader(open(out / "frames.csv")))
     assert int(row["points"]) == len(points) and int(row["points"]) + int(row["flying_pixels"]) <= valid.sum()
+    from PIL import Image
+
+    error = Image.open(out / "error" / f"{disparity[0].stem}.png")  # the frames carry ground truth
+    assert error.mode == "RGB" and error.size == Image.open(out / "color" / f"{disparity[0].stem}.png").size

@@ -269,3 +269,14 @@ def test_npy_header_promising_more_data_than_the_file_holds_is_refused_before_al
         fh.write(bytes(64))
     with pytest.raises(FormatError, match="header describes 160000000000 bytes"):
         formats.read_npy_disparity(path)
+
+
+def test_error_colours_follow_the_d1_threshold_on_a_log_scale():
+    target = np.array([[10.0, 10.0, 10.0, 100.0, 0.0]])
+    pred = np.array([[10.0, 12.0, 14.0, 104.0, 5.0]])  # errors 0, 2, 4, 4 (4 % of 100), no ground truth
+    rgb = formats.colorize_error(pred, target, target > 0)
+    assert rgb[0, 0].tolist() == [49, 54, 149]          # no error: the coolest bin
+    assert rgb[0, 1].tolist() == [224, 243, 248]        # 2/3 of the threshold: just below 1
+    assert rgb[0, 2].tolist() == [254, 224, 144]        # 4 px and 40 %: over both, 4/3 of the threshold
+    assert rgb[0, 3].tolist() == [224, 243, 248]        # 4 px but 4 % of 100: under the 5 % threshold
+    assert rgb[0, 4].tolist() == [0, 0, 0]

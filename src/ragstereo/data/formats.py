@@ -335,6 +335,28 @@ def colorize_disparity(disparity: np.ndarray, valid: np.ndarray | None = None,
     return np.round(rgb * 255).astype(np.uint8)
 
 
+# The KITTI devkit's error colour scale: the error relative to the D1 threshold (3 px and 5 %) in
+# log2 bins from 1/16 to 16, blue (far below) to red (far above); 1 is the outlier boundary.
+_ERROR_BINS = np.array([0, 1 / 16, 1 / 8, 1 / 4, 1 / 2, 1, 2, 4, 8, 16, np.inf])
+_ERROR_COLOURS = np.array([[49, 54, 149], [69, 117, 180], [116, 173, 209], [171, 217, 233], [224, 243, 248],
+                           [254, 224, 144], [253, 174, 97], [244, 109, 67], [215, 48, 39], [165, 0, 38]], np.uint8)
+
+
+def colorize_error(pred: np.ndarray, target: np.ndarray, valid: np.ndarray, abs_threshold: float = 3.0,
+                   rel_threshold: float = 0.05) -> np.ndarray:
+    """RGB uint8 image of |pred - target| on the KITTI devkit's log scale: each pixel's error over the
+    D1 threshold, min(e / 3 px, (e / d_true) / 5 %), binned by powers of two (>= 1: an outlier, warm);
+    pixels without ground truth are black."""
+    err = np.abs(np.asarray(pred, np.float64) - np.asarray(target, np.float64))
+    ok = np.asarray(valid, bool) & (np.asarray(target) > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scaled = np.minimum(err / abs_threshold, err / np.abs(np.asarray(target, np.float64)) / rel_threshold)
+    idx = np.clip(np.searchsorted(_ERROR_BINS, np.where(ok, scaled, 0.0), side="right") - 1, 0, 9)
+    rgb = _ERROR_COLOURS[idx]
+    rgb[~ok] = 0
+    return rgb
+
+
 def write_color_disparity(path: str | os.PathLike, disparity: np.ndarray,
                           valid: np.ndarray | None = None, max_disp: float | None = None) -> None:
     """Write the colourised disparity as an 8-bit RGB PNG."""
