@@ -9,21 +9,11 @@ Needs the extra ragstereo[onnx]. The graph is traced at the size itself (a multi
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
-
-def _median(fn, repeats: int) -> float:
-    fn()
-    fn()
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+from bench_network import _median_time  # this folder is on sys.path when the script runs
 
 
 def main() -> None:
@@ -54,9 +44,9 @@ def main() -> None:
         feed = {"left": left.numpy(), "right": right.numpy()}
         with torch.inference_mode():
             want = model(left, right).numpy()
-            torch_s = _median(lambda: model(left, right), args.repeats)
+            torch_s = _median_time(lambda: model(left, right), args.repeats)
         got = session.run(None, feed)[0]
-        ort_s = _median(lambda: session.run(None, feed), args.repeats)
+        ort_s = _median_time(lambda: session.run(None, feed), args.repeats)
     print(f"{args.preset} base network, batch 1 at {h} x {w}, {torch.get_num_threads()} threads, torch "
           f"{torch.__version__}, onnxruntime {ort.__version__}")
     print(f"export {export_s:.1f} s; PyTorch {1000 * torch_s:.1f} ms, onnxruntime {1000 * ort_s:.1f} ms "

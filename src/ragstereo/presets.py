@@ -112,16 +112,22 @@ _SECTIONS = {"synthetic": RenderSize, "net": NetConfig, "train": TrainConfig, "s
              "growth": GrowthConfig, "router": RouterConfig, "baselines": BaselineConfig, "selfsup": SelfSupConfig}
 
 
-def preset_from_dict(data: dict) -> Preset:
-    """The preset a run's ``config.yaml`` ``settings`` describe; an unknown key is an error naming it."""
+def _check_keys(data: dict, cls, where: str) -> set[str]:
+    """The field names of dataclass ``cls``; an error naming the first key of ``data`` that is not one."""
     from dataclasses import fields
 
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(data) - names)
+    if unknown:
+        raise ValueError(f"unknown settings key '{where}.{unknown[0]}'; known: {sorted(names)}")
+    return names
+
+
+def preset_from_dict(data: dict) -> Preset:
+    """The preset a run's ``config.yaml`` ``settings`` describe; an unknown key is an error naming it."""
     if not isinstance(data, dict):
         raise ValueError(f"settings must be a mapping, got {type(data).__name__}")
-    known = {f.name for f in fields(Preset)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"unknown settings key {unknown[0]!r}; known: {sorted(known)}")
+    known = _check_keys(data, Preset, "settings")
     values = {}
     for key, value in data.items():
         if key not in _SECTIONS:
@@ -130,10 +136,7 @@ def preset_from_dict(data: dict) -> Preset:
         cls = _SECTIONS[key]
         if not isinstance(value, dict):
             raise ValueError(f"settings.{key} must be a mapping, got {value!r}")
-        names = {f.name for f in fields(cls)}
-        bad = sorted(set(value) - names)
-        if bad:
-            raise ValueError(f"unknown settings key 'settings.{key}.{bad[0]}'; known: {sorted(names)}")
+        _check_keys(value, cls, f"settings.{key}")
         try:
             values[key] = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
         except (TypeError, ValueError) as exc:

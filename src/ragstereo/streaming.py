@@ -152,17 +152,22 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
                 rows.append(row)
                 log.write(json.dumps(row) + "\n")
                 log.flush()
-        finished = [r for r in rows if "skipped" not in r]
-        summary = summarise_stream(finished, scenes, window if model.routed else None)
-        summary["oracle"] = oracle
-        summary["skipped"] = [{"frame": r["frame"], "reason": r["skipped"]} for r in rows if "skipped" in r]
-        with formats.atomic_path(out / "frames.csv") as tmp, open(tmp, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in finished for c in r)))
-            writer.writeheader()
-            writer.writerows(finished)
-        with formats.atomic_path(out / "summary.json") as tmp:
-            tmp.write_text(json.dumps(summary, indent=2))
-        (out / PROGRESS).unlink()
+        return _finish(out, rows, scenes, window if model.routed else None, oracle)
+
+
+def _finish(out: Path, rows: list[dict], scenes: list[str], window: int | None, oracle: bool) -> dict:
+    """``frames.csv`` and ``summary.json`` of a finished stream; the progress record goes."""
+    finished = [r for r in rows if "skipped" not in r]
+    summary = summarise_stream(finished, scenes, window)
+    summary["oracle"] = oracle
+    summary["skipped"] = [{"frame": r["frame"], "reason": r["skipped"]} for r in rows if "skipped" in r]
+    with formats.atomic_path(out / "frames.csv") as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, list(dict.fromkeys(c for r in finished for c in r)))
+        writer.writeheader()
+        writer.writerows(finished)
+    with formats.atomic_path(out / "summary.json") as tmp:
+        tmp.write_text(json.dumps(summary, indent=2))
+    (out / PROGRESS).unlink()
     return summary
 
 

@@ -85,8 +85,19 @@ def make_cityscapes(root):
             Image.fromarray(arr).save(p)
 
 
+def make_middlebury(root):
+    _img(root / "motorcycle" / "im0.png")
+    _img(root / "motorcycle" / "im1.png")
+    disp = np.full((H, W), 5.0, np.float32)
+    disp[0] = np.inf  # unknown
+    formats.write_pfm(root / "motorcycle" / "disp0.pfm", disp)
+    (root / "motorcycle" / "calib.txt").write_text("cam0=[100 0 6; 0 100 4; 0 0 1]\ndoffs=2\nbaseline=150\n")
+
+
 MAKERS = {"drivingstereo": make_drivingstereo, "kitti-raw": make_kitti_raw, "kitti-stereo": make_kitti_stereo,
-          "vkitti2": make_vkitti2, "sceneflow": make_sceneflow, "cityscapes": make_cityscapes}
+          "vkitti2": make_vkitti2, "sceneflow": make_sceneflow, "cityscapes": make_cityscapes,
+          "middlebury": make_middlebury}
+TEST_ONLY = {"middlebury"}  # one evaluation pair per scene
 
 
 def test_every_layout_has_a_fake_tree():
@@ -99,9 +110,9 @@ def test_layout_reads_fake_tree(tmp_path, name):
     layout = get_layout(name)
     for scene in layout.SCENES:
         split = layout.scene_split(tmp_path, scene, seed=0)
-        assert split.train and split.test
+        assert split.test and (bool(split.train) != (name in TEST_ONLY))
         assert not {r.left for r in split.train} & {r.left for r in split.test}
-        sample = load_record(split.train[0])
+        sample = load_record((split.train or split.test)[0])
         assert sample["left"].shape[0] == 3 and sample["disparity"].shape == sample["left"].shape[1:]
         assert sample["valid"].any()
 
@@ -113,6 +124,7 @@ def test_split_is_deterministic(tmp_path, name):
     scene = layout.SCENES[0]
     a, b = layout.scene_split(tmp_path, scene, 0), layout.scene_split(tmp_path, scene, 0)
     assert [r.left for r in a.train] == [r.left for r in b.train]
+    assert [r.left for r in a.test] == [r.left for r in b.test]
 
 
 @pytest.mark.parametrize("name", sorted(MAKERS))
@@ -170,4 +182,4 @@ def test_unknown_scene_and_layout():
     with pytest.raises(ValueError, match="unknown DrivingStereo scene"):
         get_layout("drivingstereo").scene_split(".", "snowy", 0)
     with pytest.raises(ValueError, match="unknown dataset layout"):
-        get_layout("middlebury")
+        get_layout("no-such-layout")

@@ -152,24 +152,15 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         if distributed.is_main():
             (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
-        evaluation = Clock()
-        if strategy.sees_all_scenes and i < len(stream) - 1:  # trains at the end: nothing to evaluate yet
-            rows = {"epe": [math.nan] * (i + 1), "d1": [math.nan] * (i + 1), "routers": {}}
-        else:
-            rows = evaluate_seen(strategy, stream, i, progress)
-        seconds["evaluate"].append(evaluation.read()["wall"])
-        spent = clock.read()
-        seconds.setdefault("cpu", []).append(spent["cpu"])
-        seconds.setdefault("steal", []).append(spent["steal"])
-        row_epe, row_d1 = rows["epe"], rows["d1"]
-        epe.append(row_epe)
-        d1.append(row_d1)
+        rows = _evaluate_scene(strategy, stream, i, progress, clock, seconds)
+        epe.append(rows["epe"])
+        d1.append(rows["d1"])
         for name, res in rows["routers"].items():
             mine = routed.setdefault(name, {"epe": [], "d1": []})
             mine["epe"].append(res["epe"])
             mine["d1"].append(res["d1"])
             mine["confusion"] = res["confusion"]
-        strategy.context.logger(event="scene", scene=scene.name, index=i, epe=row_epe, d1=row_d1,
+        strategy.context.logger(event="scene", scene=scene.name, index=i, epe=rows["epe"], d1=rows["d1"],
                                 path=info.get("path"), reused_layers=info.get("reused_layers"))
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
@@ -186,6 +177,21 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     results["environment"] = started_with
     _write_json(out / "results.json", results)
     return results
+
+
+def _evaluate_scene(strategy, stream, i: int, progress: bool, clock: Clock, seconds: dict) -> dict:
+    """The row of the matrices after scene ``i`` (NaN while a joint strategy has not trained yet),
+    with the evaluation's wall time and the scene's CPU time and steal share added to ``seconds``."""
+    evaluation = Clock()
+    if strategy.sees_all_scenes and i < len(stream) - 1:  # trains at the end: nothing to evaluate yet
+        rows = {"epe": [math.nan] * (i + 1), "d1": [math.nan] * (i + 1), "routers": {}}
+    else:
+        rows = evaluate_seen(strategy, stream, i, progress)
+    seconds["evaluate"].append(evaluation.read()["wall"])
+    spent = clock.read()
+    seconds.setdefault("cpu", []).append(spent["cpu"])
+    seconds.setdefault("steal", []).append(spent["steal"])
+    return rows
 
 
 def environment() -> dict:
