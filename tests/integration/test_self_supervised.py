@@ -46,7 +46,7 @@ def test_self_mode_never_reads_training_labels(name, stream, proxy, tmp_path, mo
                      progress=False)
     assert res["supervision"] == "self" and not math.isnan(res["fae"]["epe"])
     assert any(p.startswith(str(proxy.train[0].disparity.parent)) for p in test_reads)  # the proxy's labels are used
-    with pytest.raises(ValueError, match="another stream, method, seed or supervision"):
+    with pytest.raises(ValueError, match=r"other settings \(supervision\)"):
         run_stream(STRATEGIES[name](StrategyContext(PRESET, torch.device("cpu"), progress=False)), stream,
                    tmp_path / "run", "synthetic-weather", "smoke", progress=False)
 
@@ -124,7 +124,9 @@ def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(p
     assert (default.lr, default.crop, default.steps) == (PRESET.train.lr, PRESET.train.crop, PRESET.train.steps)
     supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).train_config()
     assert (supervised.lr, supervised.crop, supervised.supervision) == (PRESET.train.lr, PRESET.train.crop, "supervised")
-    assert main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"]) == 2
+    with pytest.raises(SystemExit) as exit_:  # refused by the option's type, before anything runs
+        main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"])
+    assert exit_.value.code == 2
 
 
 @pytest.mark.parametrize("crop", ["12", "36,96", "0x48"])
