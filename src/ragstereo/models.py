@@ -4,6 +4,7 @@ interface (:class:`ContinualModel`) every loaded model has."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import torch
 
@@ -12,7 +13,7 @@ from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.mixture import MixtureOfExperts
-from ragstereo.nn.network import NetConfig, StereoNet
+from ragstereo.nn.network import NetConfig, StereoNet, inference_bytes
 from ragstereo.router.features import SceneFeatures
 from ragstereo.router.router import Route, SceneRouter
 
@@ -243,3 +244,24 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
 def model_scenes(manifest: dict) -> list[str]:
     """The scenes a checkpoint's model has learned, in order."""
     return list(manifest.get("model", {}).get("scenes") or manifest.get("scenes") or [])
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
+    """Refuse a pair larger than ``max_pixels`` or than this machine's memory can hold for ``config``."""
+    if max_pixels is not None and height * width > max_pixels:
+        raise ValueError(f"a {width} x {height} pair has more than --max-pixels {max_pixels} pixels; resize it")
+    need, have = inference_bytes(config, height, width), available_memory()
+    if have is not None and need > have:
+        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "
+                         f"{have / 1e9:.1f} GB are available; resize it (or crop it)")

@@ -28,6 +28,7 @@ from tqdm import tqdm
 from ragstereo.data import formats
 from ragstereo.data.records import IMAGE_SUFFIXES, LayoutError
 from ragstereo.locks import folder_lock
+from ragstereo.models import check_size
 from ragstereo.metrics import d1_all, epe
 from ragstereo.router.router import majority
 
@@ -214,6 +215,7 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
     left, right = to_t(formats.read_image(frame.left)), to_t(formats.read_image(frame.right))
     if left.shape != right.shape:
         raise formats.FormatError(frame.left, "left and right images differ in size")
+    check_size(model.config, *left.shape[2:], None)
     row = {"frame": frame.name, "left": str(frame.left)}
     if model.routed:
         route, route_ms = _timed(lambda: model.route(left), device)

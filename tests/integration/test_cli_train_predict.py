@@ -146,3 +146,15 @@ def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, 
     assert diff < 1e-3, printed
     assert main(["export", "--model", str(trained), "--out", str(out), "--size", "50x96"]) == 2
     assert "multiple of the stride" in capsys.readouterr().err
+
+
+def test_predict_refuses_a_pair_too_large_for_the_memory_or_the_limit(trained, tmp_path, monkeypatch, capsys):
+    from ragstereo import models
+
+    left, right = _pair(tmp_path, 24, 40)
+    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.png")]
+    assert main(args + ["--max-pixels", "500"]) == 2
+    assert "more than --max-pixels 500" in capsys.readouterr().err
+    monkeypatch.setattr(models, "available_memory", lambda: 1000)
+    assert main(args) == 2
+    assert "needs about" in capsys.readouterr().err and not (tmp_path / "d.png").exists()

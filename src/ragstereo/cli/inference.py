@@ -20,6 +20,8 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
                    "with AVX512-BF16 or AMX; see the README for its accuracy cost")
+    p.add_argument("--max-pixels", type=number(int, at_least=1), help="refuse larger pairs (default: refuse only "
+                   "what this machine's memory cannot hold)")
     camera_options(p)
 
 
@@ -70,7 +72,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data import formats
-    from ragstereo.models import load_model
+    from ragstereo.models import check_size, load_model
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
@@ -88,6 +90,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     model, manifest = load_model(model_dir(args.model), device)
+    check_size(model.config, *left.shape[:2], args.max_pixels)
     if args.scene:
         model.select(args.scene)
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)

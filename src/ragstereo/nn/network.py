@@ -283,3 +283,14 @@ class StereoNet(nn.Module):
 
 def count_parameters(module: nn.Module) -> int:
     return sum(p.numel() for p in module.parameters())
+
+
+def inference_bytes(config: NetConfig, height: int, width: int, batch: int = 1) -> int:
+    """About the peak memory of one forward pass at (height, width): the cost volume and the widest
+    Matching Net states at 1/3 resolution, and the full-resolution score volume of the soft-argmin
+    with its softmax (the largest tensors; float32)."""
+    h, w = -(-height // config.stride) * config.stride, -(-width // config.stride) * config.stride
+    cells = (h // 3) * (w // 3) * (config.maxdisp // 3)
+    volume = cells * (2 * STEPS * config.feature_width + 2 * STEPS * config.matching_width)
+    scores = 3 * h * w * config.maxdisp
+    return 4 * batch * (volume + scores)
