@@ -138,3 +138,16 @@ def read_ply(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     points = np.stack([vertex[a] for a in "xyz"], 1)
     colours = np.stack([vertex[c] for c in ("red", "green", "blue")], 1)
     return points, colours
+
+
+def write_depth_and_points(depth_path: str | os.PathLike, ply_path: str | os.PathLike, disparity: np.ndarray,
+                           image: np.ndarray, camera: StereoCamera, edge_threshold: float | None = 1.0) -> dict:
+    """Metric depth as .npy (metres, 0 where none) and the coloured point cloud as PLY; returns the
+    depth range over valid pixels (None where none), the point count and the flying pixels left out."""
+    depth, valid = depth_from_disparity(disparity, camera)
+    with atomic_path(depth_path) as tmp:
+        np.save(tmp, depth)
+    points, colours, dropped = point_cloud(disparity, image, camera, edge_threshold)
+    write_ply(ply_path, points, colours)
+    span = (float(depth[valid].min()), float(depth[valid].max())) if valid.any() else None
+    return {"depth_range": span, "points": len(points), "flying_pixels": dropped}

@@ -197,14 +197,11 @@ def _resume_rows(out: Path, identity: dict) -> list[dict]:
 
 
 def _write_depth(out: Path, frame: Frame, disparity: np.ndarray, camera, edge_threshold: float, row: dict) -> None:
-    from ragstereo.depth import depth_from_disparity, point_cloud, write_ply
+    from ragstereo.depth import write_depth_and_points
 
-    depth, _ = depth_from_disparity(disparity, camera)
-    with formats.atomic_path(out / "depth" / f"{frame.name}.npy") as tmp:
-        np.save(tmp, depth)
-    points, colours, dropped = point_cloud(disparity, formats.read_image(frame.left), camera, edge_threshold)
-    write_ply(out / "points" / f"{frame.name}.ply", points, colours)
-    row.update({"points": len(points), "flying_pixels": dropped})
+    done = write_depth_and_points(out / "depth" / f"{frame.name}.npy", out / "points" / f"{frame.name}.ply",
+                                  disparity, formats.read_image(frame.left), camera, edge_threshold)
+    row.update({"points": done["points"], "flying_pixels": done["flying_pixels"]})
 
 
 def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: list[int], window: int,

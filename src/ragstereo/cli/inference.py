@@ -50,20 +50,14 @@ def resolve_camera(args):
 
 def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> str:
     """``<out>_depth.npy`` (metres, 0 where none) and ``<out>.ply``; returns what was written, for people."""
-    import numpy as np
+    from ragstereo.depth import write_depth_and_points
 
-    from ragstereo.data.formats import atomic_path
-    from ragstereo.depth import depth_from_disparity, point_cloud, write_ply
-
-    depth, valid = depth_from_disparity(disparity, camera)
     depth_path, ply = out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")
-    with atomic_path(depth_path) as tmp:
-        np.save(tmp, depth)
-    points, colours, dropped = point_cloud(disparity, image, camera, edge_threshold)
-    write_ply(ply, points, colours)
-    near = f"{depth[valid].min():.2f}..{depth[valid].max():.2f} m" if valid.any() else "no valid pixel"
-    return (f"; depth {near} in {depth_path}; {len(points):,} points in {ply} ({dropped:,} flying pixels at "
-            f"depth edges left out, threshold {edge_threshold:g} px)")
+    done = write_depth_and_points(depth_path, ply, disparity, image, camera, edge_threshold)
+    span = done["depth_range"]
+    near = f"{span[0]:.2f}..{span[1]:.2f} m" if span else "no valid pixel"
+    return (f"; depth {near} in {depth_path}; {done['points']:,} points in {ply} ({done['flying_pixels']:,} flying "
+            f"pixels at depth edges left out, threshold {edge_threshold:g} px)")
 
 
 @command("predict", "disparity of one stereo pair")(_predict_options)

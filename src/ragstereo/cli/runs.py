@@ -96,9 +96,6 @@ def resolve_preset(args):
         apply_config(args)
     settings = getattr(args, "config_settings", None)
     preset = preset_from_dict(settings) if settings is not None else get_preset(args.preset)
-    for option in ("steps", "search_epochs", "growth_epochs", "pretrain_steps"):
-        if (getattr(args, option, None) or 0) < 0:
-            raise ValueError(f"--{option.replace('_', '-')} must be 0 or more")
     if getattr(args, "steps", None) is not None:  # 0 is meaningful: in self mode, the proxy's training only
         preset = replace(preset, train=replace(preset.train, steps=args.steps))
     if getattr(args, "bf16", False):
