@@ -40,6 +40,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--grace-epochs", type=number(int, at_least=0), help="search and growth: epochs of uniform sampling before ranking")
     p.add_argument("--recalibrate", type=number(int, at_least=0), help="search and growth: training batches that rebuild a sample's "
                    "BatchNorm statistics before it is scored (0: off)")
+    p.add_argument("--max-skip", type=number(int, at_least=0), help="cell search: at most this many skip edges per "
+                   "derived cell (P-DARTS, DARTS+: 2); the least confident skips become their best other op")
     p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
                    "search supernet's")
     p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
@@ -109,6 +111,8 @@ def resolve_preset(args):
         preset = replace(preset, search=replace(preset.search, **shared), growth=replace(preset.growth, **shared))
     if getattr(args, "no_inherit", False):
         preset = replace(preset, search=replace(preset.search, inherit=False))
+    if getattr(args, "max_skip", None) is not None:
+        preset = replace(preset, search=replace(preset.search, max_skip=args.max_skip))
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"))
               if getattr(args, a, None) is not None}
