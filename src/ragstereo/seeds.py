@@ -1,4 +1,12 @@
-"""Runs repeated over seeds: grouping them and folding their comparison rows into mean and spread.
+"""Seeds: the one scheme every random stream of a run is seeded by, and runs repeated over seeds.
+
+Every generator of a run (batch order, augmentation, the search's sampler, BatchNorm
+recalibration batches, the routers' autoencoders, the global torch seed of a scene) is seeded by
+:func:`derive_seed` from a path of keys that names it: the run seed, the scene index, the phase
+(``"search"``, ``"growth"``, ``"train"``, ``"proxy"``, ``"fisher"``, ``"router"``, ``"global"``) and,
+inside a phase, the stream (``"sampler"``, ``"calibrate"``). Distinct paths give unrelated 63-bit
+seeds, so no two runs, scenes or phases share a stream (the earlier ``seed * 1000 + index`` beside
+``seed + index`` let run seed 1's first scene and run seed 0's second draw the same batches).
 
 A comparison row (``report.method_row``) holds one run's figures. :func:`fold` turns the rows of
 one method's seeds into one row of the same keys holding the means, plus ``std`` (per key, None
@@ -8,12 +16,25 @@ table and plot reads single-seed and multi-seed rows alike.
 
 from __future__ import annotations
 
+import hashlib
 from typing import Sequence
 
 from ragstereo.stats import summary
 
 FIGURES = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe",
            "seconds", "cpu_seconds")
+
+
+def derive_seed(*keys: int | str) -> int:
+    """The seed of the random stream named by ``keys`` (e.g. ``derive_seed(run_seed, scene, "train")``):
+    the first 63 bits of the BLAKE2b digest of the keys, so nested names never collide by arithmetic."""
+    if not keys:
+        raise ValueError("derive_seed needs at least one key")
+    for key in keys:
+        if not isinstance(key, (int, str)) or isinstance(key, bool) or (isinstance(key, str) and "/" in key):
+            raise ValueError(f"seed keys are integers or names without '/', got {key!r}")
+    digest = hashlib.blake2b("/".join(str(k) for k in keys).encode(), digest_size=8).digest()
+    return int.from_bytes(digest, "little") >> 1
 
 
 def parse_seeds(text: str) -> list[int]:

@@ -58,3 +58,22 @@ def test_summary_fold_and_seed_parsing():
     assert group(["a", "b", "a"], [0, 0, 1]) == {"a": [0, 2], "b": [1]}
     with pytest.raises(ValueError):
         group(["a", "a"], [3, 3])
+
+
+def test_derive_seed_is_fixed_distinct_and_nested_without_collisions():
+    from ragstereo.seeds import derive_seed
+
+    # a known answer: the scheme must not drift, or every run's numbers move
+    assert derive_seed(0, 0, "train") == derive_seed(0, 0, "train")
+    assert derive_seed(0, 0, "train") == int.from_bytes(
+        __import__("hashlib").blake2b(b"0/0/train", digest_size=8).digest(), "little") >> 1
+    # the collisions of the old scheme: run 1 scene 0 against run 0 scene 1 (seed + index), and a
+    # stream's calibration (seed + 1) against the next scene's training
+    assert derive_seed(1, 0, "train") != derive_seed(0, 1, "train")
+    assert derive_seed(derive_seed(0, 0, "search"), "calibrate") != derive_seed(0, 1, "search")
+    seeds = {derive_seed(run, scene, phase) for run in range(5) for scene in range(20)
+             for phase in ("search", "growth", "train", "proxy", "fisher", "router", "global")}
+    assert len(seeds) == 5 * 20 * 7 and all(0 <= s < 2 ** 63 for s in seeds)
+    for bad in ((), ("a/b",), (1.5,), (True,)):
+        with pytest.raises(ValueError):
+            derive_seed(*bad)

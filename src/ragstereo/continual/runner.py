@@ -6,7 +6,7 @@ Run folder: ``config.yaml`` (resolved settings), ``metrics.jsonl`` (every step a
 logs, the path and the reused layers), ``model/`` (checkpoint after every scene; its manifest
 also holds the result rows so far, so the two can never disagree), ``results.json`` at the end. A run started again on the same folder
 continues after the last completed scene; since every scene's randomness is seeded from the run
-seed and the scene's index alone, the results equal those of an uninterrupted run.
+seed and the scene's index alone (``seeds.derive_seed``), the results equal those of an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.locks import folder_lock
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.seeds import derive_seed
 from ragstereo.timing import Clock, run_totals
 
 log = logging.getLogger(__name__)
@@ -145,7 +146,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         if stop_after is not None and i >= stop_after:
             return None
         scene = stream[i]
-        torch.manual_seed(seed * 1000 + i)
+        torch.manual_seed(derive_seed(seed, i, "global"))
         clock = Clock()
         info = strategy.learn(scene, i) or {}
         seconds["learn"].append(clock.read()["wall"])

@@ -21,6 +21,7 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import STEPS, Genotype, all_edges, edges_of_node
 from ragstereo.nn.network import NetConfig, StereoNet
 from ragstereo.nn.ops import PARTS, op_names
+from ragstereo.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.search.mdenas import MultinomialSearch
 from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
@@ -88,12 +89,13 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
     """Search the cells for one scene; returns the genotype, the search log and the trained supernet."""
     if not val:
         raise ValueError("cell search needs held-out validation pairs")
-    search = config.new_search([len(op_names(part)) for part, _ in CHOICES], torch.Generator().manual_seed(seed))
+    sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
+    search = config.new_search([len(op_names(part)) for part, _ in CHOICES], sampler)
     supernet = StereoNet(net_config, supernet=True).to(device)
     phase = config.phase_training(train_config)
     trainer = Trainer(supernet, supernet, supernet.parameters(), train, phase, net_config.maxdisp, device,
                       seed, logger, total_steps=config.epochs * config.steps_per_epoch)
-    calibration = batch_stream(train, phase, seed + 1, with_labels=False, shard=False)
+    calibration = batch_stream(train, phase, derive_seed(seed, "calibrate"), with_labels=False, shard=False)
     val_pairs = list(val)[: config.val_pairs]
 
     def train_epoch(sample, epoch):

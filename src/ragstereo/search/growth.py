@@ -28,6 +28,7 @@ import torch
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
+from ragstereo.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
 
@@ -95,7 +96,8 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     for name, unit in new_units.items():
         model.add_unit(name, unit.to(device), scene, genotype_index)
     probs, counts = initial_state(num_old, config.c0, config.gamma)
-    search = config.new_search([n + 1 for n in num_old], torch.Generator().manual_seed(seed), probs, counts)
+    sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
+    search = config.new_search([n + 1 for n in num_old], sampler, probs, counts)
     phi = config.phi_ratio * base_params
     state = {"path": [n for n in num_old]}  # the sampled path the trainer's predictor runs
 
@@ -109,7 +111,7 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     phase = config.phase_training(train_config)
     trainer = Trainer(model, predict, params, train, phase, model.config.maxdisp, device, seed, logger,
                       lambda: model.train_only(on_path()), total_steps=config.epochs * config.steps_per_epoch)
-    calibration = batch_stream(train, phase, seed + 1, with_labels=False, shard=False)
+    calibration = batch_stream(train, phase, derive_seed(seed, "calibrate"), with_labels=False, shard=False)
     val_pairs = list(val)[: config.val_pairs]
 
     def apply(path):

@@ -9,6 +9,7 @@ import torch
 
 from ragstereo.data.benchmarks import Scene
 from ragstereo.presets import Preset
+from ragstereo.seeds import derive_seed
 from ragstereo.data.records import StereoRecord
 from ragstereo.training import JsonlLog, TrainConfig, fit
 
@@ -51,6 +52,11 @@ class Strategy:
 
     # -- training helpers shared by the strategies ------------------------------------------------
 
+    def seed_of(self, *keys: int | str) -> int:
+        """The seed of one random stream of this run: ``seeds.derive_seed(run seed, *keys)``, keys such
+        as ``(scene index, "train")`` or ``("proxy",)`` for what happens before the first scene."""
+        return derive_seed(self.context.seed, *keys)
+
     @property
     def self_supervised(self) -> bool:
         return self.context.supervision == "self"
@@ -87,12 +93,12 @@ class Strategy:
                    ctx.preset.net.maxdisp, ctx.device, seed=seed, logger=ctx.logger, desc=desc,
                    progress=ctx.progress, extra_loss=extra_loss)
 
-    def pretrain_on_proxy(self, net: torch.nn.Module, seed: int) -> dict | None:
+    def pretrain_on_proxy(self, net: torch.nn.Module) -> dict | None:
         """Self mode: supervised pre-training on the proxy source, the start of every baseline."""
         if not self.self_supervised:
             return None
         proxy = self.context.proxy
-        return self.fit(net, proxy.train, proxy.val, f"pretrain {proxy.name}", seed,
+        return self.fit(net, proxy.train, proxy.val, f"pretrain {proxy.name}", self.seed_of("proxy"),
                         steps=self.context.preset.selfsup.pretrain_steps, supervised=True)
 
     def begin(self, stream: list[Scene]) -> None:

@@ -59,13 +59,13 @@ class EWC(Finetune):
         self.anchors: list[Anchor] = []
 
     def learn(self, scene: Scene, index: int) -> dict:
-        ctx, cfg = self.context, self.context.preset.baselines
+        cfg = self.context.preset.baselines
         if index == 0:
-            self.pretrain_on_proxy(self.net, ctx.seed)
+            self.pretrain_on_proxy(self.net)
         penalty = (lambda batch, pred: ewc_penalty(self.net, self.anchors, cfg.ewc_lambda)) if self.anchors else None
-        result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}", ctx.seed + index,
-                          extra_loss=penalty)
-        fisher = self.fisher(scene, ctx.seed * 1000 + index)
+        result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}",
+                          self.seed_of(index, "train"), extra_loss=penalty)
+        fisher = self.fisher(scene, self.seed_of(index, "fisher"))
         weights = {n: p.detach().clone() for n, p in self.net.named_parameters()}
         if cfg.ewc_mode == "online" and self.anchors:
             old, _ = self.anchors[0]

@@ -39,20 +39,19 @@ class ExpertGate(Strategy):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, cfg = self.context, self.context.preset.baselines
-        seed = ctx.seed * 1000 + index
         self.bank.requires_grad_(False)
         info = {}
         if index == 0:
             net = StereoNet(ctx.preset.net).to(ctx.device)
             self.bank.add(net)
-            self.pretrain_on_proxy(net, ctx.seed)
+            self.pretrain_on_proxy(net)
             result = self._train(net, scene, index, None)
             train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
             self.gate = SceneRouter(train_f.shape[1], replace(ctx.preset.router, lam=0.0)).to(ctx.device)
-            info["gate"] = self.gate.add_scene(train_f, held_f, seed)
+            info["gate"] = self.gate.add_scene(train_f, held_f, self.seed_of(index, "router"))
         else:
             train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
-            info["gate"] = self.gate.add_scene(train_f, held_f, seed)
+            info["gate"] = self.gate.add_scene(train_f, held_f, self.seed_of(index, "router"))
             errors = self.gate.errors(held_f if len(held_f) else train_f).mean(0)
             relatedness = 1 - (errors[:-1] - errors[-1]) / errors[-1]
             source = int(relatedness.argmax())
@@ -71,7 +70,7 @@ class ExpertGate(Strategy):
     def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
         ctx = self.context
         lwf = None if teacher is None else distillation_loss(teacher, ctx.preset.baselines.distill_weight)
-        return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", ctx.seed + index,
+        return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", self.seed_of(index, "train"),
                         extra_loss=lwf)
 
     def predict(self, left, right, scene=None):

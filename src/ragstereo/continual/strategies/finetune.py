@@ -18,9 +18,9 @@ class Finetune(Strategy):
 
     def learn(self, scene: Scene, index: int) -> dict:
         if index == 0:
-            self.pretrain_on_proxy(self.net, self.context.seed)
+            self.pretrain_on_proxy(self.net)
         result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}",
-                          self.context.seed + index)
+                          self.seed_of(index, "train"))
         self.scenes.append(scene.name)
         self.net.eval()
         return {"val": result["val"]}

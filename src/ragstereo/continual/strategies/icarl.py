@@ -75,11 +75,11 @@ class ICaRL(Finetune):
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, cfg = self.context, self.context.preset.baselines
         if index == 0:
-            self.pretrain_on_proxy(self.net, ctx.seed)
+            self.pretrain_on_proxy(self.net)
         # the first scene has nothing to remember
         distill = distillation_loss(frozen_teacher(self.net), cfg.distill_weight) if self.memory else None
         result = self.fit(self.net, list(scene.train) + self.memory, self.val_records(scene), f"train {scene.name}",
-                          ctx.seed + index, extra_loss=distill)
+                          self.seed_of(index, "train"), extra_loss=distill)
         count = max(1, round(cfg.memory * len(scene.train)))
         order = herding(pooled_features(self.net, scene.train, ctx.device), count)
         self.memory += [scene.train[i] for i in order]

@@ -24,11 +24,10 @@ class Joint(Finetune):
         self.scenes.append(scene.name)
         if index < len(self.stream) - 1:
             return {"deferred": "joint training runs when the last scene arrives"}
-        ctx = self.context
-        self.pretrain_on_proxy(self.net, ctx.seed)
+        self.pretrain_on_proxy(self.net)
         steps = self.train_config().steps * len(self.stream)
         val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
         result = self.fit(self.net, union(self.stream, "train"), val, f"train joint ({len(self.stream)} scenes)",
-                          ctx.seed, steps=steps)
+                          self.seed_of("train"), steps=steps)
         self.net.eval()
         return {"val": result["val"], "steps": steps, "pairs": len(union(self.stream, "train"))}

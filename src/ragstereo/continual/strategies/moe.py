@@ -34,19 +34,19 @@ class MoE(Strategy):
         self.scenes.append(scene.name)
         if index < len(self.stream) - 1:
             return {"deferred": "the mixture trains when the last scene arrives"}
-        ctx, model = self.context, self.model
+        model = self.model
         train = union(self.stream, "train")
         with torch.no_grad():  # standardise the gate's input with the training images' statistics
             stats = torch.cat([colour_statistics(load_record(r, with_labels=False)["left"][None]) for r in train])
             model.feature_mean.copy_(stats.mean(0))
             model.feature_std.copy_(stats.std(0).clamp_min(1e-6))
-        if self.pretrain_on_proxy(model.bank.experts[0], ctx.seed) is not None:
+        if self.pretrain_on_proxy(model.bank.experts[0]) is not None:
             for expert in model.bank.experts[1:]:  # every expert starts from the proxy weights
                 expert.load_state_dict(model.bank.experts[0].state_dict())
         steps = self.train_config().steps * len(self.stream)
         val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
-        result = self.fit(model, train, val, f"train moe ({len(self.stream)} experts)", ctx.seed, steps=steps,
-                          extra_loss=lambda batch, pred: model.balance_loss)
+        result = self.fit(model, train, val, f"train moe ({len(self.stream)} experts)", self.seed_of("train"),
+                          steps=steps, extra_loss=lambda batch, pred: model.balance_loss)
         model.eval()
         return {"val": result["val"], "steps": steps}
 

@@ -47,7 +47,6 @@ class RAG(Strategy):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, preset = self.context, self.context.preset
-        seed = ctx.seed * 1000 + index
         # labels for the search and growth: the scene's own, or in self mode the proxy's, dressed in
         # the scene's colours (statistics of its training images; their ground truth is never read)
         search_train, search_val, growth_config, proxy_log = scene.train, scene.val, preset.growth, None
@@ -61,8 +60,8 @@ class RAG(Strategy):
         supernet = None
         if preset.search.epochs > 0:
             genotype, search_log, supernet = search_cells(search_train, search_val, preset.net, preset.train,
-                                                          preset.search, ctx.device, seed, ctx.logger, ctx.progress,
-                                                          f"search {scene.name}")
+                                                          preset.search, ctx.device, self.seed_of(index, "search"),
+                                                          ctx.logger, ctx.progress, f"search {scene.name}")
         else:
             genotype, search_log = BASE_GENOTYPE, None
         self.model.freeze_all()
@@ -77,42 +76,42 @@ class RAG(Strategy):
             growth_log = None
         else:
             path, growth_log = grow(self.model, genotype, index, search_train, search_val, preset.train,
-                                    growth_config, self.base_params, ctx.device, seed, ctx.logger, ctx.progress,
-                                    f"growth {scene.name}", new_units=units)
+                                    growth_config, self.base_params, ctx.device, self.seed_of(index, "growth"),
+                                    ctx.logger, ctx.progress, f"growth {scene.name}", new_units=units)
         self.model.paths.append(path)
         new = [self.model.banks[name][i] for name, i in zip(self.model.layers, path)
                if self.model.owners[name][i] == index]
         result = {}
         if new:
-            result = self._train_units(new, path, scene, index, seed, search_train, search_val)
+            result = self._train_units(new, path, scene, index, search_train, search_val)
         self.model.eval()
         self.scenes.append(scene.name)
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
-        router_log = self._add_to_routers(scene, seed)
+        router_log = self._add_to_routers(scene, self.seed_of(index, "router"))
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
                "search": search_log, "growth": growth_log, "val": result.get("val"), "router": router_log}
         if proxy_log:
             log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
 
-    def _train_units(self, new, path, scene: Scene, index: int, seed: int, proxy_train, proxy_val) -> dict:
+    def _train_units(self, new, path, scene: Scene, index: int, proxy_train, proxy_val) -> dict:
         """Train the scene's new units (old ones frozen); in self mode first on the (transferred)
         proxy with its labels, then on the scene's unlabelled pairs with the self-supervised loss."""
         ctx, preset = self.context, self.context.preset
 
-        def trainer(records, config):
+        def trainer(records, config, seed):
             return Trainer(self.model, lambda l, r: self.model.forward_path(path, l, r),
                            [p for unit in new for p in unit.parameters()], records, config, preset.net.maxdisp,
                            ctx.device, seed, ctx.logger, lambda: self.model.train_only(new))
 
         if not self.self_supervised:
-            return trainer(scene.train, preset.train).run(preset.train.steps, f"train {scene.name}", ctx.progress,
-                                                          scene.val, preset.train.val_every)
+            return trainer(scene.train, preset.train, self.seed_of(index, "train")).run(
+                preset.train.steps, f"train {scene.name}", ctx.progress, scene.val, preset.train.val_every)
         steps = preset.selfsup.pretrain_steps
-        pre = trainer(proxy_train, replace(preset.train, steps=steps)).run(
+        pre = trainer(proxy_train, replace(preset.train, steps=steps), self.seed_of(index, "proxy")).run(
             steps, f"pretrain {scene.name} on proxy", ctx.progress, proxy_val, preset.train.val_every)
         config = self.train_config()
-        adapt = trainer(self.train_records(scene.train), config).run(
+        adapt = trainer(self.train_records(scene.train), config, self.seed_of(index, "train")).run(
             config.steps, f"adapt {scene.name}", ctx.progress, proxy_val, preset.train.val_every)
         return {**adapt, "pretrain_val": pre.get("val")}
 
