@@ -27,7 +27,7 @@ def worker(preset_name: str, steps: int, device_name: str, batch: int | None) ->
     from ragstereo.cli import load_stream, resolve_device
     from ragstereo.nn.network import StereoNet
     from ragstereo.presets import get_preset
-    from ragstereo.training import Trainer
+    from ragstereo.training import Trainer, TrainTarget
 
     device = resolve_device(device_name)
     preset = get_preset(preset_name)
@@ -35,7 +35,7 @@ def worker(preset_name: str, steps: int, device_name: str, batch: int | None) ->
     scene = load_stream("synthetic-weather", None, preset_name, 0)[0]
     torch.manual_seed(0)
     net = StereoNet(preset.net).to(device)
-    trainer = Trainer(net, net, net.parameters(), scene.train, config, preset.net.maxdisp, device, seed=0)
+    trainer = Trainer(TrainTarget(net), scene.train, config, device=device, seed=0)
     trainer.run(3, progress=False)  # warm-up
     distributed.barrier()
     if device.type == "cuda":

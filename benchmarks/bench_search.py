@@ -28,7 +28,7 @@ from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.nn.ops import PARTS, op_names
 from ragstereo.presets import get_preset
 from ragstereo.search.cells import search_cells
-from ragstereo.training import evaluate, fit
+from ragstereo.training import TrainTarget, evaluate, fit
 
 
 def random_genotype(rng: random.Random) -> Genotype:
@@ -75,8 +75,7 @@ def main() -> None:
             for layer, unit in net.units.items():
                 inherit_weights(unit, supernet.units[layer])
         t0 = time.perf_counter()
-        fit(net, net, net.parameters(), scene.train, [], train, preset.net.maxdisp, device, seed=args.seed,
-            progress=False)
+        fit(TrainTarget(net), scene.train, [], train, device=device, seed=args.seed, progress=False)
         val = evaluate(net, scene.val, device, progress=False, module=net)
         test = evaluate(net, scene.test, device, progress=False, module=net)
         rows.append((name, skips(genotype), count_parameters(net), val["epe"], test["epe"], test["d1"],

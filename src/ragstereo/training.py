@@ -200,48 +200,67 @@ class _Phase(torch.nn.Module):
         return self.predict(left, right)
 
 
+@dataclass
+class TrainTarget:
+    """What a trainer trains: the ``params`` of ``model`` (default: all of them) run through
+    ``predict(left, right)`` (default: the model itself). ``train_mode`` puts the model in training
+    mode (default ``model.train()``; growth uses it to keep frozen units in eval mode). The
+    disparity range of the loss is the model's own (``model.config.maxdisp``)."""
+
+    model: torch.nn.Module
+    predict: Predictor | None = None
+    params: Iterable[torch.nn.Parameter] | None = None
+    train_mode: Callable[[], None] | None = None
+
+    def __post_init__(self):
+        self.predict = self.predict or self.model
+        self.params = [p for p in (self.model.parameters() if self.params is None else self.params)
+                       if p.requires_grad]
+        self.train_mode = self.train_mode or self.model.train
+        if not self.params:
+            raise ValueError("nothing to train: no parameter requires a gradient")
+
+    @property
+    def maxdisp(self) -> int:
+        return self.model.config.maxdisp
+
+
 class Trainer:
-    """Trains ``params`` of ``model`` through ``predict(left, right)`` on ``train`` records.
+    """Trains a :class:`TrainTarget` on ``train`` records.
 
     One optimizer, schedule and shuffled batch stream for the whole life of the trainer, so a
     phase may run in several chunks (the searches train one "epoch" per sampled architecture).
-    ``total_steps`` sets the schedule's length (default ``config.steps``). ``set_train_mode`` puts
-    the model in training mode (default ``model.train()``); growth uses it to keep frozen units
-    in eval mode. ``extra_loss(batch, pred)`` is added to the stereo loss of every step: the
-    baselines' penalties (EWC) and distillation terms (iCaRL, Expert Gate) go there.
+    ``total_steps`` sets the schedule's length (default ``config.steps``). ``extra_loss(batch,
+    pred)`` is added to the stereo loss of every step: the baselines' penalties (EWC) and
+    distillation terms (iCaRL, Expert Gate) go there.
     """
 
-    def __init__(self, model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
-                 train: Sequence[StereoRecord], config: TrainConfig, maxdisp: int, device: torch.device,
-                 seed: int = 0, logger: JsonlLog | None = None, set_train_mode: Callable[[], None] | None = None,
-                 total_steps: int | None = None,
+    def __init__(self, target: TrainTarget, train: Sequence[StereoRecord], config: TrainConfig, *,
+                 device: torch.device, seed: int = 0, logger: JsonlLog | None = None, total_steps: int | None = None,
                  extra_loss: Callable[[dict, torch.Tensor], torch.Tensor] | None = None):
-        self.model, self.predict, self.config, self.maxdisp, self.device = model, predict, config, maxdisp, device
-        self.params = [p for p in params if p.requires_grad]
-        if not self.params:
-            raise ValueError("nothing to train: no parameter requires a gradient")
+        self.target, self.config, self.device = target, config, device
+        self.model, self.predict, self.params = target.model, target.predict, target.params
         schedule = replace(config, steps=total_steps or config.steps)
         self.optimizer = make_optimizer(self.params, config)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(self.optimizer, lambda s: lr_factor(s, schedule))
         self.batches = batch_stream(train, config, seed, config.supervision == "supervised")
         self.logger = logger or JsonlLog(None)
-        self.set_train_mode = set_train_mode or model.train
         self.step, self.running = 0, None
         self.extra_loss = extra_loss
-        self.phase = distributed.wrap(_Phase(model, predict), device)  # DDP when distributed, rebuilt per phase
+        self.phase = distributed.wrap(_Phase(self.model, self.predict), device)  # DDP when distributed, per phase
 
     def run(self, steps: int, desc: str = "train", progress: bool = True, val: Sequence[StereoRecord] = (),
             val_every: int | None = None) -> dict:
         """Train ``steps`` more iterations; validate on ``val`` every ``val_every`` and at the end."""
         start, last_val = time.perf_counter(), {}
-        self.set_train_mode()
+        self.target.train_mode()
         bar = tqdm(range(steps), desc=desc, unit="step", disable=not progress or not distributed.is_main(),
                    dynamic_ncols=True, leave=False)
         for i in bar:
             batch = to_device(next(self.batches), self.device)
             with precision(self.device, self.config.bf16):
                 pred = self.phase(batch["left"], batch["right"])
-                loss = stereo_loss(pred.float(), batch, self.config, self.maxdisp)
+                loss = stereo_loss(pred.float(), batch, self.config, self.target.maxdisp)
                 if self.extra_loss is not None:
                     loss = loss + self.extra_loss(batch, pred)
             self.optimizer.zero_grad(set_to_none=True)
@@ -269,18 +288,15 @@ class Trainer:
         result = evaluate(self.predict, records, self.device, progress=False, bf16=self.config.bf16,
                           batch_size=self.config.eval_batch)
         self.logger(event="val", phase=desc, step=self.step, **result)
-        self.set_train_mode()
+        self.target.train_mode()
         return result
 
 
-def fit(model: torch.nn.Module, predict: Predictor, params: Iterable[torch.nn.Parameter],
-        train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, maxdisp: int,
+def fit(target: TrainTarget, train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, *,
         device: torch.device, seed: int = 0, logger: JsonlLog | None = None, desc: str = "train",
-        progress: bool = True, set_train_mode: Callable[[], None] | None = None,
-        extra_loss: Callable[[dict, torch.Tensor], torch.Tensor] | None = None) -> dict:
+        progress: bool = True, extra_loss: Callable[[dict, torch.Tensor], torch.Tensor] | None = None) -> dict:
     """Train for ``config.steps`` iterations, validating every ``config.val_every``; see :class:`Trainer`."""
-    trainer = Trainer(model, predict, params, train, config, maxdisp, device, seed, logger, set_train_mode,
-                      extra_loss=extra_loss)
+    trainer = Trainer(target, train, config, device=device, seed=seed, logger=logger, extra_loss=extra_loss)
     return trainer.run(config.steps, desc, progress, val, config.val_every)
 
 

@@ -47,7 +47,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
     from ragstereo.models import save_stereonet
     from ragstereo.nn.network import StereoNet, count_parameters
     from ragstereo.presets import get_preset
-    from ragstereo.training import JsonlLog, evaluate, fit
+    from ragstereo.training import JsonlLog, TrainTarget, evaluate, fit
 
     seed_everything(args.seed)
     device = resolve_device(args.device)
@@ -61,8 +61,8 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
         config_path.write_text(yaml.safe_dump(resolved, sort_keys=False))
     print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
           f"{len(scene.test)} test pairs; {count_parameters(net):,} parameters; {config.steps} steps on {device}")
-    history = fit(net, net, net.parameters(), scene.train, scene.val, config, preset.net.maxdisp, device,
-                  seed=args.seed, logger=JsonlLog(metrics_path, scene=scene.name), desc=f"train {scene.name}")
+    history = fit(TrainTarget(net), scene.train, scene.val, config, device=device, seed=args.seed,
+                  logger=JsonlLog(metrics_path, scene=scene.name), desc=f"train {scene.name}")
     test = evaluate(net, scene.test, device, desc=f"test {scene.name}", module=net)
     baseline = mean_disparity_baseline(scene.train, scene.test)
     result = {"scene": scene.name, "test": test, "val": history["val"], "mean_disparity_baseline": baseline,

@@ -24,7 +24,7 @@ from ragstereo.nn.ops import PARTS, op_names
 from ragstereo.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.search.mdenas import MultinomialSearch
-from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
+from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 EDGE_RANKINGS = ("non-skip", "max")
 
@@ -93,8 +93,8 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
     search = config.new_search([len(op_names(part)) for part, _ in CHOICES], sampler)
     supernet = StereoNet(net_config, supernet=True).to(device)
     phase = config.phase_training(train_config)
-    trainer = Trainer(supernet, supernet, supernet.parameters(), train, phase, net_config.maxdisp, device,
-                      seed, logger, total_steps=config.epochs * config.steps_per_epoch)
+    trainer = Trainer(TrainTarget(supernet), train, phase, device=device, seed=seed, logger=logger,
+                      total_steps=config.epochs * config.steps_per_epoch)
     calibration = batch_stream(train, phase, derive_seed(seed, "calibrate"), with_labels=False, shard=False)
     val_pairs = list(val)[: config.val_pairs]
 

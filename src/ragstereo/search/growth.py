@@ -30,7 +30,7 @@ from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
-from ragstereo.training import JsonlLog, TrainConfig, Trainer, batch_stream, recalibrate_batchnorm
+from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 SCORES = ("error", "linear", "reuse")
 
@@ -109,8 +109,9 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
 
     params = [p for unit in new_units.values() for p in unit.parameters()]
     phase = config.phase_training(train_config)
-    trainer = Trainer(model, predict, params, train, phase, model.config.maxdisp, device, seed, logger,
-                      lambda: model.train_only(on_path()), total_steps=config.epochs * config.steps_per_epoch)
+    target = TrainTarget(model, predict, params, lambda: model.train_only(on_path()))
+    trainer = Trainer(target, train, phase, device=device, seed=seed, logger=logger,
+                      total_steps=config.epochs * config.steps_per_epoch)
     calibration = batch_stream(train, phase, derive_seed(seed, "calibrate"), with_labels=False, shard=False)
     val_pairs = list(val)[: config.val_pairs]
 

@@ -11,7 +11,7 @@ from ragstereo.data.benchmarks import Scene
 from ragstereo.presets import Preset
 from ragstereo.seeds import derive_seed
 from ragstereo.data.records import StereoRecord
-from ragstereo.training import JsonlLog, TrainConfig, fit
+from ragstereo.training import JsonlLog, TrainConfig, TrainTarget, fit
 
 
 @dataclass
@@ -89,9 +89,8 @@ class Strategy:
         if steps is not None:
             config = replace(config, steps=steps)
         records = list(records) if supervised else self.train_records(records)
-        return fit(net, predict or net, params if params is not None else net.parameters(), records, val, config,
-                   ctx.preset.net.maxdisp, ctx.device, seed=seed, logger=ctx.logger, desc=desc,
-                   progress=ctx.progress, extra_loss=extra_loss)
+        return fit(TrainTarget(net, predict, params), records, val, config, device=ctx.device, seed=seed,
+                   logger=ctx.logger, desc=desc, progress=ctx.progress, extra_loss=extra_loss)
 
     def pretrain_on_proxy(self, net: torch.nn.Module) -> dict | None:
         """Self mode: supervised pre-training on the proxy source, the start of every baseline."""

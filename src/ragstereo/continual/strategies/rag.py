@@ -33,7 +33,7 @@ from ragstereo.search.growth import grow
 from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
-from ragstereo.training import Trainer
+from ragstereo.training import Trainer, TrainTarget
 
 
 class RAG(Strategy):
@@ -100,9 +100,9 @@ class RAG(Strategy):
         ctx, preset = self.context, self.context.preset
 
         def trainer(records, config, seed):
-            return Trainer(self.model, lambda l, r: self.model.forward_path(path, l, r),
-                           [p for unit in new for p in unit.parameters()], records, config, preset.net.maxdisp,
-                           ctx.device, seed, ctx.logger, lambda: self.model.train_only(new))
+            target = TrainTarget(self.model, lambda l, r: self.model.forward_path(path, l, r),
+                                 [p for unit in new for p in unit.parameters()], lambda: self.model.train_only(new))
+            return Trainer(target, records, config, device=ctx.device, seed=seed, logger=ctx.logger)
 
         if not self.self_supervised:
             return trainer(scene.train, preset.train, self.seed_of(index, "train")).run(
