@@ -69,6 +69,15 @@ def test_derive_genotype_caps_skip_edges_per_cell():
     assert kept == [(2, 0), (2, 1)]
 
 
+def test_run_max_skip_option_reaches_the_cell_search_only():
+    from ragstereo.cli import build_parser, resolve_preset
+
+    preset = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--max-skip", "0"]))
+    assert preset.search.max_skip == 0
+    default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke"]))
+    assert preset.growth == default.growth and preset.train == default.train
+
+
 def test_growing_net_paths_owners_and_accounting():
     net = GrowingNet(TINY)
     first = [net.add_unit(n, u, 0, 0) for n, u in net.new_units(BASE_GENOTYPE).items()]
