@@ -1,5 +1,5 @@
-"""Tables and plots from ``results.json`` files only: one run (``ragstereo report``) or a
-comparison of methods on one benchmark (``ragstereo compare``)."""
+"""Tables and plots from ``results.json`` files only (read as :class:`~ragstereo.results.RunResults`):
+one run (``ragstereo report``) or a comparison of methods on one benchmark (``ragstereo compare``)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ragstereo.results import RunResults, format_results
 from ragstereo.search_plots import plot_search
 from ragstereo.seeds import fold, group
 from ragstereo.stats import best_and_ties, pair_verdicts
@@ -18,19 +19,18 @@ COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)",
            "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)", "CPU time (s)")
 
 
-def method_row(results: dict) -> dict:
+def method_row(results: RunResults) -> dict:
     """The comparison figures of one run, as plain numbers (None where not defined)."""
-    bwt, routing = results.get("bwt"), results.get("routing")
-    first = next(iter(routing["routers"].values())) if routing and routing.get("routers") else None
-    last = lambda m: [None if isinstance(v, float) and math.isnan(v) else v for v in m[-1]]
-    return {"method": results["method"], "fae_epe": results["fae"]["epe"], "fae_d1": results["fae"]["d1"],
-            "bwt_epe": bwt["epe"] if bwt else None, "bwt_d1": bwt["d1"] if bwt else None,
-            "params": results["params"]["total"], "arr": results["arr"],
-            "routing_accuracy": routing["accuracy"] if routing else None,
-            "routed_fae_epe": first["fae"]["epe"] if first else None,
-            "seconds": results["seconds"].get("total"), "cpu_seconds": results["seconds"].get("cpu_total"),
-            "steal": results["seconds"].get("steal_share"), "scenes": results["scenes"],
-            "last_epe": last(results["epe"]), "last_d1": last(results["d1"])}
+    bwt, routing = results.bwt, results.routing
+    first = routing.default if routing and routing.routers else None
+    return {"method": results.method, "fae_epe": results.fae.epe, "fae_d1": results.fae.d1,
+            "bwt_epe": bwt.epe if bwt else None, "bwt_d1": bwt.d1 if bwt else None,
+            "params": results.params.total, "arr": results.arr,
+            "routing_accuracy": routing.accuracy if routing else None,
+            "routed_fae_epe": first.fae.epe if first else None,
+            "seconds": results.seconds.get("total"), "cpu_seconds": results.seconds.get("cpu_total"),
+            "steal": results.seconds.get("steal_share"), "scenes": results.scenes,
+            "last_epe": results.last_epe, "last_d1": results.last_d1}
 
 
 def _fmt(value, kind: str) -> str:
@@ -90,20 +90,20 @@ def verdict_table(verdicts: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def routing_table(results: dict) -> str:
+def routing_table(results: RunResults) -> str:
     """Per router: accuracy per scene and overall, routed FAE next to the oracle's."""
-    routers = (results.get("routing") or {}).get("routers") or {}
+    routers = results.routing.routers if results.routing else {}
     if not routers:
         return ""
-    scenes = results["scenes"]
+    scenes = results.scenes
     lines = ["| path chosen by | " + " | ".join(scenes) + " | all | FAE EPE (px) | FAE D1 (%) |",
              "|" + "---|" * (len(scenes) + 4),
              "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + " | 100 | "
-             f"{_fmt(results['fae']['epe'], 'px')} | {_fmt(results['fae']['d1'], 'pct')} |"]
+             f"{_fmt(results.fae.epe, 'px')} | {_fmt(results.fae.d1, 'pct')} |"]
     for name, r in routers.items():
-        cells = " | ".join(_fmt(a, "acc") for a in r["per_scene"])
-        lines.append(f"| {name} | {cells} | {_fmt(r['accuracy'], 'acc')} | {_fmt(r['fae']['epe'], 'px')} | "
-                     f"{_fmt(r['fae']['d1'], 'pct')} |")
+        cells = " | ".join(_fmt(a, "acc") for a in r.per_scene)
+        lines.append(f"| {name} | {cells} | {_fmt(r.accuracy, 'acc')} | {_fmt(r.fae.epe, 'px')} | "
+                     f"{_fmt(r.fae.d1, 'pct')} |")
     return "\n".join(lines)
 
 
@@ -154,22 +154,22 @@ def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
     _save(fig, path)
 
 
-def plot_matrices(results: list[dict], path: str | os.PathLike) -> None:
+def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
     """One heatmap per run: EPE on test scene j (columns) after learning scene i (rows)."""
     plt = _pyplot()
     n = len(results)
     cols = min(4, n)
     rows = math.ceil(n / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.4 * cols, 3.0 * rows), squeeze=False)
-    finite = [v for r in results for row in r["epe"] for v in row if v is not None and not math.isnan(v)]
+    finite = [v for r in results for row in r.epe for v in row if v is not None and not math.isnan(v)]
     vmax = max(finite) if finite else 1.0
     for ax, res in zip(axes.flat, results):
-        m = np.array(res["epe"], dtype=float)
+        m = np.array(res.epe, dtype=float)
         im = ax.imshow(m, cmap="magma_r", vmin=0, vmax=vmax)
-        scenes = res["scenes"]
+        scenes = res.scenes
         ax.set_xticks(range(len(scenes)), scenes, rotation=45, fontsize=7)
         ax.set_yticks(range(len(scenes)), scenes, fontsize=7)
-        ax.set_title(res["method"], fontsize=9)
+        ax.set_title(res.method, fontsize=9)
         for i in range(m.shape[0]):
             for j in range(m.shape[1]):
                 if not math.isnan(m[i, j]):
@@ -197,37 +197,17 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def run_setting(results: dict) -> tuple:
-    """What runs must share to be compared: benchmark, preset, scenes and supervision."""
-    return results["benchmark"], results["preset"], results["scenes"], results.get("supervision", "supervised")
-
-
-RESULT_KEYS = ("benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "params")
-
-
-def load_results(run_dir: str | os.PathLike) -> dict:
-    path = Path(run_dir) / "results.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"{run_dir}: no results.json (is the run finished?)")
-    try:
-        results = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not a results file ({exc})") from None
-    missing = [k for k in RESULT_KEYS if not isinstance(results, dict) or k not in results]
-    if missing:
-        raise ValueError(f"{path}: not a results file (no {', '.join(missing)})")
-    return results
+def load_results(run_dir: str | os.PathLike) -> RunResults:
+    return RunResults.read(run_dir)
 
 
 def write_report(run_dir: str | os.PathLike) -> Path:
     """``report.md``, ``matrix.png`` and ``last_row.png`` beside a run's ``results.json``."""
-    from ragstereo.continual.runner import format_results
-
     run_dir = Path(run_dir)
     results = load_results(run_dir)
     row = method_row(results)
     routing = routing_table(results)
-    text = (f"# {results['method']} on {results['benchmark']} ({results['preset']})\n\n{markdown_table([row])}\n\n"
+    text = (f"# {results.method} on {results.benchmark} ({results.preset})\n\n{markdown_table([row])}\n\n"
             f"## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
             + (f"## Routing accuracy (%) on the test splits\n\n{routing}\n\n" if routing else "")
             + f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n"
@@ -248,17 +228,17 @@ def _time_note(rows: list[dict]) -> str:
     return note + (f", which was: {', '.join(steal)} of the cores' time." if steal else ".")
 
 
-def _mean_matrices(results: list[dict], groups: dict[str, list[int]]) -> list[dict]:
+def _mean_matrices(results: list[RunResults], groups: dict[str, list[int]]) -> list[RunResults]:
     """Per label: its error matrix, averaged over its seeds."""
-    return [{**results[idx[0]], "method": label,
-             "epe": np.mean([np.array(results[i]["epe"], dtype=float) for i in idx], axis=0).tolist()}
+    return [results[idx[0]].replace(method=label,
+                                    epe=np.mean([np.array(results[i].epe, dtype=float) for i in idx], axis=0).tolist())
             for label, idx in groups.items()]
 
 
-def fold_results(results: list[dict], default_seed: int = 0) -> tuple[list[dict], dict]:
+def fold_results(results: list[RunResults], default_seed: int = 0) -> tuple[list[dict], dict]:
     """Comparison rows, one per method label with its seeds folded, and the FAE EPE verdicts."""
-    labels = [r["method"] for r in results]
-    seeds = [r.get("seed", default_seed) for r in results]
+    labels = [r.method for r in results]
+    seeds = [default_seed if r.seed is None else r.seed for r in results]
     groups = group(labels, seeds)
     rows = [fold([method_row(results[i]) for i in idx], [seeds[i] for i in idx]) for idx in groups.values()]
     per_seed = {r["method"]: r["per_seed"]["fae_epe"] for r in rows}
@@ -268,7 +248,7 @@ def fold_results(results: list[dict], default_seed: int = 0) -> tuple[list[dict]
     return rows, {**stats, "groups": groups}
 
 
-def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | None, meta: dict) -> Path:
+def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: dict | None, meta: dict) -> Path:
     """``comparison.md``, ``comparison.json``, ``last_row.png``, ``fae_per_seed.png`` and ``matrices.png``.
 
     Runs of one method at several seeds fold into one row of means with their standard deviation;
@@ -305,10 +285,10 @@ def write_comparison(out: str | os.PathLike, results: list[dict], sgbm: dict | N
     return out / "comparison.md"
 
 
-def _seed(results: dict, run_dir: Path):
+def _seed(results: RunResults, run_dir: Path):
     """A run's seed (runs written before results.json held it: from its config.yaml)."""
-    if "seed" in results:
-        return results["seed"]
+    if results.seed is not None:
+        return results.seed
     import yaml
 
     config = run_dir / "config.yaml"
@@ -328,19 +308,19 @@ def compare_runs(run_dirs: list[str | os.PathLike], out: str | os.PathLike) -> P
     after its parent)."""
     run_dirs = [Path(d) for d in run_dirs]
     results = [load_results(d) for d in run_dirs]
-    if any(run_setting(r) != run_setting(results[0]) for r in results):
+    if any(r.setting() != results[0].setting() for r in results):
         raise ValueError("the runs differ in benchmark, preset, scenes or supervision: "
-                         + "; ".join(f"{d}: {run_setting(r)}" for d, r in zip(run_dirs, results)))
+                         + "; ".join(f"{d}: {r.setting()}" for d, r in zip(run_dirs, results)))
     seeds = [_seed(r, d) for r, d in zip(results, run_dirs)]
-    methods = [r["method"] for r in results]
+    methods = [r.method for r in results]
     pairs = list(zip(methods, seeds))
     labels = methods if len(set(pairs)) == len(pairs) else [_run_label(d) for d in run_dirs]
     if len(set(zip(labels, seeds))) < len(labels):
         raise ValueError(f"two runs share the folder name, method and seed ({labels}); rename a folder")
-    meta = {"benchmark": results[0]["benchmark"], "preset": results[0]["preset"],
+    meta = {"benchmark": results[0].benchmark, "preset": results[0].preset,
             "seed": seeds[0] if len(set(seeds)) == 1 else ", ".join(map(str, sorted(set(seeds), key=str))),
             "methods": list(dict.fromkeys(labels)),
-            "supervision": results[0].get("supervision", "supervised"), "runs": [str(d) for d in run_dirs]}
+            "supervision": results[0].supervision, "runs": [str(d) for d in run_dirs]}
     Path(out).mkdir(parents=True, exist_ok=True)
-    return write_comparison(out, [{**r, "method": name, "seed": seed} for r, name, seed in zip(results, labels, seeds)],
+    return write_comparison(out, [r.replace(method=name, seed=seed) for r, name, seed in zip(results, labels, seeds)],
                             None, meta)

@@ -26,12 +26,12 @@ def test_strategy_contract(name, stream, tmp_path):
     make = lambda: STRATEGIES[name](StrategyContext(PRESET, torch.device("cpu"), seed=0, progress=False))
     strategy = make()
     res = run_stream(strategy, stream, tmp_path / "run", "synthetic-weather", "smoke", progress=False)
-    assert res["method"] == name and res["scenes"] == [s.name for s in stream]
-    assert all(not math.isnan(v) for v in res["epe"][1]) and math.isnan(res["epe"][0][1])
+    assert res.method == name and res.scenes == [s.name for s in stream]
+    assert all(not math.isnan(v) for v in res.epe[1]) and math.isnan(res.epe[0][1])
     if strategy.sees_all_scenes:
-        assert res["bwt"] is None and math.isnan(res["epe"][0][0])
+        assert res.bwt is None and math.isnan(res.epe[0][0])
     else:
-        assert not math.isnan(res["epe"][0][0]) and res["bwt"] is not None
+        assert not math.isnan(res.epe[0][0]) and res.bwt is not None
     counts = strategy.parameter_counts()
     assert len(counts["per_scene"]) == 2 and counts["total"] >= max(counts["per_scene"])
 

@@ -79,9 +79,9 @@ def test_resume_equals_an_uninterrupted_run(stream, tmp_path):
                       stop_after=1) is None
     assert json.loads((tmp_path / "cut" / "model" / "manifest.json").read_text())["run"]["completed"] == 1
     resumed = run_stream(make(), short, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False)
-    assert resumed["epe"] == full["epe"] or all(
-        (math.isnan(a) and math.isnan(b)) or a == b for ra, rb in zip(resumed["epe"], full["epe"]) for a, b in zip(ra, rb))
-    assert resumed["params"] == full["params"]
+    assert resumed.epe == full.epe or all(
+        (math.isnan(a) and math.isnan(b)) or a == b for ra, rb in zip(resumed.epe, full.epe) for a, b in zip(ra, rb))
+    assert resumed.params == full.params
     with pytest.raises(ValueError, match="another stream"):
         run_stream(make(), stream, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False)
 
@@ -145,14 +145,14 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
     preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
     rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
     res = run_stream(rag, stream[:2], tmp_path / "run", "synthetic-weather", "smoke", progress=False)
-    routing = res["routing"]
-    assert set(routing["routers"]) == {"scene-router", "expert-gate"}
-    for r in routing["routers"].values():
-        assert len(r["confusion"]) == 2 and sum(map(sum, r["confusion"])) == sum(len(s.test) for s in stream[:2])
-        assert r["accuracy"] == sum(r["confusion"][j][j] for j in range(2)) / sum(map(sum, r["confusion"]))
-        assert len(r["epe"]) == 2 and math.isnan(r["epe"][0][1])
-    assert routing["confusion"] == routing["routers"]["scene-router"]["confusion"]
-    assert res["routing"]["routers"]["scene-router"]["epe"][0] == res["epe"][0]  # one scene: routing is exact
+    routing = res.routing
+    assert set(routing.routers) == {"scene-router", "expert-gate"}
+    for r in routing.routers.values():
+        assert len(r.confusion) == 2 and sum(map(sum, r.confusion)) == sum(len(s.test) for s in stream[:2])
+        assert r.accuracy == sum(r.confusion[j][j] for j in range(2)) / sum(map(sum, r.confusion))
+        assert len(r.epe) == 2 and math.isnan(r.epe[0][1])
+    assert routing.confusion == routing.routers["scene-router"].confusion
+    assert routing.routers["scene-router"].epe[0] == res.epe[0]  # one scene: routing is exact
     from ragstereo.report import write_report
 
     text = write_report(tmp_path / "run").read_text()

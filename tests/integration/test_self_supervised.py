@@ -44,7 +44,7 @@ def test_self_mode_never_reads_training_labels(name, stream, proxy, tmp_path, mo
     context = StrategyContext(PRESET, torch.device("cpu"), seed=0, progress=False, supervision="self", proxy=proxy)
     res = run_stream(STRATEGIES[name](context), stream, tmp_path / "run", "synthetic-weather", "smoke",
                      progress=False)
-    assert res["supervision"] == "self" and not math.isnan(res["fae"]["epe"])
+    assert res.supervision == "self" and not math.isnan(res.fae.epe)
     assert any(p.startswith(str(proxy.train[0].disparity.parent)) for p in test_reads)  # the proxy's labels are used
     with pytest.raises(ValueError, match=r"other settings \(supervision\)"):
         run_stream(STRATEGIES[name](StrategyContext(PRESET, torch.device("cpu"), progress=False)), stream,

@@ -7,7 +7,8 @@ import ragstereo
 
 ROOT = Path(ragstereo.__file__).parent
 # low to high; see the README's Library section
-LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth"],
+LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth",
+           "results"],
           ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export"],
           ["continual"], ["report", "search_plots"], ["cli"]]
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}

@@ -181,8 +181,8 @@ def _seed_list(args) -> list[tuple[int, Path | None]]:
 
 @command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
 def cmd_run(args: argparse.Namespace) -> int:
-    from ragstereo.continual.runner import format_results
     from ragstereo.continual.strategies import get_strategy
+    from ragstereo.results import format_results
 
     apply_config(args)
     get_strategy(args.method)  # an unknown method fails before any data is rendered
@@ -232,7 +232,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
     from ragstereo.distributed import is_main
-    from ragstereo.report import load_results, run_setting, write_comparison
+    from ragstereo.report import load_results, write_comparison
 
     methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
     unknown = [m for m in methods if m not in STRATEGIES]
@@ -249,14 +249,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
             done = run_dir / "results.json"
             if done.is_file():
                 res = load_results(run_dir)
-                if run_setting(res) != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
+                if res.setting() != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
                     raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
                                      "choose a new --out")
                 print(f"{method}: reusing {done}")
             else:
                 seed_everything(seed)
                 res = _run_method(method, preset, stream, run_dir, args, device)
-            results.append({**res, "seed": res.get("seed", seed)})
+            results.append(res if res.seed is not None else res.replace(seed=seed))
         if sgbm is None and not args.no_sgbm and is_main():  # the classical row on the first seed's rendering
             sgbm = _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
     seeds = [seed for seed, _ in runs]

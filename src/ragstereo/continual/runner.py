@@ -28,6 +28,7 @@ from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.locks import folder_lock
 from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.results import Errors, Params, RouterResult, Routing, RunResults
 from ragstereo.seeds import derive_seed
 from ragstereo.timing import Clock, run_totals
 
@@ -40,14 +41,15 @@ def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
 
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
               d1: list[list[float]], params: dict, seconds: dict, routed: dict | None = None,
-              continual: bool = True) -> dict:
-    """The ``results.json`` document (see DESIGN): matrices are errors, D1 a share in [0, 1].
+              continual: bool = True, **extra) -> RunResults:
+    """The run's :class:`~ragstereo.results.RunResults` from its rows (``extra``: supervision, seed,
+    environment).
 
     ``routed`` maps each router's name to its rows (``epe``, ``d1``) and its ``confusion`` after
     the last scene; ``routing`` then holds, per router, the accuracy (overall and per scene), the
     confusion and the routed matrices with their FAE, and on top the first router's accuracy and
     confusion (the one the strategy predicts with). A method that is not ``continual`` (it saw
-    every scene at once) has no backward transfer: ``bwt`` is null.
+    every scene at once) has no backward transfer: ``bwt`` is None.
     """
     n = len(scenes)
     epe_m, d1_m = _matrix(epe, n), _matrix(d1, n)
@@ -56,19 +58,17 @@ def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: 
         per_router = {}
         for name, rows in routed.items():
             r_epe, r_d1 = _matrix(rows["epe"], n), _matrix(rows["d1"], n)
-            per_router[name] = {**routing_summary(rows["confusion"]), "epe": r_epe, "d1": r_d1,
-                                "fae": {"epe": final_average_error(r_epe), "d1": final_average_error(r_d1)}}
-        first = per_router[next(iter(per_router))]
-        routing = {"accuracy": first["accuracy"], "confusion": first["confusion"], "routers": per_router}
-    return {
-        "benchmark": benchmark, "method": method, "preset": preset, "scenes": scenes,
-        "epe": epe_m, "d1": d1_m,
-        "fae": {"epe": final_average_error(epe_m), "d1": final_average_error(d1_m)},
-        "bwt": {"epe": backward_transfer(epe_m), "d1": backward_transfer(d1_m)} if continual else None,
-        "arr": average_reuse_rate(params["reused"], params["per_scene"]),
-        "params": {"total": params["total"], "per_scene": params["per_scene"], "reused": params["reused"]},
-        "routing": routing, "seconds": seconds,
-    }
+            per_router[name] = RouterResult(**routing_summary(rows["confusion"]), epe=r_epe, d1=r_d1,
+                                            fae=Errors(final_average_error(r_epe), final_average_error(r_d1)))
+        first = next(iter(per_router.values()))
+        routing = Routing(first.accuracy, first.confusion, per_router)
+    return RunResults(
+        benchmark=benchmark, method=method, preset=preset, scenes=scenes, epe=epe_m, d1=d1_m,
+        fae=Errors(final_average_error(epe_m), final_average_error(d1_m)),
+        bwt=Errors(backward_transfer(epe_m), backward_transfer(d1_m)) if continual else None,
+        arr=average_reuse_rate(params["reused"], params["per_scene"]),
+        params=Params(params["total"], params["per_scene"], params["reused"]),
+        routing=routing, seconds=seconds, **extra)
 
 
 def _write_json(path: Path, data: dict) -> None:
@@ -172,11 +172,10 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         distributed.barrier()
     seconds = dict(seconds, **run_totals(seconds))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
-                        routed, continual=not strategy.sees_all_scenes)
-    results["supervision"] = strategy.context.supervision
-    results["seed"] = seed
-    results["environment"] = started_with
-    _write_json(out / "results.json", results)
+                        routed, continual=not strategy.sees_all_scenes, supervision=strategy.context.supervision,
+                        seed=seed, environment=started_with)
+    if distributed.is_main():
+        results.write(out / "results.json")
     return results
 
 
@@ -213,35 +212,3 @@ def environment() -> dict:
         pass
     return {"threads": torch.get_num_threads(), "torch": torch.__version__, "ragstereo": __version__,
             "commit": commit, "dirty": dirty}
-
-
-def _cpu_note(seconds: dict) -> str:
-    if seconds.get("cpu_total") is None:
-        return ""
-    steal = seconds.get("steal_share")
-    return f" (CPU {seconds['cpu_total']:.0f} s" + (f", host steal {100 * steal:.0f} %)" if steal is not None else ")")
-
-
-def format_results(results: dict) -> str:
-    """The per-scene table (rows: after learning scene i; columns: test scene j) and the summary."""
-    scenes = results["scenes"]
-    width = max(12, max(len(s) for s in scenes) + 2)
-    lines = [f"{results['method']} on {results['benchmark']} ({results['preset']}): EPE px / D1 %",
-             "after".ljust(width) + "".join(s.rjust(width) for s in scenes)]
-    for i, name in enumerate(scenes):
-        cells = []
-        for j in range(len(scenes)):
-            e, d = results["epe"][i][j], results["d1"][i][j]
-            cells.append(("" if math.isnan(e) else f"{e:.3f}/{100 * d:.1f}").rjust(width))
-        lines.append(name.ljust(width) + "".join(cells))
-    p = results["params"]
-    bwt = results["bwt"]
-    bwt_text = f"BWT EPE {bwt['epe']:+.3f} px, D1 {100 * bwt['d1']:+.2f} %   " if bwt else "BWT n/a (not continual)   "
-    lines.append(f"FAE EPE {results['fae']['epe']:.3f} px, D1 {100 * results['fae']['d1']:.2f} %   " + bwt_text
-                 + f"ARR {100 * results['arr']:.1f} %   parameters {p['total']:,} (per scene {p['per_scene']})   "
-                 f"{results['seconds']['total']:.0f} s" + _cpu_note(results["seconds"]))
-    for name, r in ((results.get("routing") or {}).get("routers") or {}).items():
-        lines.append(f"routed by {name}: accuracy {100 * r['accuracy']:.1f} % (per scene "
-                     + ", ".join(f"{s} {100 * a:.0f} %" for s, a in zip(scenes, r["per_scene"]))
-                     + f"); FAE EPE {r['fae']['epe']:.3f} px, D1 {100 * r['fae']['d1']:.2f} %")
-    return "\n".join(lines)
