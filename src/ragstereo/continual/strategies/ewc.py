@@ -16,7 +16,7 @@ from typing import Callable, Iterable
 
 import torch
 
-from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.continual.strategies.finetune import LossTerm, SingleNetwork
 from ragstereo.data.benchmarks import Scene
 from ragstereo.models import model_tensors
 from ragstereo.training import batch_stream, stereo_loss, to_device
@@ -51,20 +51,19 @@ def ewc_penalty(model: torch.nn.Module, anchors: list[Anchor], lam: float) -> to
     return 0.5 * lam * total
 
 
-class EWC(Finetune):
+class EWC(SingleNetwork):
     name = "ewc"
 
     def __init__(self, context):
         super().__init__(context)
         self.anchors: list[Anchor] = []
 
-    def learn(self, scene: Scene, index: int) -> dict:
+    def loss_terms(self, scene: Scene, index: int) -> list[LossTerm]:
+        lam = self.context.preset.baselines.ewc_lambda
+        return [lambda batch, pred: ewc_penalty(self.net, self.anchors, lam)] if self.anchors else []
+
+    def after_scene(self, scene: Scene, index: int) -> dict:
         cfg = self.context.preset.baselines
-        if index == 0:
-            self.pretrain_on_proxy(self.net)
-        penalty = (lambda batch, pred: ewc_penalty(self.net, self.anchors, cfg.ewc_lambda)) if self.anchors else None
-        result = self.fit(self.net, scene.train, self.val_records(scene), f"train {scene.name}",
-                          self.seed_of(index, "train"), extra_loss=penalty)
         fisher = self.fisher(scene, self.seed_of(index, "fisher"))
         weights = {n: p.detach().clone() for n, p in self.net.named_parameters()}
         if cfg.ewc_mode == "online" and self.anchors:
@@ -74,9 +73,7 @@ class EWC(Finetune):
             self.anchors.append((fisher, weights))
         else:
             raise ValueError(f"unknown EWC mode {cfg.ewc_mode!r}; use separate or online")
-        self.scenes.append(scene.name)
-        self.net.eval()
-        return {"val": result["val"], "fisher_mean": float(torch.cat([f.flatten() for f in fisher.values()]).mean())}
+        return {"fisher_mean": float(torch.cat([f.flatten() for f in fisher.values()]).mean())}
 
     def fisher(self, scene: Scene, seed: int) -> dict[str, torch.Tensor]:
         """Diagonal Fisher on ``fisher_samples`` training crops of ``scene`` (train-mode BN off)."""

@@ -18,7 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
-from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.continual.strategies.finetune import LossTerm, SingleNetwork
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.dataset import load_record
 from ragstereo.data.records import StereoRecord
@@ -65,28 +65,26 @@ def _record_from_dict(d: dict) -> StereoRecord:
                         d["scene"], d["disparity_format"], d.get("meta", {}))
 
 
-class ICaRL(Finetune):
+class ICaRL(SingleNetwork):
     name = "icarl"
 
     def __init__(self, context):
         super().__init__(context)
         self.memory: list[StereoRecord] = []
 
-    def learn(self, scene: Scene, index: int) -> dict:
-        ctx, cfg = self.context, self.context.preset.baselines
-        if index == 0:
-            self.pretrain_on_proxy(self.net)
-        # the first scene has nothing to remember
-        distill = distillation_loss(frozen_teacher(self.net), cfg.distill_weight) if self.memory else None
-        result = self.fit(self.net, list(scene.train) + self.memory, self.val_records(scene), f"train {scene.name}",
-                          self.seed_of(index, "train"), extra_loss=distill)
-        count = max(1, round(cfg.memory * len(scene.train)))
-        order = herding(pooled_features(self.net, scene.train, ctx.device), count)
+    def scene_records(self, scene: Scene) -> list:
+        return list(scene.train) + self.memory
+
+    def loss_terms(self, scene: Scene, index: int) -> list[LossTerm]:
+        # the teacher is the network before this scene; the first scene has nothing to remember
+        weight = self.context.preset.baselines.distill_weight
+        return [distillation_loss(frozen_teacher(self.net), weight)] if self.memory else []
+
+    def after_scene(self, scene: Scene, index: int) -> dict:
+        count = max(1, round(self.context.preset.baselines.memory * len(scene.train)))
+        order = herding(pooled_features(self.net, scene.train, self.context.device), count)
         self.memory += [scene.train[i] for i in order]
-        self.scenes.append(scene.name)
-        self.net.eval()
-        return {"val": result["val"], "exemplars": [str(scene.train[i].left) for i in order],
-                "memory": len(self.memory)}
+        return {"exemplars": [str(scene.train[i].left) for i in order], "memory": len(self.memory)}
 
     def state(self):
         description, tensors = super().state()

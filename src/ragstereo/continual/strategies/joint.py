@@ -8,7 +8,7 @@ training pairs, validating on the union of their held-out pairs.
 
 from __future__ import annotations
 
-from ragstereo.continual.strategies.finetune import Finetune
+from ragstereo.continual.strategies.finetune import SingleNetwork
 from ragstereo.data.benchmarks import Scene
 
 
@@ -16,7 +16,7 @@ def union(stream, split: str) -> list:
     return [r for scene in stream for r in getattr(scene, split)]
 
 
-class Joint(Finetune):
+class Joint(SingleNetwork):
     name = "joint"
     sees_all_scenes = True
 
