@@ -107,7 +107,7 @@ def routing_table(results: RunResults) -> str:
     return "\n".join(lines)
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -118,7 +118,7 @@ def _pyplot():
 
 def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
     """Grouped bars: each method's EPE per scene after the last scene."""
-    plt = _pyplot()
+    plt = pyplot()
     scenes = rows[0]["scenes"]
     width = 0.8 / max(1, len(rows))
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(scenes), 3.6))
@@ -133,12 +133,12 @@ def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
                                                      else ""))
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
     """Each method's FAE EPE at every seed (dots, joined per seed) beside its mean (bar)."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(1.5 + 1.1 * len(rows), 3.6))
     seeds = sorted({s for r in rows for s in (r.get("per_seed") or {}).get("fae_epe", {})})
     for k, r in enumerate(rows):
@@ -151,12 +151,12 @@ def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
     ax.set_ylabel("FAE EPE (px)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    _save(fig, path)
+    save_figure(fig, path)
 
 
 def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
     """One heatmap per run: EPE on test scene j (columns) after learning scene i (rows)."""
-    plt = _pyplot()
+    plt = pyplot()
     n = len(results)
     cols = min(4, n)
     rows = math.ceil(n / cols)
@@ -178,10 +178,10 @@ def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     fig.colorbar(im, ax=axes, shrink=0.8, label="EPE (px)")
-    _save(fig, path)
+    save_figure(fig, path)
 
 
-def _save(fig, path) -> None:
+def save_figure(fig, path) -> None:
     path = Path(path)
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     fig.savefig(tmp, dpi=120, bbox_inches="tight")
@@ -191,7 +191,7 @@ def _save(fig, path) -> None:
     plt.close(fig)
 
 
-def _write(path: Path, text: str) -> None:
+def write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
@@ -216,7 +216,7 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     plot_last_rows([row], run_dir / "last_row.png")
     if plot_search(run_dir, run_dir / "search.png"):
         text += "\n## Search probabilities\n\n![search](search.png)\n"
-    _write(run_dir / "report.md", text)
+    write_text(run_dir / "report.md", text)
     return run_dir / "report.md"
 
 
@@ -263,7 +263,7 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
                      "bwt_epe": None, "bwt_d1": None, "params": 0, "arr": None, "routing_accuracy": None,
                      "routed_fae_epe": None, "seconds": sgbm["seconds"], "scenes": sgbm["scenes"],
                      "last_epe": sgbm["epe"], "last_d1": sgbm["d1"]})
-    _write(out / "comparison.json", json.dumps({**meta, "rows": rows, "statistics": stats}, indent=2))
+    write_text(out / "comparison.json", json.dumps({**meta, "rows": rows, "statistics": stats}, indent=2))
     seeds = sorted({seed for r in rows for seed in r.get("seeds", [])})
     text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, {meta.get('supervision', 'supervised')}, "
             f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds)) or meta.get('seed')})\n\n"
@@ -281,7 +281,7 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
     plot_last_rows(rows, out / "last_row.png")
     plot_fae_per_seed([r for r in rows if "per_seed" in r], out / "fae_per_seed.png")
     plot_matrices(_mean_matrices(results, groups), out / "matrices.png")
-    _write(out / "comparison.md", text)
+    write_text(out / "comparison.md", text)
     return out / "comparison.md"
 
 

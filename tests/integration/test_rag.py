@@ -166,3 +166,20 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
     model.use_router("expert-gate")  # the default changes; the saved order does not
     assert list(model.routers) == ["scene-router", "expert-gate"]
     assert torch.equal(model.route(x).scene, rag.routers()["expert-gate"](x))
+
+
+@pytest.mark.parametrize("part", ["feature", "matching"])
+def test_growth_of_one_part_reuses_the_other_parts_first_units_frozen(stream, part):
+    # growth that favours new units (c0 0, gamma 0.05, the error score): the other part never gets any
+    preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=4, c0=0.0, gamma=0.05, score="error", parts=(part,)),
+                     search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=3, progress=False))
+    rag.learn(stream[0], 0)
+    for i in (1, 2):
+        rag.learn(stream[i], i)
+    for name, k in zip(rag.model.layers, rag.model.paths[2]):
+        if not name.startswith(part):
+            assert len(rag.model.banks[name]) == 1 and k == 0 and rag.model.owners[name] == [0]
+    grown = [n for n in rag.model.layers if n.startswith(part) and len(rag.model.banks[n]) > 1]
+    assert grown, "the growing part should add new units at these settings"
+    assert all(rag.model.owners[n][-1] > 0 for n in grown)

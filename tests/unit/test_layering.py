@@ -10,7 +10,7 @@ ROOT = Path(ragstereo.__file__).parent
 LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth",
            "results"],
           ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export"],
-          ["continual"], ["report", "search_plots"], ["cli"]]
+          ["continual"], ["report", "search_plots", "studies"], ["cli"]]
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}
 
 

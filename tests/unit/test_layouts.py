@@ -183,3 +183,18 @@ def test_unknown_scene_and_layout():
         get_layout("drivingstereo").scene_split(".", "snowy", 0)
     with pytest.raises(ValueError, match="unknown dataset layout"):
         get_layout("no-such-layout")
+
+
+def test_order_stream_by_names_indices_reverse_and_refusals():
+    from types import SimpleNamespace
+
+    from ragstereo.data.benchmarks import order_stream
+
+    stream = [SimpleNamespace(name=n) for n in ("cloudy", "foggy", "rainy", "sunny")]
+    names = lambda s: [x.name for x in s]
+    assert names(order_stream(stream, None)) == names(stream) == names(order_stream(stream, " "))
+    assert names(order_stream(stream, "sunny, cloudy")) == ["sunny", "cloudy"]
+    assert names(order_stream(stream, "3,2,1,0")) == names(order_stream(stream, "reverse"))
+    for bad, message in (("snowy", "unknown scene 'snowy'"), ("4", "out of range"), ("foggy,1", "twice")):
+        with pytest.raises(ValueError, match=message):
+            order_stream(stream, bad)

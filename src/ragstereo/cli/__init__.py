@@ -11,7 +11,7 @@ import os
 import sys
 
 from ragstereo.checkpoint import CheckpointError
-from ragstereo.cli import data, train, runs, inference  # noqa: F401  (they register, in --help order)
+from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, load_stream, resolve_device
 from ragstereo.cli.runs import resolve_preset
 from ragstereo.data.formats import FormatError

@@ -48,6 +48,10 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
+    p.add_argument("--grow", choices=["feature", "matching", "both"], help="growth: the parts that grow (default "
+                   "both); the other part reuses the first scene's units, frozen (the paper's ablation)")
+    p.add_argument("--order", help="the scenes in this order: comma-separated names or 0-based indices of the "
+                   "benchmark's scenes (a subset is allowed), or 'reverse'")
     p.add_argument("--supervision", choices=["supervised", "self"],
                    help="self: no training labels of the scenes; search and growth on the colour-transferred "
                    "proxy (synthetic-proxy), training with the photometric loss (default: supervised)")
@@ -84,6 +88,8 @@ def apply_config(args) -> None:
     for key, default in RUN_DEFAULTS.items():
         if getattr(args, key, None) is None:
             setattr(args, key, config.get(key, default))
+    if getattr(args, "order", None) is None and config.get("scenes"):  # the scene order the run had
+        args.order = ",".join(config["scenes"])
     args.config_settings = config.get("settings")
 
 
@@ -116,6 +122,8 @@ def resolve_preset(args):
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"))
               if getattr(args, a, None) is not None}
+    if getattr(args, "grow", None) is not None:
+        growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)
     if growth:
         preset = replace(preset, growth=replace(preset.growth, **growth))
     baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
@@ -182,6 +190,7 @@ def _seed_list(args) -> list[tuple[int, Path | None]]:
 @command("run", "learn a benchmark's scenes in order with a continual method and evaluate")(_run_options)
 def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import get_strategy
+    from ragstereo.data.benchmarks import order_stream
     from ragstereo.results import format_results
 
     apply_config(args)
@@ -195,7 +204,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     for seed, sub in seeds:
         args.seed = seed
         seed_everything(seed)
-        stream = load_stream(args.benchmark, args.data_root, args.preset, seed)
+        stream = order_stream(load_stream(args.benchmark, args.data_root, args.preset, seed), args.order)
         folder = out / sub if sub else out
         print(format_results(_run_method(args.method, preset, stream, folder, args, device)))
         print(f"tables and plots: {folder / 'report.md'}, matrix.png, last_row.png")

@@ -158,3 +158,26 @@ def load_benchmark(name: str, data_root: str | os.PathLike | None = None, preset
             train, val = split.train, []
         stream.append(Scene(ref.name, train, val, split.test, {"layout": ref.layout, "root": str(data_root)}))
     return stream
+
+
+def order_stream(stream: TaskStream, order: str | None) -> TaskStream:
+    """The scenes of ``stream`` in ``order``: comma-separated scene names or 0-based indices (each at
+    most once; a subset is allowed), or ``reverse``; None or empty keeps the stream as it is."""
+    if not order or not order.strip():
+        return list(stream)
+    if order.strip() == "reverse":
+        return list(reversed(stream))
+    names = [s.name for s in stream]
+    picked = []
+    for item in (part.strip() for part in order.split(",")):
+        if item.isdigit() and item not in names:
+            if int(item) >= len(stream):
+                raise ValueError(f"--order: scene index {item} out of range; the stream has {len(stream)} scenes")
+            picked.append(int(item))
+        elif item in names:
+            picked.append(names.index(item))
+        else:
+            raise ValueError(f"--order: unknown scene {item!r}; the stream's scenes: {', '.join(names)}")
+    if len(set(picked)) != len(picked):
+        raise ValueError(f"--order names a scene twice: {order!r}")
+    return [stream[i] for i in picked]

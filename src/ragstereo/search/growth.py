@@ -15,6 +15,11 @@ with sigma the validation D1, phi_m the parameters of the sampled path that come
 (old) units, counted from the real units, and phi the target (``phi_ratio`` times the base
 model's parameters: 1/2 supervised, 1 self-supervised). Finally the most probable unit of each
 layer is kept and the new units that lost are deleted.
+
+Growth of one part only (``parts``, the paper's ablation "Fea. Net grow" / "Mat. Net grow"): the
+layers of the other part get no new candidate, so every scene reuses that part's units of the
+first scene, frozen (the reading under which the paper's parameter counts of those rows, 0.17 M
+and 0.38 M against 0.48 M for both, are possible).
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import torch
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
+from ragstereo.nn.ops import PARTS
 from ragstereo.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
@@ -43,9 +49,13 @@ class GrowthConfig(MdenasConfig):
     mu: float = 0.9
     phi_ratio: float = 0.5
     ranking: str = "dominance"  # MdeNAS's count-aware rule: the old units' record c0 keeps its meaning
+    parts: tuple[str, ...] = PARTS  # the parts that grow; the others reuse the first scene's units, frozen
 
     def __post_init__(self):
         super().__post_init__()
+        object.__setattr__(self, "parts", tuple(self.parts))
+        if not self.parts or any(p not in PARTS for p in self.parts) or len(set(self.parts)) != len(self.parts):
+            raise ValueError(f"growth parts must be distinct names of {PARTS}, got {list(self.parts)}")
         if self.score not in SCORES:
             raise ValueError(f"growth score must be one of {SCORES}, got {self.score!r}")
         for name in ("c0", "gamma", "mu", "phi_ratio"):
@@ -68,14 +78,25 @@ def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: floa
     raise ValueError(f"unknown growth score {kind!r}; known: {SCORES}")
 
 
-def initial_state(num_old: Sequence[int], c0: float, gamma: float) -> tuple[list[list[float]], list[list[float]]]:
-    """Per layer: probabilities (old units gamma times the new one, normalised) and records."""
+def initial_state(num_old: Sequence[int], c0: float, gamma: float,
+                  grows: Sequence[bool] | None = None) -> tuple[list[list[float]], list[list[float]]]:
+    """Per layer: probabilities (old units gamma times the new one, normalised) and records; a layer
+    that does not grow (``grows`` False) has its old units only, equally likely."""
     probs, counts = [], []
-    for n in num_old:
+    for n, growing in zip(num_old, grows or [True] * len(num_old)):
+        if not growing:
+            probs.append([1.0 / n] * n)
+            counts.append([c0] * n)
+            continue
         new = 1.0 / (gamma * n + 1.0)
         probs.append([gamma * new] * n + [new])
         counts.append([c0] * n + [0.0])
     return probs, counts
+
+
+def layer_part(layer: str) -> str:
+    """``feature_cell2`` -> ``feature``."""
+    return layer.split("_", 1)[0]
 
 
 def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[StereoRecord],
@@ -85,21 +106,24 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     """Grow ``model`` for scene ``scene``; returns the scene's path and the growth log.
 
     Every unit already in ``model`` must be frozen. ``new_units`` (default: fresh units of
-    ``genotype``) are the candidates added to every layer. On return the chosen new units are in
-    the banks (trained during growth) and the losing ones are gone.
+    ``genotype``) are the candidates added to every layer of the growing parts (``config.parts``;
+    a layer of another part keeps to its old units). On return the chosen new units are in the
+    banks (trained during growth) and the losing ones are gone.
     """
     if not val:
         raise ValueError("growth needs held-out validation pairs")
     num_old = [len(model.banks[name]) for name in model.layers]
-    new_units = new_units or model.new_units(genotype)
+    grows = [layer_part(name) in config.parts for name in model.layers]
+    new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
+                 if layer_part(name) in config.parts}
     genotype_index = len(model.scene_genotypes) - 1
     for name, unit in new_units.items():
         model.add_unit(name, unit.to(device), scene, genotype_index)
-    probs, counts = initial_state(num_old, config.c0, config.gamma)
+    probs, counts = initial_state(num_old, config.c0, config.gamma, grows)
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
-    search = config.new_search([n + 1 for n in num_old], sampler, probs, counts)
+    search = config.new_search([n + g for n, g in zip(num_old, grows)], sampler, probs, counts)
     phi = config.phi_ratio * base_params
-    state = {"path": [n for n in num_old]}  # the sampled path the trainer's predictor runs
+    state = {"path": [n if g else 0 for n, g in zip(num_old, grows)]}  # the sampled path the predictor runs
 
     def predict(left, right):
         return model.forward_path(state["path"], left, right)
@@ -131,8 +155,8 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
 
     history = run_mdenas(search, config, apply, train_epoch, score)
     path = search.best()
-    for name, k, n in zip(model.layers, path, num_old):
-        if k != n:  # the new unit of this layer lost: delete it
+    for name, k, n, growing in zip(model.layers, path, num_old, grows):
+        if growing and k != n:  # the new unit of this layer lost: delete it
             model.remove_unit(name, n)
     return path, {"config": config.to_dict(), "phi": phi, "epochs": history, "path": path,
                   "reused_layers": [name for name, k, n in zip(model.layers, path, num_old) if k < n]}
