@@ -75,7 +75,10 @@ def test_run_max_skip_option_reaches_the_cell_search_only():
     preset = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke", "--max-skip", "0"]))
     assert preset.search.max_skip == 0
     default = resolve_preset(build_parser().parse_args(["run", "--preset", "smoke"]))
-    assert preset.growth == default.growth and preset.train == default.train
+    assert default.search.max_skip == 2 and preset.growth == default.growth and preset.train == default.train
+    assert resolve_preset(build_parser().parse_args(["run", "--no-skip-cap"])).search.max_skip is None
+    with pytest.raises(ValueError, match="contradict"):
+        resolve_preset(build_parser().parse_args(["run", "--no-skip-cap", "--max-skip", "1"]))
 
 
 def test_growing_net_paths_owners_and_accounting():

@@ -41,7 +41,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--recalibrate", type=number(int, at_least=0), help="search and growth: training batches that rebuild a sample's "
                    "BatchNorm statistics before it is scored (0: off)")
     p.add_argument("--max-skip", type=number(int, at_least=0), help="cell search: at most this many skip edges per "
-                   "derived cell (P-DARTS, DARTS+: 2); the least confident skips become their best other op")
+                   "derived cell (default 2, as P-DARTS and DARTS+); the least confident skips become their best "
+                   "other op")
+    p.add_argument("--no-skip-cap", action="store_true", help="cell search: no cap on skip edges (wave 1)")
     p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
                    "search supernet's")
     p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
@@ -117,8 +119,10 @@ def resolve_preset(args):
         preset = replace(preset, search=replace(preset.search, **shared), growth=replace(preset.growth, **shared))
     if getattr(args, "no_inherit", False):
         preset = replace(preset, search=replace(preset.search, inherit=False))
-    if getattr(args, "max_skip", None) is not None:
-        preset = replace(preset, search=replace(preset.search, max_skip=args.max_skip))
+    if getattr(args, "max_skip", None) is not None or getattr(args, "no_skip_cap", False):
+        if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
+            raise ValueError("--max-skip and --no-skip-cap contradict each other")
+        preset = replace(preset, search=replace(preset.search, max_skip=None if args.no_skip_cap else args.max_skip))
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"))
               if getattr(args, a, None) is not None}

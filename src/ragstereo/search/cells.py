@@ -32,7 +32,7 @@ EDGE_RANKINGS = ("non-skip", "max")
 @dataclass(frozen=True)
 class SearchConfig(MdenasConfig):
     edge_ranking: str = "non-skip"  # rank a node's edges by their non-skip op (references) | by their best op
-    max_skip: int | None = None     # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
+    max_skip: int | None = 2        # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
     inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
 
     def __post_init__(self):
