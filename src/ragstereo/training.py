@@ -176,17 +176,26 @@ def to_device(batch: dict, device: torch.device) -> dict:
 
 
 class JsonlLog:
-    """Appends one JSON object per line; ``None`` path logs nothing."""
+    """Appends one JSON object per line; ``None`` path logs nothing. ``mirror`` (a
+    :class:`~ragstereo.tensorboard.TensorBoardMirror`) receives every record too, and the scenes' logs."""
 
-    def __init__(self, path: Path | None, **context):
-        self.path, self.context = path, context
+    def __init__(self, path: Path | None, mirror=None, **context):
+        self.path, self.context, self.mirror = path, context, mirror
 
     def __call__(self, **record) -> None:
         if self.path is None or not distributed.is_main():
             return
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        record = {**self.context, **record, "time": round(time.time(), 3)}
         with open(self.path, "a") as fh:
-            fh.write(json.dumps({**self.context, **record, "time": round(time.time(), 3)}) + "\n")
+            fh.write(json.dumps(record) + "\n")
+        if self.mirror is not None:
+            self.mirror.record(record)
+
+    def scene_log(self, name: str, info: dict) -> None:
+        """What a strategy reported of a learned scene (its search and growth logs), for the mirror."""
+        if self.mirror is not None and distributed.is_main():
+            self.mirror.scene_log(name, info)
 
 
 class _Phase(torch.nn.Module):

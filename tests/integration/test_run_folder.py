@@ -93,3 +93,21 @@ def test_a_run_repeats_from_its_config_file_and_flags_override_it(tmp_path, caps
     edited.write_text(yaml.safe_dump(data))
     assert main(["run", "--config", str(edited), "--out", str(tmp_path / "bad")]) == 2
     assert "settings.train.stepz" in capsys.readouterr().err
+
+
+def test_tensorboard_mirror_holds_losses_validation_matrix_and_search_probabilities(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "run"
+    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu", "--tensorboard"]) == 0
+    events = EventAccumulator(str(out / "tensorboard"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train cloudy/loss", "search cloudy/loss", "growth foggy/loss", "matrix/epe_on_scene0"} <= tags
+    assert "search foggy/feature edge 0-1 p(conv)" in tags and "growth sunny/matching_head p(new unit)" in tags
+    logged = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    want = [r["loss"] for r in logged if r["event"] == "step" and r["phase"] == "train cloudy"]
+    assert [e.value for e in events.Scalars("train cloudy/loss")] == pytest.approx(want) and len(want) == 4
+    matrix = json.loads((out / "results.json").read_text())["epe"]
+    assert [e.value for e in events.Scalars("matrix/epe_on_scene0")] == pytest.approx([row[0] for row in matrix])

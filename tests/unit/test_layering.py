@@ -8,7 +8,7 @@ import ragstereo
 ROOT = Path(ragstereo.__file__).parent
 # low to high; see the README's Library section
 LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth",
-           "results"],
+           "results", "tensorboard"],
           ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export"],
           ["continual"], ["report", "search_plots", "studies"], ["cli"]]
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}

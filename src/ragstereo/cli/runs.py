@@ -66,6 +66,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "scene (default: the training one)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
                    "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
+    p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
+                   "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
     p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
     p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
@@ -169,12 +171,21 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     proxy = None
     if args.supervision == "self":
         proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
-    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", method=method),
+    mirror = None
+    if getattr(args, "tensorboard", False) and is_main():
+        from ragstereo.tensorboard import TensorBoardMirror
+
+        mirror = TensorBoardMirror(out / "tensorboard")
+    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
                               progress=is_main(), supervision=args.supervision, proxy=proxy)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
-    results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed,
-                         progress=is_main(), config=resolved)
+    try:
+        results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed,
+                             progress=is_main(), config=resolved)
+    finally:
+        if mirror is not None:
+            mirror.close()
     if is_main():
         from ragstereo.report import write_report
 

@@ -153,6 +153,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         if distributed.is_main():
             (out / "scenes").mkdir(exist_ok=True)
         _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
+        strategy.context.logger.scene_log(scene.name, info)
         rows = _evaluate_scene(strategy, stream, i, progress, clock, seconds)
         epe.append(rows["epe"])
         d1.append(rows["d1"])

@@ -159,4 +159,5 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
         if growing and k != n:  # the new unit of this layer lost: delete it
             model.remove_unit(name, n)
     return path, {"config": config.to_dict(), "phi": phi, "epochs": history, "path": path,
+                  "layers": list(model.layers), "grows": grows,
                   "reused_layers": [name for name, k, n in zip(model.layers, path, num_old) if k < n]}
