@@ -337,3 +337,44 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(path.read_text().split("\n## Error after")[0])
     print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
     return 0
+
+
+def _learn_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, required=True, help="the run folder (or its model/) of a continual model")
+    p.add_argument("--frames", type=Path, required=True, help="the scene's frames: a folder with left/ and right/ "
+                   "(and disparity/) or a frame list 'left right [disparity]', as stream reads")
+    p.add_argument("--scene", required=True, help="the new scene's name")
+    p.add_argument("--out", type=Path, required=True, help="where the grown model goes (OUT/model, learn.json)")
+    p.add_argument("--supervision", default="self", choices=["self", "gt"], help="self (default): no ground truth "
+                   "read, search and growth on the colour-transferred proxy, photometric adaptation; gt: the "
+                   "frames' disparities")
+    p.add_argument("--preset", choices=["smoke", "cpu", "paper"], help="default: the settings the model was run with")
+    p.add_argument("--held-out", type=number(above=0), default=0.1, help="share of the frames held out (router "
+                   "calibration, evaluation), default 0.1")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("learn", "learn a new scene from your own frames into a saved continual model (old scenes untouched)")(
+    _learn_options)
+def cmd_learn(args: argparse.Namespace) -> int:
+    from ragstereo.cli.common import model_dir
+    from ragstereo.continual.learn import learn_scene
+    from ragstereo.locks import folder_lock
+    from ragstereo.presets import get_preset
+    from ragstereo.streaming import read_frames
+
+    frames = read_frames(args.frames)
+    with folder_lock(args.out, "learn folder"):
+        summary = learn_scene(model_dir(args.model), frames, args.scene, args.out, supervision=args.supervision,
+                              preset=get_preset(args.preset) if args.preset else None,
+                              device=resolve_device(args.device), seed=args.seed, held_out=args.held_out)
+    print(f"learned {args.scene!r} from {summary['train']} frames ({len(summary['held_out'])} held out) as scene "
+          f"{summary['index']}; the model now knows {', '.join(summary['scenes'])}: {args.out / 'model'}")
+    held = summary["held_out_eval"]
+    if "routed_to_new_scene" in held:
+        print(f"the router sends {100 * held['routed_to_new_scene']:.0f} % of the held-out frames to {args.scene!r}")
+    if "own_path" in held:
+        print(f"held-out EPE {held['own_path']['epe']:.3f} px, D1 {100 * held['own_path']['d1']:.2f} % on its path; "
+              f"routed {held['routed']['epe']:.3f} px")
+    return 0
