@@ -85,6 +85,11 @@ class ContinualModel(torch.nn.Module):
     def forward_scene(self, scene: int, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
 
+    def path_units(self, scene: int | None) -> dict[str, torch.nn.Module]:
+        """The units (by layer) of the path that serves ``scene``: what online adaptation moves."""
+        raise ValueError("this model is not built from cells by layer (the mixture of experts); it cannot "
+                         "be adapted by blocks")
+
     def select(self, name: str | None) -> None:
         """Force the path of scene ``name``; ``None`` goes back to routing (or the default path)."""
         if name is None:
@@ -138,6 +143,11 @@ class OnePath(ContinualModel):
     def forward_scene(self, scene, left, right):
         return self.net(left, right)
 
+    def path_units(self, scene):
+        if not isinstance(self.net, StereoNet):
+            return super().path_units(scene)
+        return dict(self.net.units)
+
 
 class ScenePaths(ContinualModel):
     """A continual model with one path per learned scene, chosen per frame by a router.
@@ -168,6 +178,9 @@ class ScenePaths(ContinualModel):
 
     def forward_scene(self, scene, left, right):
         return self.net.forward_scene(scene, left, right)
+
+    def path_units(self, scene):
+        return self.net.scene_units(scene)
 
 
 def run_per_scene(forward_scene, scenes: torch.Tensor, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:

@@ -105,7 +105,7 @@ PROGRESS = "progress.jsonl"  # the settings, then one row per finished frame: wh
 
 def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: torch.device, window: int = 1,
                  fmt: str = "png", progress: bool = True, oracle: bool = False, skip_bad: bool = False,
-                 settings: dict | None = None, camera=None, edge_threshold: float = 1.0) -> dict:
+                 settings: dict | None = None, camera=None, edge_threshold: float = 1.0, adapter=None) -> dict:
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
@@ -119,6 +119,9 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     ``skip_bad`` records an unreadable frame in the summary and goes on instead of stopping. With a
     :class:`ragstereo.depth.StereoCamera`, each frame's metric depth goes to ``out/depth`` (.npy, metres)
     and its point cloud to ``out/points`` (.ply, without flying pixels beyond ``edge_threshold`` px).
+    With an :class:`ragstereo.adaptation.OnlineAdapter` every frame also adapts the model in memory
+    (its loss and block go into the row; such a stream cannot be continued after an interruption,
+    since the adapted weights are not kept between frames on disk).
     """
     if window < 1:
         raise ValueError("the majority window is at least 1 frame")
@@ -131,19 +134,23 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     out = Path(out)
     identity = {"frames": [f.name for f in frames], "window": window, "format": fmt, "oracle": oracle,
                 "routed": model.routed, "settings": settings or {},
-                "camera": None if camera is None else [camera.focal, camera.baseline, camera.doffs, edge_threshold]}
+                "camera": None if camera is None else [camera.focal, camera.baseline, camera.doffs, edge_threshold],
+                "adapt": adapter.mode if adapter is not None else "none"}
     with folder_lock(out, "stream folder"):
         rows = _resume_rows(out, identity)
+        if rows and adapter is not None:
+            raise ValueError(f"{out} holds an interrupted adapting stream; its adapted weights are gone, so it "
+                             "cannot be continued: choose a new --out")
         done = {r["frame"] for r in rows}
         raw = [scenes.index(r["routed"]) for r in rows if "routed" in r] if model.routed else []
         for sub in ("disparity", "color") + (("depth", "points") if camera is not None else ()):
             (out / sub).mkdir(exist_ok=True)
-        with open(out / PROGRESS, "a") as log, torch.inference_mode():
+        with open(out / PROGRESS, "a") as log, torch.inference_mode(adapter is None):
             for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
                 if frame.name in done:
                     continue
                 try:
-                    row, disparity = _stream_frame(model, frame, out, device, raw, window, fmt, oracle)
+                    row, disparity = _stream_frame(model, frame, out, device, raw, window, fmt, oracle, adapter)
                     if camera is not None:
                         _write_depth(out, frame, disparity, camera, edge_threshold, row)
                 except formats.FormatError as exc:
@@ -205,7 +212,7 @@ def _write_depth(out: Path, frame: Frame, disparity: np.ndarray, camera, edge_th
 
 
 def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: list[int], window: int,
-                  fmt: str, oracle: bool) -> tuple[dict, np.ndarray]:
+                  fmt: str, oracle: bool, adapter=None) -> tuple[dict, np.ndarray]:
     """Route (when the model routes) and run one frame; write its files; return its row and disparity."""
     scenes = model.paths
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
@@ -215,16 +222,20 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
     check_size(model.config, *left.shape[2:], None)
     row = {"frame": frame.name, "left": str(frame.left)}
     if model.routed:
-        route, route_ms = _timed(lambda: model.route(left), device)
+        with torch.no_grad():
+            route, route_ms = _timed(lambda: model.route(left), device)
         raw.append(int(route.scene[0]))
         k = scenes.index(frame.scene) if oracle else majority(raw, window)
         row.update({f"error_{s}": round(float(e), 6) for s, e in zip(scenes, route.errors[0])})
         row.update({f"z_{s}": round(float(z), 3) for s, z in zip(scenes, route.z[0])})
         row["unknown"] = int(bool(route.unknown[0]))
-        disp, stereo_ms = _timed(lambda: model(left, right, k), device)
     else:
         k, route_ms = model.selected, 0.0
-        disp, stereo_ms = _timed(lambda: model(left, right), device)
+    if adapter is not None:  # the prediction, then one adaptation step on its photometric loss
+        (disp, adapted), stereo_ms = _timed(lambda: adapter(left, right, k), device)
+        row.update(adapted)
+    else:
+        disp, stereo_ms = _timed(lambda: model(left, right, k if model.routed else None), device)
     row.update({"routed": scenes[raw[-1]] if model.routed else scenes[k], "scene": scenes[k],
                 "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
                 "total_ms": round(route_ms + stereo_ms, 2)})

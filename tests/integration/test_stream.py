@@ -197,3 +197,44 @@ def test_stream_with_a_camera_writes_depth_and_points_per_frame(synthetic, model
 
     error = Image.open(out / "error" / f"{disparity[0].stem}.png")  # the frames carry ground truth
     assert error.mode == "RGB" and error.size == Image.open(out / "color" / f"{disparity[0].stem}.png").size
+
+
+@pytest.mark.parametrize("mode", ["mad", "full"])
+def test_stream_adapts_online_without_touching_the_saved_model(synthetic, model, tmp_path, capsys, mode):
+    import hashlib
+
+    weights = lambda folder: {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+                              for p in (folder / "model").glob("*.safetensors")}
+    before = weights(model)
+    out, saved = tmp_path / "out", tmp_path / "adapted"
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out),
+                 "--adapt", mode, "--adapt-lr", "1e-3", "--save", str(saved)]) == 0
+    assert "adapted online" in capsys.readouterr().out
+    assert weights(model) == before  # the saved model is never changed
+    with open(out / "frames.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 6 and all(float(r["adapt_loss"]) > 0 for r in rows)
+    blocks = {r["adapted"] for r in rows}
+    assert blocks == {"0+1+2+3+4"} if mode == "full" else all(b in {"0", "1", "2", "3", "4"} for b in blocks)
+    from ragstereo.models import load_model
+
+    original, _ = load_model(model / "model")
+    adapted, manifest = load_model(saved)
+    assert manifest["adapted"]["mode"] == mode and manifest["adapted"]["steps"] == 6
+    changed = [k for k, v in adapted.net.state_dict().items() if not torch.equal(v, original.net.state_dict()[k])]
+    assert changed and all(".running_" not in k and "num_batches" not in k for k in changed)  # BN statistics kept
+    assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(tmp_path / "x"),
+                 "--save", str(tmp_path / "y")]) == 2
+    assert "needs --adapt" in capsys.readouterr().err
+
+
+def test_mad_blocks_cover_every_layer_once():
+    from ragstereo.adaptation import mad_blocks
+    from ragstereo.nn.network import NetConfig, layer_names
+
+    layers = layer_names(NetConfig())
+    blocks = mad_blocks(layers)
+    assert len(blocks) == 5 and sorted(sum(blocks, [])) == sorted(layers)
+    assert blocks[0] == ["feature_stem0", "feature_stem1", "feature_stem2"] and blocks[4] == ["matching_head"]
+    with pytest.raises(ValueError):
+        mad_blocks(layers + ["extra"])

@@ -136,6 +136,11 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
                    "(default: stop; the frames done are kept and the same command continues after them)")
     p.add_argument("--oracle", action="store_true", help="run each frame's labelled scene's path (the reference "
                    "for the routed error; the router still runs and its choices are recorded)")
+    p.add_argument("--adapt", default="none", choices=["none", "mad", "full"], help="online adaptation on each "
+                   "frame's photometric loss (MADNet): mad moves one sampled block of the path per frame, full "
+                   "the whole path; the model in memory changes, the saved one never")
+    p.add_argument("--adapt-lr", type=number(above=0), default=1e-4, help="Adam learning rate of --adapt")
+    p.add_argument("--save", type=Path, help="with --adapt: write the adapted model to this new folder")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
@@ -153,9 +158,27 @@ def cmd_stream(args: argparse.Namespace) -> int:
         model.use_router(args.router)
     window = args.window if args.window is not None else (model.router().config.window if model.routers else 1)
     settings = {"model": str(model_dir(args.model).resolve()), "scene": args.scene, "router": args.router}
+    adapter = None
+    if args.save is not None and args.adapt == "none":
+        raise ValueError("--save writes an adapted model: it needs --adapt mad or full")
+    if args.save is not None and (args.save / "manifest.json").is_file():
+        raise FileExistsError(f"{args.save} holds a model already; choose a new --save folder")
+    if args.adapt != "none":
+        from ragstereo.adaptation import OnlineAdapter
+
+        adapter = OnlineAdapter(model, args.adapt, args.adapt_lr)
+        settings["adapt_lr"] = args.adapt_lr
     s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle,
                      skip_bad=args.skip_bad, settings=settings, camera=resolve_camera(args),
-                     edge_threshold=args.edge_threshold)
+                     edge_threshold=args.edge_threshold, adapter=adapter)
+    if adapter is not None:
+        print(f"adapted online ({args.adapt}, lr {args.adapt_lr:g}) on {adapter.steps} frames; MAD block "
+              f"probabilities now {adapter.summary()['block_probabilities']}")
+        if args.save is not None:
+            from ragstereo.adaptation import save_adapted
+
+            save_adapted(model_dir(args.model), model, args.save, {**adapter.summary(), "frames": str(args.frames)})
+            print(f"adapted model: {args.save}")
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     for bad in s["skipped"]:
         print(f"skipped {bad['frame']}: {bad['reason']}")

@@ -22,6 +22,9 @@ class ExpertBank(nn.Module):
     def forward_scene(self, scene: int, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         return self.experts[scene](left, right)
 
+    def scene_units(self, scene: int) -> dict[str, nn.Module]:
+        return dict(self.experts[scene].units)
+
     def router_units(self) -> dict[str, nn.Module]:
         """The first expert's Feature Net: the stable image representation of the gates."""
         return {n: self.experts[0].units[n] for n in feature_layers(self.config)}

@@ -71,6 +71,9 @@ class GrowingNet(nn.Module):
     def forward_scene(self, scene: int, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         return self.forward_path(self.paths[scene], left, right)
 
+    def scene_units(self, scene: int) -> dict[str, nn.Module]:
+        return self.units_of(self.paths[scene])
+
     def router_units(self) -> dict[str, nn.Module]:
         """The first scene's Feature Net units: frozen from the second scene on, so the router's
         image representation never drifts."""
