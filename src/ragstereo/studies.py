@@ -14,7 +14,9 @@ seeds each variant's figures are means over them (the FAE with its standard devi
   the target phi in {Phi/3, Phi/2, Phi}, each varied alone around the defaults (c0 10, gamma 2,
   eq. 9, Phi/2), so the default run is shared by the four sub-tables.
 - ``growth-trend``: RAG and Learn to Grow; per scene the new and the reused parameters of its path.
-- ``router``: the Scene Router against Expert Gate's autoencoders (accuracy per scene, routed FAE).
+- ``router``: the Scene Router against Expert Gate's autoencoders (accuracy per scene, routed FAE), with
+  the paper's inverse-MSE similarity and the -log MSE variant; meant for ``--benchmark synthetic-overlap``,
+  whose scenes overlap in appearance (on ``synthetic-weather`` both routers reach 100 %).
 - ``task-order``: the benchmark's order, and the easy-to-hard and hard-to-easy orders by the
   paper's difficulty (the error a single network reaches on a scene alone: the diagonal of the
   ``single`` variant, a separate base network per scene), measured first and recorded.
@@ -73,7 +75,8 @@ REUSABILITY_DEFAULTS = {"c0": "10", "gamma": "2", "validation score": "eq. 9 (ou
 
 GROWTH_TREND = (Variant("rag", (), {"method": "rag"}),
                 Variant("learn-to-grow", ("--method", "learn-to-grow"), {"method": "learn-to-grow"}))
-ROUTER = (Variant("rag", (), {"method": "rag"}),)
+ROUTER = (Variant("rag", (), {"method": "rag"}),
+          Variant("rag-log-similarity", ("--router-similarity", "log"), {"method": "rag, -log MSE similarity"}))
 SINGLE = Variant("single", ("--search-epochs", "0", "--growth-epochs", "0"), {"order": "difficulty probe"})
 
 DESCRIPTIONS = {

@@ -15,6 +15,21 @@ def test_similarity_is_the_inverse_mse():
     assert torch.allclose(similarity(a, b), torch.full((2,), 4.0))
 
 
+def test_log_similarity_keeps_the_contrastive_term_alive_where_the_inverse_saturates():
+    a, b = torch.zeros(2, 4), torch.full((2, 4), 0.5)
+    assert torch.allclose(similarity(a, b, "log"), torch.full((2,), -math.log(0.25)), atol=1e-5)
+    x = torch.zeros(1, 8)
+    new = torch.full((1, 8), 0.04)   # a fitted autoencoder: MSE to its input 0.0016, inverse similarity 625
+    old = [torch.full((1, 8), 0.3)]  # an old scene's reconstruction: MSE to the new one 0.0676, similarity 14.8
+    # -log(exp(625/2) / (exp(625/2) + exp(14.8/2))): the term and its gradient underflow
+    assert scene_contrastive_loss(x, new, old, tau=2.0).item() < 1e-30
+    # -log MSE: log(1 + (0.0016 / 0.0676) ** (1 / 2)): still pushing the new reconstruction away
+    want = math.log(1 + math.sqrt(0.0016 / 0.0676))
+    assert scene_contrastive_loss(x, new, old, tau=2.0, kind="log").item() == pytest.approx(want, rel=1e-4)
+    with pytest.raises(ValueError):
+        similarity(a, b, "cosine")
+
+
 def test_scene_contrastive_loss_known_values():
     x = torch.zeros(1, 2)
     new = torch.ones(1, 2)                 # sim_nn = 1 / 1

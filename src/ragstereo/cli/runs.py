@@ -66,6 +66,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "scene (default: the training one)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
                    "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
+    p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
+                   "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
     p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
                    "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
     p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
@@ -132,6 +134,8 @@ def resolve_preset(args):
         growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)
     if growth:
         preset = replace(preset, growth=replace(preset.growth, **growth))
+    if getattr(args, "router_similarity", None) is not None:
+        preset = replace(preset, router=replace(preset.router, similarity=args.router_similarity))
     baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
     if baselines:
         preset = replace(preset, baselines=replace(preset.baselines, **baselines))

@@ -69,6 +69,11 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "-> campus (clear weather)",
                   tuple(SceneRef(r, "drivingstereo", r) for r in _MIXED_ROADS),
                   tuple(SceneSpec(r, "neutral", (r,)) for r in _MIXED_ROADS)),
+    BenchmarkSpec("synthetic-overlap", "procedural driving whose scenes overlap in appearance: overcast -> mist -> "
+                  "bright -> fog (cloudy-to-sunny and clear-to-fog blends with shared weight bands, time-of-day "
+                  "gain per frame; the router study's hard stream)",
+                  _ds(("overcast", "mist", "bright", "fog"), "drivingstereo"),
+                  tuple(SceneSpec(w, w, _MIXED_ROADS) for w in ("overcast", "mist", "bright", "fog"))),
     BenchmarkSpec("synthetic-proxy", "procedural driving in neutral style with ground truth (the proxy source "
                   "for self-supervised growth, like SceneFlow Driving)",
                   (SceneRef("proxy", "drivingstereo", "proxy"),),

@@ -35,15 +35,29 @@ def mse_per_sample(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (a - b).pow(2).mean(1)
 
 
-def similarity(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """Inverse mean squared error per sample."""
-    return 1.0 / (mse_per_sample(a, b) + EPS)
+SIMILARITIES = ("inverse", "log")
+
+
+def similarity(a: torch.Tensor, b: torch.Tensor, kind: str = "inverse") -> torch.Tensor:
+    """Per sample: the inverse mean squared error (the paper's), or ``log``: minus its logarithm.
+
+    Once an autoencoder fits its scene, 1 / MSE reaches the hundreds, so exp(s / tau) of the new
+    scene dwarfs the old ones' and the contrastive term and its gradient vanish; -log MSE keeps
+    the same order of the candidates on a scale where their softmax does not saturate.
+    """
+    mse = mse_per_sample(a, b) + EPS
+    if kind == "inverse":
+        return 1.0 / mse
+    if kind == "log":
+        return -torch.log(mse)
+    raise ValueError(f"similarity must be one of {SIMILARITIES}, got {kind!r}")
 
 
 def scene_contrastive_loss(x: torch.Tensor, recon_new: torch.Tensor, recon_old: list[torch.Tensor],
-                           tau: float = 2.0) -> torch.Tensor:
+                           tau: float = 2.0, kind: str = "inverse") -> torch.Tensor:
     """L_con averaged over the batch; zero when there is no earlier scene."""
     if not recon_old:
         return x.new_zeros(())
-    logits = torch.stack([similarity(recon_new, x)] + [similarity(recon_new, r) for r in recon_old], 1) / tau
+    logits = torch.stack([similarity(recon_new, x, kind)] + [similarity(recon_new, r, kind) for r in recon_old],
+                         1) / tau
     return (torch.logsumexp(logits, 1) - logits[:, 0]).mean()

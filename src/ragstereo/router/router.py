@@ -31,6 +31,7 @@ class RouterConfig:
     scale: float = 0.5         # image scale the features are computed at
     unknown_z: float = 4.0     # calibrated error above which a frame is flagged unknown
     window: int = 1            # majority window over the last decisions in a stream (1: off)
+    similarity: str = "inverse"  # of the contrastive term: inverse MSE (the paper) | log: -log MSE (does not saturate)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -85,7 +86,7 @@ class SceneRouter(torch.nn.Module):
         for _ in range(self.config.steps):
             recon = ae(x)
             mse = mse_per_sample(recon, x).mean()
-            con = scene_contrastive_loss(x, recon, old, self.config.tau)
+            con = scene_contrastive_loss(x, recon, old, self.config.tau, self.config.similarity)
             loss = mse + self.config.lam * con
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -10,6 +10,8 @@ between the two cameras (rain streaks, sensor noise).
 - ``foggy``: Koschmieder's model I = J t + A (1 - t), t = exp(-beta z) from the true depth.
 - ``rainy``: dark, blue cast, wet haze, streaks that differ between the two views, sensor noise.
 - ``sunny``: hard directional light, saturated colours, glare around the sun, clipped highlights.
+- ``overcast``, ``bright``, ``mist``, ``fog``: blends of two of the above whose per-pair weights
+  overlap between scenes (:func:`blend`), for a stream whose scenes are hard to tell apart.
 """
 
 from __future__ import annotations
@@ -146,6 +148,33 @@ WEATHERS: dict[str, Style] = {
     "rainy": Style(_rainy_sample, _rainy_apply),
     "sunny": Style(_sunny_sample, _sunny_apply),
 }
+
+
+def blend(a: str, b: str, low: float, high: float) -> Style:
+    """Weather ``a`` turning into ``b``: per pair a weight w ~ U(low, high); the rendered view gets both
+    styles' effects, mixed (1 - w) a + w b, under the lighting of the one that dominates, and a
+    time-of-day gain ~ U(0.75, 1.1). Scenes whose weight ranges overlap look alike on many frames
+    (the overlapping stream of the router study)."""
+    first, second = WEATHERS[a], WEATHERS[b]
+
+    def sample(rng: Rng) -> dict:
+        pa, pb = first.sample(rng), second.sample(rng)
+        w = float(rng.uniform(low, high))
+        return {"lighting": (pb if w > 0.5 else pa)["lighting"], "a": pa, "b": pb, "w": w,
+                "gain": float(rng.uniform(0.75, 1.1))}
+
+    def apply(img, depth, p, rng):
+        mixed = (1 - p["w"]) * first.apply(img, depth, p["a"], rng) + p["w"] * second.apply(img, depth, p["b"], rng)
+        return mixed * p["gain"]
+
+    return Style(sample, apply)
+
+
+# the overlapping scenes: cloudy into sunny, and a clear day into fog, each split into two scenes whose
+# weight ranges share a band (DrivingStereo's sunny and cloudy frames are the paper's hard case)
+OVERLAPPING = {"overcast": ("cloudy", "sunny", 0.0, 0.6), "bright": ("cloudy", "sunny", 0.4, 1.0),
+               "mist": ("neutral", "foggy", 0.15, 0.65), "fog": ("neutral", "foggy", 0.45, 1.0)}
+WEATHERS.update({name: blend(*args) for name, args in OVERLAPPING.items()})
 
 
 def get_weather(name: str) -> Style:
