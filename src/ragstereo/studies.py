@@ -212,20 +212,21 @@ def growth_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
 
 
 def router_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
-    lines = []
+    tables = []
     for v in variants:
         r = rows[v.name]
         if not r["routing"]:
-            lines.append(f"{v.name}: no routers")
+            tables.append(f"{v.name}: no routers")
             continue
         scenes = r["scenes"]
-        lines += [f"| {v.name}: path chosen by | " + " | ".join(scenes) + " | all | FAE EPE (px) |",
-                  "|" + "---|" * (len(scenes) + 3),
-                  "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + f" | 100 | {_fae(r)} |"]
+        lines = [f"| {v.name}: path chosen by | " + " | ".join(scenes) + " | all | FAE EPE (px) |",
+                 "|" + "---|" * (len(scenes) + 3),
+                 "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + f" | 100 | {_fae(r)} |"]
         for name, router in r["routing"].items():
             lines.append(f"| {name} | " + " | ".join(_f(a, "acc") for a in router["per_scene"])
                          + f" | {_f(router['accuracy'], 'acc')} | {_f(router['fae_epe'])} |")
-    return "\n".join(lines)
+        tables.append("\n".join(lines))
+    return "\n\n".join(tables)
 
 
 def order_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
