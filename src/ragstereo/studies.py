@@ -21,6 +21,9 @@ seeds each variant's figures are means over them (the FAE with its standard devi
   paper's difficulty (the error a single network reaches on a scene alone: the diagonal of the
   ``single`` variant, a separate base network per scene), measured first and recorded.
 - ``permutations``: every order of the stream's scenes.
+- ``unseen``: after the stream, a night scene (``synthetic-night``): the routed model as it is, MAD
+  and full online adaptation over the night frames (``stream --adapt``), and ``learn`` of the scene;
+  the error on the night test split and on every old scene afterwards, and the time per frame.
 """
 
 from __future__ import annotations
@@ -86,6 +89,7 @@ DESCRIPTIONS = {
     "router": "Scene Router against Expert Gate's autoencoders: routing accuracy per scene and routed error",
     "task-order": "the benchmark's order against easy-to-hard and hard-to-easy (difficulty measured first)",
     "permutations": "every order of the stream's scenes",
+    "unseen": "a night scene after the stream: routed as is, MAD / full online adaptation, or learn then route",
 }
 STUDIES = tuple(DESCRIPTIONS)
 
@@ -102,6 +106,8 @@ def static_variants(study: str, scenes: Sequence[str]) -> tuple[Variant, ...]:
         return ROUTER
     if study == "task-order":
         return (SINGLE, Variant("given", ("--order", ",".join(scenes)), {"order": "given: " + " > ".join(scenes)}))
+    if study == "unseen":
+        return ()  # not run variants: see ragstereo.cli.studies
     if study == "permutations":
         return tuple(Variant("order-" + "-".join(p), ("--order", ",".join(p)), {"order": " > ".join(p)})
                      for p in itertools.permutations(scenes))
@@ -162,7 +168,7 @@ def _f(value, kind: str = "px") -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "n/a"
     return {"px": f"{value:.3f}", "pct": f"{100 * value:.2f}", "acc": f"{100 * value:.1f}", "m": f"{value / 1e6:.3f}",
-            "int": f"{int(round(value)):,}", "spx": f"{value:+.3f}"}[kind]
+            "int": f"{int(round(value)):,}", "spx": f"{value:+.3f}", "ms": f"{value:.1f}"}[kind]
 
 
 def _fae(row: dict) -> str:
@@ -240,6 +246,17 @@ def order_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
         s = summary(values)
         lines.append(f"\nOver the {len(values)} orders: FAE EPE {_f(s['mean'])} ± {_f(s['std'])} px "
                      f"(min {_f(min(values))}, max {_f(max(values))}).")
+    return "\n".join(lines)
+
+
+def unseen_table(rows: dict[str, dict], old: Sequence[str]) -> str:
+    head = ["approach", "night EPE (routed)", "night EPE (own path)", *old, "old scenes (mean)", "online EPE",
+            "ms per frame"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, r in rows.items():
+        cells = [_f(r.get(k)) for k in ("unseen (routed)", "unseen (own path)", *old, "old scenes (mean)",
+                                         "online EPE")]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {_f(r.get('ms per frame'), 'ms')} |")
     return "\n".join(lines)
 
 

@@ -63,3 +63,18 @@ def test_study_list_and_bad_names(capsys):
     with pytest.raises(SystemExit):
         main(["study", "nonsense"])
     assert main(["study", "ablation", "--seeds", "1,1", "--preset", "smoke"]) == 2
+
+
+def test_study_unseen_compares_routing_online_adaptation_and_learn(tmp_path):
+    out = tmp_path / "unseen"
+    assert main(["study", "unseen", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0
+    rows = json.loads((out / "study.json").read_text())["rows"]
+    assert list(rows) == ["routed, no adaptation", "online adaptation (mad)", "online adaptation (full)",
+                          "learn the scene, then route"]
+    assert rows["online adaptation (mad)"]["online EPE"] > 0 and rows["learn the scene, then route"]["unseen (own path)"]
+    # learning the night scene leaves every old scene's path as it was; adapting in place need not
+    for scene in ("cloudy", "foggy", "rainy", "sunny"):
+        assert rows["learn the scene, then route"][scene] == rows["routed, no adaptation"][scene]
+    manifest = json.loads((out / "learn" / "model" / "manifest.json").read_text())
+    assert manifest["model"]["scenes"][-1] == "night"
+    assert "| online adaptation (full) |" in (out / "study.md").read_text()

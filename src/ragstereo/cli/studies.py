@@ -46,8 +46,93 @@ def _run_variant(variant, args, out: Path) -> list:
     return [RunResults.read(d) for d in run_folders(out, variant, parse_seeds(args.seeds) if args.seeds else None)]
 
 
+def _frame_list(path: Path, records) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("".join(f"{r.left} {r.right} {r.disparity} {r.scene}\n" for r in records))
+    return path
+
+
+def _scores(model_dir: Path, old_stream, unseen, device) -> dict:
+    """A model's EPE on the unseen scene's test split (routed) and on each old scene's (own path)."""
+    import torch
+
+    from ragstereo.models import load_model
+    from ragstereo.training import evaluate
+
+    model, _ = load_model(model_dir, device)
+    rows = {}
+    with torch.inference_mode():
+        model.select(None)
+        rows["unseen (routed)"] = evaluate(model, unseen.test, device, progress=False)["epe"]
+        if unseen.name in model.scenes:
+            model.select(unseen.name)
+            rows["unseen (own path)"] = evaluate(model, unseen.test, device, progress=False)["epe"]
+        for scene in old_stream:
+            model.select(scene.name)
+            rows[scene.name] = evaluate(model, scene.test, device, progress=False)["epe"]
+    rows["old scenes (mean)"] = sum(rows[s.name] for s in old_stream) / len(old_stream)
+    return rows
+
+
+def _study_unseen(args, out: Path) -> Path:
+    """After the benchmark's scenes, a night scene none of them has: (a) the routed model as it is,
+    (b) MAD and full online adaptation over the night frames, (c) ``learn`` of the night scene.
+    For each: EPE on the night test split and on every old scene afterwards, and ms per frame."""
+    import json
+
+    from ragstereo.cli.common import load_stream, resolve_device
+    from ragstereo.cli.inference import cmd_stream
+    from ragstereo.cli import build_parser
+    from ragstereo.cli.runs import cmd_learn
+    from ragstereo.studies import Variant, unseen_table
+
+    device = resolve_device(args.device)
+    _run_variant(Variant("rag"), args, out)
+    run = out / "rag" / ("seed0" if args.seeds else "")
+    old = load_stream(args.benchmark, args.data_root, args.preset, 0)
+    night = load_stream("synthetic-night", None, args.preset, 0)[0]
+    train_list = _frame_list(out / "frames" / "night-train.txt", night.train)
+    test_list = _frame_list(out / "frames" / "night-test.txt", night.test)
+    parse = build_parser().parse_args
+    rows = {}
+
+    def stream(name, frames, *extra):
+        folder = out / name / "stream"
+        if not (folder / "summary.json").is_file():
+            if cmd_stream(parse(["stream", "--model", str(run), "--frames", str(frames), "--out", str(folder),
+                                 "--device", args.device, *extra])) != 0:
+                raise RuntimeError(f"the {name} stream failed")
+        return json.loads((folder / "summary.json").read_text())
+
+    base = stream("no-adaptation", test_list)
+    rows["routed, no adaptation"] = {**_scores(run / "model", old, night, device), "online EPE": None,
+                                     "ms per frame": base["total_ms"]}
+    for mode in ("mad", "full"):
+        saved = out / f"adapt-{mode}" / "model"
+        online = stream(f"adapt-{mode}", train_list, "--adapt", mode, *([] if saved.exists() else ["--save", str(saved)]))
+        rows[f"online adaptation ({mode})"] = {**_scores(saved, old, night, device), "online EPE": online.get("epe"),
+                                               "ms per frame": online["total_ms"]}
+    learned = out / "learn"
+    if not (learned / "model" / "manifest.json").is_file():
+        if cmd_learn(parse(["learn", "--model", str(run), "--frames", str(train_list), "--scene", "night", "--out",
+                            str(learned), "--device", args.device])) != 0:
+            raise RuntimeError("learn failed")
+    after = stream("learn", test_list)
+    rows["learn the scene, then route"] = {**_scores(learned / "model", old, night, device), "online EPE": None,
+                                           "ms per frame": after["total_ms"]}
+    (out / "study.json").write_text(json.dumps({"study": "unseen", "benchmark": args.benchmark,
+                                                "preset": args.preset, "rows": rows}, indent=2))
+    path = out / "study.md"
+    path.write_text(f"# Study unseen: a night scene after {args.benchmark} ({args.preset} preset)\n\n"
+                    + unseen_table(rows, [s.name for s in old]) + "\n\nEPE in px on the test splits after each "
+                    "approach; online EPE: over the night training frames while adapting; ms per frame: the "
+                    "stream's routing + stereo (+ adaptation) time.\n")
+    return path
+
+
 @command("study", "the paper's studies, one command each: ablation, reusability, growth-trend, router, "
-         "task-order, permutations (each variant a run in OUT/<variant>/, then study.md/json/png)")(_study_options)
+         "task-order, permutations, unseen (each variant a run in OUT/<variant>/, then study.md/json/png)")(
+    _study_options)
 def cmd_study(args: argparse.Namespace) -> int:
     from ragstereo.data.benchmarks import get_benchmark
     from ragstereo.seeds import parse_seeds
@@ -60,6 +145,12 @@ def cmd_study(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds) if args.seeds else [0]  # refuses a bad list before any run
     scenes = [ref.name for ref in get_benchmark(args.benchmark).scenes]
     out = args.out or Path("runs") / f"study-{args.name}-{args.benchmark}-{args.preset}"
+    if args.name == "unseen":
+        if len(seeds) > 1:
+            raise ValueError("study unseen runs at one seed")
+        path = _study_unseen(args, out)
+        print("\n" + path.read_text())
+        return 0
     variants = list(static_variants(args.name, scenes))
     results = {v.name: _run_variant(v, args, out) for v in variants}
     meta = {"benchmark": args.benchmark, "preset": args.preset, "seeds": seeds, "supervision": args.supervision}

@@ -74,6 +74,9 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "gain per frame; the router study's hard stream)",
                   _ds(("overcast", "mist", "bright", "fog"), "drivingstereo"),
                   tuple(SceneSpec(w, w, _MIXED_ROADS) for w in ("overcast", "mist", "bright", "fog"))),
+    BenchmarkSpec("synthetic-night", "procedural driving at night (headlights, sensor noise): a scene none of the "
+                  "other streams has, for learning or adapting to an unseen scene",
+                  (SceneRef("night", "drivingstereo", "night"),), (SceneSpec("night", "night", _MIXED_ROADS),)),
     BenchmarkSpec("synthetic-proxy", "procedural driving in neutral style with ground truth (the proxy source "
                   "for self-supervised growth, like SceneFlow Driving)",
                   (SceneRef("proxy", "drivingstereo", "proxy"),),

@@ -10,6 +10,7 @@ between the two cameras (rain streaks, sensor noise).
 - ``foggy``: Koschmieder's model I = J t + A (1 - t), t = exp(-beta z) from the true depth.
 - ``rainy``: dark, blue cast, wet haze, streaks that differ between the two views, sensor noise.
 - ``sunny``: hard directional light, saturated colours, glare around the sun, clipped highlights.
+- ``night``: dark, noisy, lit by headlights that fade with depth (the unseen scene of ``study unseen``).
 - ``overcast``, ``bright``, ``mist``, ``fog``: blends of two of the above whose per-pair weights
   overlap between scenes (:func:`blend`), for a stream whose scenes are hard to tell apart.
 """
@@ -141,12 +142,32 @@ def _sunny_apply(img, depth, p, rng):
     return img + glare[..., None] * np.array([1.0, 0.95, 0.8])
 
 
+def _night_sample(rng: Rng) -> dict:
+    return {"lighting": {"ambient": 0.35, "diffuse": 0.35, "light": (0.0, -0.3, 1.0),
+                         "sky": {"horizon": (0.08, 0.09, 0.14), "zenith": (0.02, 0.02, 0.05), "cloud_amp": 0.02,
+                                 "seed": int(rng.integers(1 << 30))}},
+            "gain": float(rng.uniform(0.7, 1.0)), "beam": float(rng.uniform(1.0, 1.6)),
+            "noise": float(rng.uniform(0.02, 0.04))}
+
+
+def _night_apply(img, depth, p, rng):
+    h, w = depth.shape
+    # headlights: a warm beam on the near road, falling off with depth and away from the centre
+    yy, xx = np.mgrid[0:h, 0:w]
+    cone = np.exp(-((xx / w - 0.5) ** 2) / 0.08) * np.clip((yy / h - 0.45) * 2.5, 0.0, 1.0)
+    near = np.exp(-np.where(np.isfinite(depth), depth, np.inf) / 25.0)
+    light = p["gain"] + p["beam"] * cone * near
+    img = img * light[..., None] * np.array([1.0, 0.95, 0.8])
+    return img + rng.normal(0.0, p["noise"], img.shape)
+
+
 WEATHERS: dict[str, Style] = {
     "neutral": Style(_neutral_sample, _neutral_apply),
     "cloudy": Style(_cloudy_sample, _cloudy_apply),
     "foggy": Style(_foggy_sample, _foggy_apply),
     "rainy": Style(_rainy_sample, _rainy_apply),
     "sunny": Style(_sunny_sample, _sunny_apply),
+    "night": Style(_night_sample, _night_apply),
 }
 
 
