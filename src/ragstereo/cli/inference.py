@@ -225,8 +225,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     rows = {}
     with torch.inference_mode():
         for scene in stream:
-            if model.per_scene_paths and scene.name in model.scenes:
-                model.select(scene.name)  # a continual model runs each known scene's own path
+            if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
+                model.select(scene.name if scene.name in model.scenes else None)
             rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
                                         bf16=args.bf16)
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
