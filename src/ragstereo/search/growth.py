@@ -99,6 +99,19 @@ def layer_part(layer: str) -> str:
     return layer.split("_", 1)[0]
 
 
+def _add_candidates(model: GrowingNet, genotype: Genotype, scene: int, config: GrowthConfig,
+                    new_units: dict[str, torch.nn.Module] | None, device) -> tuple[list[int], list[bool], dict]:
+    """Add the new units of the growing parts' layers; per layer the old units' count and whether it grows."""
+    num_old = [len(model.banks[name]) for name in model.layers]
+    grows = [layer_part(name) in config.parts for name in model.layers]
+    new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
+                 if layer_part(name) in config.parts}
+    genotype_index = len(model.scene_genotypes) - 1
+    for name, unit in new_units.items():
+        model.add_unit(name, unit.to(device), scene, genotype_index)
+    return num_old, grows, new_units
+
+
 def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[StereoRecord],
          val: Sequence[StereoRecord], train_config: TrainConfig, config: GrowthConfig, base_params: int,
          device: torch.device, seed: int, logger: JsonlLog | None = None, progress: bool = True,
@@ -112,13 +125,7 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     """
     if not val:
         raise ValueError("growth needs held-out validation pairs")
-    num_old = [len(model.banks[name]) for name in model.layers]
-    grows = [layer_part(name) in config.parts for name in model.layers]
-    new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
-                 if layer_part(name) in config.parts}
-    genotype_index = len(model.scene_genotypes) - 1
-    for name, unit in new_units.items():
-        model.add_unit(name, unit.to(device), scene, genotype_index)
+    num_old, grows, new_units = _add_candidates(model, genotype, scene, config, new_units, device)
     probs, counts = initial_state(num_old, config.c0, config.gamma, grows)
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
     search = config.new_search([n + g for n, g in zip(num_old, grows)], sampler, probs, counts)
