@@ -4,8 +4,9 @@ Each path of a :class:`ContinualModel` (its genotype and units are fixed once le
 plain network ``(left, right) -> disparity`` with inputs (1, 3, H, W) in [0, 1] and output
 (1, H, W). Height and width are dynamic, in multiples of the network's stride (12 for the
 default paths): the caller pads (replicate, bottom and right) and crops, as ``predict`` does.
-``manifest.json`` says which file serves which scene, the stride, and, for a routed model, that
-the router (not exported yet) picks the path.
+``manifest.json`` says which file serves which scene and the stride; a routed model's router is
+exported too (``router.onnx``: left image of the traced size -> reconstruction error and calibrated
+z per scene) with the rule that picks the path.
 
 Needs the optional extra ``ragstereo[onnx]`` (onnx, onnxscript; onnxruntime to check the graphs).
 """
@@ -61,6 +62,33 @@ def export_path(model: ContinualModel, path: int, file: str | os.PathLike, size:
     return file
 
 
+class RouterGraph(torch.nn.Module):
+    """A model's router as a one-input network: left image -> (reconstruction error per scene, calibrated z)."""
+
+    def __init__(self, model: ContinualModel, router: str | None = None):
+        super().__init__()
+        self.model, self.router = model, router
+
+    def forward(self, left: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        route = self.model.route(left, self.router)
+        return route.errors, route.z
+
+
+def export_router(model: ContinualModel, file: str | os.PathLike, size: tuple[int, int],
+                  router: str | None = None) -> Path:
+    """Write ``model``'s router (default: its default router) as an ONNX graph for left images of ``size``
+    (fixed: the router resizes its input by its scale, which the exporter cannot keep symbolic)."""
+    _require_exporter()
+    graph = RouterGraph(model.eval(), router)
+    with torch.no_grad():
+        program = torch.onnx.export(graph, (torch.rand(1, 3, *size),), input_names=["left"],
+                                    output_names=["errors", "z"], dynamo=True, verbose=False)
+    file = Path(file)
+    with atomic_path(file) as tmp:
+        program.save(str(tmp))
+    return file
+
+
 def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str] | None = None,
                  size: tuple[int, int] = (48, 96)) -> dict:
     """Export the paths of ``scenes`` (default: the path the model runs when no scene is given, or
@@ -83,8 +111,18 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
                 "inputs": "left, right: float32 (1, 3, H, W) in [0, 1]; H, W multiples of the stride "
                           "(pad bottom and right by replication, crop the output)",
                 "output": "disparity: float32 (1, H, W) in pixels",
-                "routing": ("the model routes per frame with its Scene Router, which is not exported: pick the "
-                            "path of the scene yourself" if model.routed else "one path")}
+                "routing": "one path"}
+    if model.routed and set(scenes) == set(names):  # every path is there for the router to pick from
+        export_router(model, out / "router.onnx", size)
+        calibration = model.router().calibration
+        manifest["routing"] = {
+            "file": "router.onnx", "router": model.default_router, "scenes": model.scenes,
+            "input": f"left: float32 (1, 3, {size[0]}, {size[1]}) in [0, 1] (this size only)", "size": list(size),
+            "outputs": "errors: float32 (1, scenes), each scene autoencoder's reconstruction error; z: the errors "
+                       "calibrated on each scene's held-out frames",
+            "rule": f"run the path of the scene with the smallest error; a frame whose z there exceeds "
+                    f"{model.router().config.unknown_z} is unlike every known scene",
+            "calibration": [list(c) for c in calibration]}
     with atomic_path(out / "manifest.json") as tmp:
         tmp.write_text(json.dumps(manifest, indent=2))
     return manifest
@@ -111,4 +149,12 @@ def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tupl
                 want = model.forward_scene(k, left, right).numpy()
             diffs.append(float(abs(got - want).max()))
         worst[scene] = max(diffs)
+    routing = manifest.get("routing")
+    if isinstance(routing, dict):  # the router: its reconstruction errors, relative to the largest
+        session = ort.InferenceSession(str(out / routing["file"]), providers=["CPUExecutionProvider"])
+        left = torch.rand(1, 3, *routing["size"], generator=generator)
+        got = session.run(None, {"left": left.numpy()})[0]
+        with torch.no_grad():
+            want = model.route(left).errors.numpy()
+        worst["router"] = float(abs(got - want).max() / max(abs(want).max(), 1e-12))
     return worst

@@ -238,3 +238,16 @@ def test_mad_blocks_cover_every_layer_once():
     assert blocks[0] == ["feature_stem0", "feature_stem1", "feature_stem2"] and blocks[4] == ["matching_head"]
     with pytest.raises(ValueError):
         mad_blocks(layers + ["extra"])
+
+
+def test_export_of_a_routed_model_includes_the_router_graph(model, tmp_path, capsys):
+    pytest.importorskip("onnxruntime")
+    out = tmp_path / "onnx"
+    assert main(["export", "--model", str(model), "--out", str(out), "--size", "48x96"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    routing = manifest["routing"]
+    assert set(manifest["paths"]) == {"cloudy", "foggy"} and routing["file"] == "router.onnx"
+    assert routing["scenes"] == ["cloudy", "foggy"] and routing["size"] == [48, 96] and len(routing["calibration"]) == 2
+    printed = capsys.readouterr().out
+    diff = float(printed.split("largest reconstruction-error difference ")[1].split(" of")[0])
+    assert diff < 1e-4, printed

@@ -261,6 +261,10 @@ def cmd_export(args: argparse.Namespace) -> int:
         stride = manifest["stride"]
         sizes = [args.size, (args.size[0] + stride, args.size[1] + 2 * stride)]
         for scene, diff in check_export(model, args.out, sizes).items():
+            if scene == "router":
+                print(f"router.onnx: onnxruntime against PyTorch, largest reconstruction-error difference "
+                      f"{diff:.2e} of the largest error, on a random left image of {args.size[0]}x{args.size[1]}")
+                continue
             print(f"{scene}: onnxruntime against PyTorch, largest disparity difference {diff:.2e} px "
                   f"over random pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
     return 0
