@@ -101,3 +101,14 @@ def test_pulse_coverage_is_a_box_filter():
     # a footprint wider than many periods sees the mean duty
     wide = pulse_coverage(x, np.full_like(x, 20.0), period=1.0, lo=0.25, hi=0.75)
     assert np.allclose(wide[(x > 3) & (x < 7)], 0.5, atol=0.03)
+
+
+def test_flying_pairs_cover_the_disparity_range_in_front_of_a_closed_background():
+    spec = SceneSpec("flying", "any", ("flying",))
+    pairs = [render_stereo_pair(spec, CAM, seed=0, index=i) for i in range(4)]
+    d = np.concatenate([p["disparity"][p["valid"]] for p in pairs])
+    nearest = CAM.focal * CAM.baseline * (1 / 2.5)  # the nearest box's disparity
+    assert np.percentile(d, 5) < 0.1 * nearest and np.percentile(d, 90) > 0.5 * nearest
+    assert d.max() <= nearest + 1e-6
+    # no sky: a wall closes every view
+    assert all(p["valid"].mean() > 0.99 for p in pairs)

@@ -77,6 +77,10 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
     BenchmarkSpec("synthetic-night", "procedural driving at night (headlights, sensor noise): a scene none of the "
                   "other streams has, for learning or adapting to an unseen scene",
                   (SceneRef("night", "drivingstereo", "night"),), (SceneSpec("night", "night", _MIXED_ROADS),)),
+    BenchmarkSpec("synthetic-flying", "procedural pretraining pairs, SceneFlow FlyingThings3D's role: 15-40 "
+                  "textured boxes at random depths (disparities roughly uniform over the range) in front of a far "
+                  "wall, any weather",
+                  (SceneRef("flying", "drivingstereo", "flying"),), (SceneSpec("flying", "any", ("flying",)),)),
     BenchmarkSpec("synthetic-proxy", "procedural driving in neutral style with ground truth (the proxy source "
                   "for self-supervised growth, like SceneFlow Driving)",
                   (SceneRef("proxy", "drivingstereo", "proxy"),),

@@ -10,6 +10,7 @@ between the two cameras (rain streaks, sensor noise).
 - ``foggy``: Koschmieder's model I = J t + A (1 - t), t = exp(-beta z) from the true depth.
 - ``rainy``: dark, blue cast, wet haze, streaks that differ between the two views, sensor noise.
 - ``sunny``: hard directional light, saturated colours, glare around the sun, clipped highlights.
+- ``any``: one of the above drawn per pair (neutral twice as often): the pretraining source's.
 - ``night``: dark, noisy, lit by headlights that fade with depth (the unseen scene of ``study unseen``).
 - ``overcast``, ``bright``, ``mist``, ``fog``: blends of two of the above whose per-pair weights
   overlap between scenes (:func:`blend`), for a stream whose scenes are hard to tell apart.
@@ -196,6 +197,19 @@ def blend(a: str, b: str, low: float, high: float) -> Style:
 OVERLAPPING = {"overcast": ("cloudy", "sunny", 0.0, 0.6), "bright": ("cloudy", "sunny", 0.4, 1.0),
                "mist": ("neutral", "foggy", 0.15, 0.65), "fog": ("neutral", "foggy", 0.45, 1.0)}
 WEATHERS.update({name: blend(*args) for name, args in OVERLAPPING.items()})
+
+
+def _any_sample(rng: Rng) -> dict:
+    name = str(rng.choice(ANY))
+    return {**WEATHERS[name].sample(rng), "weather": name}
+
+
+def _any_apply(img, depth, p, rng):
+    return WEATHERS[p["weather"]].apply(img, depth, p, rng)
+
+
+ANY = ("neutral", "neutral", "cloudy", "foggy", "rainy", "sunny", "night")
+WEATHERS["any"] = Style(_any_sample, _any_apply)  # a weather drawn per pair (the pretraining source)
 
 
 def get_weather(name: str) -> Style:

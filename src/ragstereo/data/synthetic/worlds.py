@@ -194,11 +194,51 @@ def _campus(rng: Rng, camera_x: float) -> World:
     return world
 
 
+def _random_material(rng: Rng, size: float) -> Material:
+    """Any texture: value noise from smooth to fine (relative to the object's ``size``), and half the
+    time a pattern (windows, stripes, tiles) at a random scale: flat, repetitive and busy surfaces."""
+    freq = float(np.exp(rng.uniform(np.log(0.5), np.log(40.0)))) / max(size, 0.05)
+    color = tuple(float(c) for c in rng.uniform(0.05, 0.95, 3))
+    kind = rng.choice(["none", "none", "windows", "stripes", "tiles"])
+    period = float(size * rng.uniform(0.05, 0.4))
+    other = tuple(float(c) for c in rng.uniform(0.05, 0.95, 3))
+    params = {"windows": {"period_u": period, "period_v": period * float(rng.uniform(0.6, 1.6)),
+                          "window_color": other},
+              "stripes": {"along": str(rng.choice(["u", "v"])), "period": period, "duty": float(rng.uniform(0.2, 0.7)),
+                          "stripe_color": other},
+              "tiles": {"period": period, "gap": period * float(rng.uniform(0.05, 0.2)), "grout_color": other},
+              }.get(kind, {})
+    return Material(color, noise_amp=float(rng.uniform(0.05, 0.7)), noise_freq=freq,
+                    octaves=int(rng.integers(3, 8)), seed=_seed(rng), pattern=None if kind == "none" else str(kind),
+                    params=params)
+
+
+def _flying(rng: Rng, camera_x: float) -> World:
+    """Pretraining, not driving: 15-40 random boxes floating at random depths in front of a far wall,
+    inverse depth uniform over 1/60 .. 1/2.5 m (so disparities cover the range roughly uniformly),
+    each with its own texture; sizes are angular (share of the field of view), so near and far
+    boxes cover the image alike."""
+    wall_z = float(rng.uniform(70, 150))
+    world = World(ground=[(-np.inf, np.inf, _random_material(rng, 4.0))])
+    world.boxes.append(_box(camera_x - 400, camera_x + 400, 400, wall_z, wall_z + 1, _random_material(rng, 40.0),
+                            rng, lift=-200))
+    for _ in range(int(rng.integers(15, 41))):
+        z = 1.0 / float(rng.uniform(1 / 60, 1 / 2.5))
+        tx, ty = float(rng.uniform(-0.95, 0.95)), float(rng.uniform(-0.4, 0.45))  # direction (tan) of its centre
+        w, h = (float(a) * z for a in np.exp(rng.uniform(np.log(0.03), np.log(0.5), 2)))
+        depth = float(rng.uniform(0.05, 1.0)) * max(w, h)
+        x, y = camera_x + tx * z, ty * z
+        mat = _random_material(rng, max(w, h))
+        world.boxes.append(Box((x - w / 2, y - h / 2, z), (x + w / 2, y + h / 2, z + depth), mat))
+    return world
+
+
 ROAD_TYPES: dict[str, Callable[[Rng, float], World]] = {
     "open-road": _open_road,
     "city": _city,
     "residential": _residential,
     "campus": _campus,
+    "flying": _flying,
 }
 
 
