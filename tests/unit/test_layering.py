@@ -10,7 +10,7 @@ ROOT = Path(ragstereo.__file__).parent
 LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth",
            "results", "tensorboard"],
           ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export", "adaptation"],
-          ["continual"], ["report", "search_plots", "studies"], ["cli"]]
+          ["continual"], ["report", "search_plots", "studies", "pretrain"], ["cli"]]
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}
 
 

@@ -78,3 +78,38 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
           f"(mean-disparity predictor: EPE {baseline['epe']:.3f} px, D1 {100 * baseline['d1']:.2f} %); "
           f"{history['seconds']:.0f} s of training; model in {args.out / 'model'}")
     return 0
+
+
+def _pretrain_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="folder for base/model, supernet/model, metrics.jsonl, "
+                   "pretrain.json and pretrain.png; an interrupted pretraining there continues")
+    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
+                   "preset's training steps per scene)")
+    p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of synthetic-flying to render "
+                   "(default: the preset's pairs per scene)")
+    p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
+@command("pretrain", "pretrain the base network and the supernet on procedural flying objects")(_pretrain_options)
+def cmd_pretrain(args: argparse.Namespace) -> int:
+    import sys
+
+    from ragstereo.presets import get_preset
+    from ragstereo.pretrain import pretrain
+
+    preset = get_preset(args.preset)
+    steps = args.steps or 10 * preset.train.steps
+    seed_everything(args.seed)
+    with folder_lock(args.out, "pretraining folder"):
+        summary = pretrain(args.out, preset, steps, supernet=not args.no_supernet, seed=args.seed,
+                           device=resolve_device(args.device), pairs=args.pairs,
+                           meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
+    for kind, run in summary["runs"].items():
+        last = run["curve"][-1] if run["curve"] else {}
+        print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
+              f"validation EPE {last.get('val_epe', float('nan')):.3f} px -> {args.out / kind / 'model'}")
+    print(f"curve: {args.out / 'pretrain.png'}")
+    return 0

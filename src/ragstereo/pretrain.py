@@ -1,0 +1,121 @@
+"""Pretraining on the procedural flying-objects source (``ragstereo pretrain``; issue: a base that generalises).
+
+Trains, on ``synthetic-flying`` (SceneFlow FlyingThings3D's role; ``pairs`` renders a larger copy
+than the preset's), the base network (the base genotype) and, with ``supernet``, the
+weight-sharing supernet with a uniformly sampled path per step, so that any searched genotype can
+inherit pretrained weights. Each runs in chunks of ``config.val_every`` steps; after every chunk
+the weights, the steps done and the validation curve are saved (``OUT/<kind>/model``), so an
+interrupted run continues from its last chunk with the same learning-rate schedule (Adam's
+moments restart at a resume). ``OUT/pretrain.png`` plots the validation EPE against the steps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+
+from ragstereo.checkpoint import load_checkpoint, save_checkpoint
+from ragstereo.data.benchmarks import cache_dir, get_benchmark, load_benchmark
+from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
+from ragstereo.nn.network import StereoNet, count_parameters
+from ragstereo.nn.ops import op_names
+from ragstereo.presets import Preset
+from ragstereo.search.cells import CHOICES, choice_dict
+from ragstereo.seeds import derive_seed
+from ragstereo.training import JsonlLog, Trainer, TrainTarget
+
+SOURCE = "synthetic-flying"
+KINDS = ("base", "supernet")
+
+
+def _uniform_paths(supernet: StereoNet, seed: int):
+    """A predictor that runs a uniformly drawn path of the supernet at every call."""
+    generator = torch.Generator().manual_seed(derive_seed(seed, "pretrain", "paths"))
+
+    def predict(left, right):
+        sample = [int(torch.randint(len(op_names(part)), (1,), generator=generator)) for part, _ in CHOICES]
+        supernet.sample(choice_dict(sample))
+        return supernet(left, right)
+
+    return predict
+
+
+def _resume(folder: Path, net: StereoNet) -> tuple[int, list]:
+    """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none)."""
+    if not (folder / "manifest.json").is_file():
+        return 0, []
+    manifest, tensors = load_checkpoint(folder)
+    net.load_state_dict(tensors)
+    state = manifest.get("pretrain", {})
+    return int(state.get("steps_done", 0)), list(state.get("curve", []))
+
+
+def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed: int, device: torch.device,
+                 progress: bool = True, meta: dict | None = None) -> dict:
+    """Pretrain the ``base`` network or the ``supernet`` for ``steps`` steps (resuming in ``out/<kind>``)."""
+    if kind not in KINDS:
+        raise ValueError(f"pretrain kind must be one of {KINDS}, got {kind!r}")
+    net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
+    folder = out / kind / "model"
+    done, curve = _resume(folder, net)
+    chunk = max(1, preset.train.val_every)
+    config = replace(preset.train, steps=steps)
+    predict = _uniform_paths(net, seed) if kind == "supernet" else net
+    trainer = Trainer(TrainTarget(net, predict), source.train, config, device=device,
+                      seed=derive_seed(seed, "pretrain", kind, done),
+                      logger=JsonlLog(out / "metrics.jsonl", kind=kind))
+    for _ in range(done):  # the schedule goes on where the interrupted run stopped
+        trainer.scheduler.step()
+    trainer.step = done
+    while done < steps:
+        n = min(chunk, steps - done)
+        result = trainer.run(n, f"pretrain {kind} {done + n}/{steps}", progress, source.val)
+        done += n
+        curve.append({"step": done, "val_epe": result["val"]["epe"], "val_d1": result["val"]["d1"]})
+        manifest = {"model": {"type": "stereonet" if kind == "base" else "supernet", "config": net.config.to_dict(),
+                              "genotype": None if net.genotype is None else net.genotype.to_dict(),
+                              "scenes": ["pretrain"]},
+                    "pretrain": {"kind": kind, "source": SOURCE, "preset": preset.name, "seed": seed,
+                                 "steps": steps, "steps_done": done, "curve": curve, **(meta or {})}}
+        save_checkpoint(folder, net.state_dict(), manifest)
+    return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
+
+
+def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bool = True, seed: int = 0,
+             device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
+             meta: dict | None = None) -> dict:
+    """Pretrain the base network (and the supernet) into ``out``; returns and writes ``out/pretrain.json``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    root = None
+    if pairs is not None:  # a larger copy than the preset's, rendered once into the cache
+        size = replace(RENDER_SIZES[preset.name], train=pairs)
+        root = cache_dir() / "synthetic" / f"{SOURCE}-{preset.name}-{pairs}pairs-seed{seed}"
+        specs = get_benchmark(SOURCE).synthetic
+        if not is_complete(root, specs, size, seed):
+            write_scenes(root, specs, size, seed, progress=progress)
+    source = load_benchmark(SOURCE, root, preset.name, seed, progress=progress)[0]
+    results = {kind: pretrain_one(kind, out, preset, source, steps, seed, device, progress, meta)
+               for kind in (KINDS if supernet else KINDS[:1])}
+    summary = {"source": SOURCE, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
+    (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
+    plot_curves(results, out / "pretrain.png")
+    return summary
+
+
+def plot_curves(results: dict, path: Path) -> None:
+    from ragstereo.report import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(5, 3.4))
+    for kind, r in results.items():
+        ax.plot([c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3, label=kind)
+    ax.set_xlabel("pretraining step")
+    ax.set_ylabel(f"validation EPE on {SOURCE} (px)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
