@@ -278,3 +278,38 @@ def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
     if have is not None and need > have:
         raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "
                          f"{have / 1e9:.1f} GB are available; resize it (or crop it)")
+
+
+class Initialisation:
+    """Pretrained weights every method starts from (``--init DIR``: a ``ragstereo pretrain`` folder).
+
+    ``base``: the base network (the base genotype), for every network a baseline builds and for
+    Learn to Grow's new units; ``supernet``: the weight-sharing supernet, where RAG's cell search
+    starts (its new units then inherit from the searched supernet as always). ``describe()`` is
+    what a run records, so a resume with another initialisation is refused.
+    """
+
+    def __init__(self, folder: str | os.PathLike, config: NetConfig):
+        self.folder = Path(folder)
+        self.base = self._load("base", config, supernet=False)
+        self.supernet = self._load("supernet", config, supernet=True) if (
+            self.folder / "supernet" / "model" / "manifest.json").is_file() else None
+
+    def _load(self, kind: str, config: NetConfig, supernet: bool) -> StereoNet:
+        manifest, tensors = load_checkpoint(self.folder / kind / "model")
+        saved = NetConfig.from_dict(manifest["model"]["config"])
+        if saved != config:
+            raise CheckpointError(f"{self.folder / kind}: pretrained for another network ({saved}); this run's is "
+                                  f"{config}")
+        net = StereoNet(config, supernet=supernet)
+        net.load_state_dict(tensors)
+        self.steps = manifest.get("pretrain", {}).get("steps_done")
+        return net
+
+    def describe(self) -> dict:
+        return {"folder": str(self.folder.resolve()), "steps": self.steps, "supernet": self.supernet is not None}
+
+    def base_weights(self, net: StereoNet) -> StereoNet:
+        """``net`` (a base-genotype network) with the pretrained base weights."""
+        net.load_state_dict(self.base.state_dict())
+        return net

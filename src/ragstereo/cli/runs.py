@@ -12,7 +12,8 @@ from ragstereo.cli.common import command, load_stream, number, resolve_device, s
 
 RUN_DEFAULTS = {"benchmark": "synthetic-weather", "method": "rag", "preset": "cpu", "supervision": "supervised",
                 "seed": 0}
-CONFIG_KEYS = {"command", "benchmark", "method", "preset", "supervision", "seed", "device", "scenes", "settings"}
+CONFIG_KEYS = {"command", "benchmark", "method", "preset", "supervision", "seed", "device", "scenes", "settings",
+               "init"}
 
 
 def _run_options(p: argparse.ArgumentParser) -> None:
@@ -68,6 +69,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
     p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
                    "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
+    p.add_argument("--init", type=Path, help="start every network from a ragstereo pretrain folder (the base "
+                   "network; RAG's cell search from its supernet); default: from scratch")
     p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
                    "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
     p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
@@ -96,6 +99,8 @@ def apply_config(args) -> None:
             setattr(args, key, config.get(key, default))
     if getattr(args, "order", None) is None and config.get("scenes"):  # the scene order the run had
         args.order = ",".join(config["scenes"])
+    if getattr(args, "init", None) is None and isinstance(config.get("init"), dict):  # its pretrained start
+        args.init = Path(config["init"]["folder"])
     args.config_settings = config.get("settings")
 
 
@@ -180,8 +185,14 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
         from ragstereo.tensorboard import TensorBoardMirror
 
         mirror = TensorBoardMirror(out / "tensorboard")
+    init = None
+    if getattr(args, "init", None) is not None:
+        from ragstereo.models import Initialisation
+
+        init = Initialisation(args.init, preset.net)
+        resolved["init"] = init.describe()
     context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
-                              progress=is_main(), supervision=args.supervision, proxy=proxy)
+                              progress=is_main(), supervision=args.supervision, proxy=proxy, init=init)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
     try:
@@ -253,6 +264,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
                    "gives mean ± std and a verdict per pair of methods")
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
+    p.add_argument("--init", type=Path, help="every method starts from this ragstereo pretrain folder")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
 

@@ -97,8 +97,11 @@ def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str
 
 def resolved_settings(strategy: Strategy, benchmark: str, preset: str) -> dict:
     """Everything that decides a run's numbers besides its seed, as plain data."""
-    return {"benchmark": benchmark, "preset": preset, "supervision": strategy.context.supervision,
-            "settings": json.loads(json.dumps(asdict(strategy.context.preset)))}
+    resolved = {"benchmark": benchmark, "preset": preset, "supervision": strategy.context.supervision,
+                "settings": json.loads(json.dumps(asdict(strategy.context.preset)))}
+    if strategy.context.init is not None:  # only then: runs from scratch resume as they always did
+        resolved["init"] = strategy.context.init.describe()
+    return resolved
 
 
 def _differences(saved, now, prefix: str = "") -> list[str]:

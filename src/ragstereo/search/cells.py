@@ -85,13 +85,17 @@ def derive_genotype(search: MultinomialSearch, edge_ranking: str = "non-skip",
 def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net_config: NetConfig,
                  train_config: TrainConfig, config: SearchConfig, device: torch.device, seed: int,
                  logger: JsonlLog | None = None, progress: bool = True,
-                 desc: str = "search") -> tuple[Genotype, dict, StereoNet]:
-    """Search the cells for one scene; returns the genotype, the search log and the trained supernet."""
+                 desc: str = "search", start: StereoNet | None = None) -> tuple[Genotype, dict, StereoNet]:
+    """Search the cells for one scene; returns the genotype, the search log and the trained supernet
+    (which starts from ``start``'s weights, a pretrained supernet, when given)."""
     if not val:
         raise ValueError("cell search needs held-out validation pairs")
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
     search = config.new_search([len(op_names(part)) for part, _ in CHOICES], sampler)
-    supernet = StereoNet(net_config, supernet=True).to(device)
+    supernet = StereoNet(net_config, supernet=True)
+    if start is not None:
+        supernet.load_state_dict(start.state_dict())
+    supernet = supernet.to(device)
     phase = config.phase_training(train_config)
     trainer = Trainer(TrainTarget(supernet), train, phase, device=device, seed=seed, logger=logger,
                       total_steps=config.epochs * config.steps_per_epoch)

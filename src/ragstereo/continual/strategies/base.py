@@ -26,6 +26,7 @@ class StrategyContext:
     options: dict = field(default_factory=dict)
     supervision: str = "supervised"  # or "self": no ground truth of a scene's training split is read
     proxy: Scene | None = None       # self mode: the labelled proxy source (preset.selfsup.proxy)
+    init: object | None = None       # pretrained weights to start from (models.Initialisation); None: scratch
 
     def __post_init__(self):
         if self.supervision not in ("supervised", "self"):
@@ -60,6 +61,10 @@ class Strategy:
     @property
     def self_supervised(self) -> bool:
         return self.context.supervision == "self"
+
+    def initialise(self, net: torch.nn.Module) -> torch.nn.Module:
+        """A new base network of this strategy: from the pretrained base weights with ``--init``."""
+        return self.context.init.base_weights(net) if self.context.init is not None else net
 
     def train_config(self, steps: int | None = None) -> TrainConfig:
         """The preset's training settings; in self mode with the photometric + smoothness loss (and

@@ -42,7 +42,7 @@ class ExpertGate(Strategy):
         self.bank.requires_grad_(False)
         info = {}
         if index == 0:
-            net = StereoNet(ctx.preset.net).to(ctx.device)
+            net = self.initialise(StereoNet(ctx.preset.net)).to(ctx.device)
             self.bank.add(net)
             self.pretrain_on_proxy(net)
             result = self._train(net, scene, index, None)

@@ -37,7 +37,7 @@ class SingleNetwork(Strategy):
 
     def __init__(self, context: StrategyContext):
         super().__init__(context)
-        self.net = StereoNet(context.preset.net).to(context.device)
+        self.net = self.initialise(StereoNet(context.preset.net)).to(context.device)
 
     def learn(self, scene: Scene, index: int) -> dict:
         if index == 0:

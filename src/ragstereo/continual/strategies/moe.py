@@ -27,8 +27,10 @@ class MoE(Strategy):
         super().begin(stream)
         if self.model is None:
             cfg = self.context.preset.baselines
-            self.model = MixtureOfExperts(self.context.preset.net, len(stream), cfg.moe_k,
-                                          cfg.moe_balance).to(self.context.device)
+            self.model = MixtureOfExperts(self.context.preset.net, len(stream), cfg.moe_k, cfg.moe_balance)
+            for expert in self.model.bank.experts:
+                self.initialise(expert)
+            self.model.to(self.context.device)
 
     def learn(self, scene: Scene, index: int) -> dict:
         self.scenes.append(scene.name)

@@ -61,7 +61,8 @@ class RAG(Strategy):
         if preset.search.epochs > 0:
             genotype, search_log, supernet = search_cells(search_train, search_val, preset.net, preset.train,
                                                           preset.search, ctx.device, self.seed_of(index, "search"),
-                                                          ctx.logger, ctx.progress, f"search {scene.name}")
+                                                          ctx.logger, ctx.progress, f"search {scene.name}",
+                                                          start=ctx.init.supernet if ctx.init else None)
         else:
             genotype, search_log = BASE_GENOTYPE, None
         self.model.freeze_all()
@@ -70,6 +71,11 @@ class RAG(Strategy):
         if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
             for name, unit in units.items():
                 inherit_weights(unit, supernet.units[name])
+        elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
+            source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
+            if source is not None:
+                for name, unit in units.items():
+                    inherit_weights(unit, source.units[name])
         if index == 0 or growth_config.epochs == 0:  # nothing to reuse, or growth switched off
             path = [self.model.add_unit(name, unit.to(ctx.device), index, len(self.model.scene_genotypes) - 1)
                     for name, unit in units.items()]
