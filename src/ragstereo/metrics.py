@@ -103,6 +103,30 @@ def error_quantile(pred: Array, target: Array, valid: Array | None = None, q: fl
     return float(np.mean(per_image)) if per_image else math.nan
 
 
+def depth_metrics(pred: Array, target: Array, valid: Array | None = None, min_depth: float = 1e-3,
+                  max_depth: float = 80.0) -> dict[str, float]:
+    """The monocular depth metrics (Eigen et al.; NewCRFs reports them): RMSE (m), REL (mean
+    |p - t| / t), log10 (mean |log10 p - log10 t|) and the shares of pixels with
+    max(p / t, t / p) < 1.25, 1.25^2, 1.25^3, over pixels whose true depth lies in
+    (``min_depth``, ``max_depth``) (the usual 80 m cap of driving data), predictions clamped to the
+    same range; each per image, then averaged over the images."""
+    p, t, m = _as_batch(pred, target, valid)
+    m = m & (t > min_depth) & (t < max_depth)
+    p = p.clamp(min_depth, max_depth)
+    ratio = torch.maximum(p / t.clamp_min(min_depth), t / p)
+    out = {"rmse": [], "rel": [], "log10": [], "delta1": [], "delta2": [], "delta3": []}
+    for i in range(p.shape[0]):
+        if not m[i].any():
+            continue
+        pi, ti, ri = p[i][m[i]], t[i][m[i]], ratio[i][m[i]]
+        out["rmse"].append(float(((pi - ti) ** 2).mean().sqrt()))
+        out["rel"].append(float(((pi - ti).abs() / ti).mean()))
+        out["log10"].append(float((torch.log10(pi) - torch.log10(ti)).abs().mean()))
+        for k in (1, 2, 3):
+            out[f"delta{k}"].append(float((ri < 1.25 ** k).double().mean()))
+    return {k: float(np.mean(v)) if v else math.nan for k, v in out.items()}
+
+
 def benchmark_metrics(pred: Array, target: Array, valid: Array | None = None, noc: Array | None = None,
                       reduction: str = "image") -> dict[str, float]:
     """What KITTI and Middlebury report: EPE, D1-all, bad-0.5/1/2/3/4, RMS, A90, A95, on all valid

@@ -102,3 +102,18 @@ def test_benchmark_metrics_known_answers():
     assert m["bad2"] == pytest.approx(2 / 5) and m["bad4"] == pytest.approx(1 / 5)
     assert m["epe_noc"] == pytest.approx((0 + 0.4 + 1.5) / 3) and m["bad1_noc"] == pytest.approx(1 / 3)
     assert m["d1"] == pytest.approx(1 / 5)  # only the 10 px error is over 3 px and 5 %
+
+
+def test_depth_metrics_known_answers():
+    target = np.array([[10.0, 20.0], [40.0, 100.0]])  # 100 m lies beyond the 80 m cap: ignored
+    pred = np.array([[11.0, 15.0], [40.0, 5.0]])
+    m = metrics.depth_metrics(pred, target)
+    assert m["rmse"] == pytest.approx(math.sqrt((1 + 25 + 0) / 3))
+    assert m["rel"] == pytest.approx((0.1 + 0.25 + 0.0) / 3)
+    assert m["log10"] == pytest.approx((math.log10(1.1) + abs(math.log10(0.75)) + 0.0) / 3)
+    # ratios 1.1, 1.333, 1.0: two under 1.25, all three under 1.5625
+    assert m["delta1"] == pytest.approx(2 / 3) and m["delta2"] == 1.0 and m["delta3"] == 1.0
+    # per image, then averaged; an image without valid depth is skipped
+    batch = metrics.depth_metrics(np.stack([pred, pred]), np.stack([target, np.zeros_like(target)]))
+    assert batch["rmse"] == pytest.approx(m["rmse"])
+    assert math.isnan(metrics.depth_metrics(pred, np.zeros_like(target))["rel"])
