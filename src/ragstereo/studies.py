@@ -80,6 +80,8 @@ GROWTH_TREND = (Variant("rag", (), {"method": "rag"}),
                 Variant("learn-to-grow", ("--method", "learn-to-grow"), {"method": "learn-to-grow"}))
 ROUTER = (Variant("rag", (), {"method": "rag"}),
           Variant("rag-log-similarity", ("--router-similarity", "log"), {"method": "rag, -log MSE similarity"}))
+REPETITION = tuple(Variant(m, ("--benchmark", "synthetic-repeat", "--method", m), {"method": m})
+                   for m in ("rag", "learn-to-grow", "expert-gate", "finetune"))
 SINGLE = Variant("single", ("--search-epochs", "0", "--growth-epochs", "0"), {"order": "difficulty probe"})
 
 DESCRIPTIONS = {
@@ -90,6 +92,7 @@ DESCRIPTIONS = {
     "task-order": "the benchmark's order against easy-to-hard and hard-to-easy (difficulty measured first)",
     "permutations": "every order of the stream's scenes",
     "unseen": "a night scene after the stream: routed as is, MAD / full online adaptation, or learn then route",
+    "repetition": "weathers that recur (synthetic-repeat): what each method reuses and forgets when a scene returns",
 }
 STUDIES = tuple(DESCRIPTIONS)
 
@@ -106,6 +109,8 @@ def static_variants(study: str, scenes: Sequence[str]) -> tuple[Variant, ...]:
         return ROUTER
     if study == "task-order":
         return (SINGLE, Variant("given", ("--order", ",".join(scenes)), {"order": "given: " + " > ".join(scenes)}))
+    if study == "repetition":
+        return REPETITION
     if study == "unseen":
         return ()  # not run variants: see ragstereo.cli.studies
     if study == "permutations":
@@ -260,8 +265,23 @@ def unseen_table(rows: dict[str, dict], old: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
+def repetition_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
+    scenes = next(iter(rows.values()))["scenes"]
+    head = ["method", *[f"{s} EPE" for s in scenes], "FAE EPE (px)", "BWT EPE (px)", "ARR (%)",
+            *[f"{s} reused (%)" for s in scenes[1:]]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for v in variants:
+        r = rows[v.name]
+        reuse = [_f(u / (u + n) if u is not None and n is not None and u + n else None, "acc")
+                 for u, n in zip(r["reused_params"][1:], r["new_params"][1:])]
+        lines.append(f"| {v.name} | " + " | ".join(_f(e) for e in r["last_epe"]) + f" | {_fae(r)} | "
+                     f"{_f(r['bwt_epe'], 'spx')} | {_f(r['arr'], 'acc')} | " + " | ".join(reuse) + " |")
+    return "\n".join(lines)
+
+
 TABLES = {"ablation": ablation_table, "reusability": reusability_table, "growth-trend": growth_table,
-          "router": router_table, "task-order": order_table, "permutations": order_table}
+          "router": router_table, "task-order": order_table, "permutations": order_table,
+          "repetition": repetition_table}
 
 
 def write_study(out: str | os.PathLike, study: str, variants: Sequence[Variant],

@@ -44,3 +44,12 @@ def test_order_and_growth_tables(tmp_path):
     trend = write_study(tmp_path, "growth-trend", GROWTH_TREND,
                         {v.name: [_results()] for v in GROWTH_TREND}, {"seeds": [0]}).read_text()
     assert "| rag | 6 / 0 | 4 / 3 |" in trend
+
+
+def test_repetition_table_gives_each_returning_scenes_reuse(tmp_path):
+    from ragstereo.studies import REPETITION
+
+    assert all(v.flags[:2] == ("--benchmark", "synthetic-repeat") for v in REPETITION)
+    results = {v.name: [_results()] for v in REPETITION}
+    text = write_study(tmp_path, "repetition", REPETITION, results, {"seeds": [0]}).read_text()
+    assert "| rag | 1.500 | 2.000 | 1.750 |" in text and "| 42.9 |" in text  # foggy: 3 of 7 parameters reused

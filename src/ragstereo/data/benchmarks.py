@@ -81,6 +81,14 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "textured boxes at random depths (disparities roughly uniform over the range) in front of a far "
                   "wall, any weather",
                   (SceneRef("flying", "drivingstereo", "flying"),), (SceneSpec("flying", "any", ("flying",)),)),
+    BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "
+                  "rainy-2 (each weather's first visit on open roads and in the city, its second in residential "
+                  "streets and on campus: the task-order study's repetition)",
+                  _ds(("cloudy-1", "rainy-1", "cloudy-2", "rainy-2"), "drivingstereo"),
+                  (SceneSpec("cloudy-1", "cloudy", ("open-road", "city")),
+                   SceneSpec("rainy-1", "rainy", ("open-road", "city")),
+                   SceneSpec("cloudy-2", "cloudy", ("residential", "campus")),
+                   SceneSpec("rainy-2", "rainy", ("residential", "campus")))),
     BenchmarkSpec("synthetic-proxy", "procedural driving in neutral style with ground truth (the proxy source "
                   "for self-supervised growth, like SceneFlow Driving)",
                   (SceneRef("proxy", "drivingstereo", "proxy"),),
