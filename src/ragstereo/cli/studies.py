@@ -131,7 +131,8 @@ def _study_unseen(args, out: Path) -> Path:
 
 
 @command("study", "the paper's studies, one command each: ablation, reusability, growth-trend, router, "
-         "task-order, permutations, unseen (each variant a run in OUT/<variant>/, then study.md/json/png)")(
+         "task-order, permutations, repetition, unseen (each variant a run in OUT/<variant>/, then "
+         "study.md/json/png)")(
     _study_options)
 def cmd_study(args: argparse.Namespace) -> int:
     from ragstereo.data.benchmarks import get_benchmark
