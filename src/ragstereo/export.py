@@ -79,7 +79,7 @@ def export_router(model: ContinualModel, file: str | os.PathLike, size: tuple[in
     """Write ``model``'s router (default: its default router) as an ONNX graph for left images of ``size``
     (fixed: the router resizes its input by its scale, which the exporter cannot keep symbolic)."""
     _require_exporter()
-    graph = RouterGraph(model.eval(), router)
+    graph = RouterGraph(model.eval(), router).eval()
     with torch.no_grad():
         program = torch.onnx.export(graph, (torch.rand(1, 3, *size),), input_names=["left"],
                                     output_names=["errors", "z"], dynamo=True, verbose=False)
