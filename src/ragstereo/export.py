@@ -50,10 +50,12 @@ def export_path(model: ContinualModel, path: int, file: str | os.PathLike, size:
         raise ValueError(f"the trace size must be a multiple of the stride {stride}, got {size[0]} x {size[1]}")
     h = stride * torch.export.Dim("h_blocks", min=2, max=512)
     w = stride * torch.export.Dim("w_blocks", min=2, max=1024)
-    example = torch.rand(1, 3, *size)
+    # two distinct tensors: traced with one tensor as both inputs, the exporter computed the right
+    # view's features from the left image (a graph that agreed on fresh networks, not on trained ones)
+    left, right = torch.rand(2, 1, 3, *size)
     graph = PathGraph(model.eval(), path)
     with torch.no_grad():
-        program = torch.onnx.export(graph, (example, example), input_names=["left", "right"],
+        program = torch.onnx.export(graph, (left, right), input_names=["left", "right"],
                                     output_names=["disparity"], dynamo=True, dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
                                     verbose=False)
     file = Path(file)
@@ -128,8 +130,19 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
     return manifest
 
 
+def shifted_pair(size: tuple[int, int], disparity: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """A textured left image (1, 3, H, W) and its right view, the left shifted by ``disparity`` pixels:
+    a pair whose answer depends on both images (uniform noise on both sides hardly does)."""
+    h, w = size
+    coarse = torch.rand(1, 3, h // 4 + 1, w // 4 + 1, generator=generator)
+    texture = torch.nn.functional.interpolate(coarse, size=(h, w + disparity), mode="bilinear", align_corners=False)
+    texture = (0.7 * texture + 0.3 * torch.rand(1, 3, h, w + disparity, generator=generator)).clamp(0, 1)
+    return texture[..., disparity:].contiguous(), texture[..., :w].contiguous()
+
+
 def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tuple[int, int]]) -> dict[str, float]:
-    """Largest |onnxruntime - PyTorch| disparity difference per exported path over random pairs of ``sizes``."""
+    """Largest |onnxruntime - PyTorch| disparity difference per exported path over pairs of ``sizes``:
+    uniform noise on both images, and a textured pair whose right view is the left one shifted."""
     try:
         import onnxruntime as ort
     except ImportError:
@@ -143,11 +156,12 @@ def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tupl
         k = model.paths.index(scene)
         diffs = []
         for h, w in sizes:
-            left, right = torch.rand(2, 1, 3, h, w, generator=generator)
-            got = session.run(None, {"left": left.numpy(), "right": right.numpy()})[0]
-            with torch.no_grad():
-                want = model.forward_scene(k, left, right).numpy()
-            diffs.append(float(abs(got - want).max()))
+            noise = tuple(torch.rand(2, 1, 3, h, w, generator=generator))
+            for left, right in (noise, shifted_pair((h, w), max(1, model.config.maxdisp // 3), generator)):
+                got = session.run(None, {"left": left.numpy(), "right": right.numpy()})[0]
+                with torch.no_grad():
+                    want = model.forward_scene(k, left, right).numpy()
+                diffs.append(float(abs(got - want).max()))
         worst[scene] = max(diffs)
     routing = manifest.get("routing")
     if isinstance(routing, dict):  # the router: its reconstruction errors, relative to the largest

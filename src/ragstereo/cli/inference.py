@@ -266,5 +266,5 @@ def cmd_export(args: argparse.Namespace) -> int:
                       f"{diff:.2e} of the largest error, on a random left image of {args.size[0]}x{args.size[1]}")
                 continue
             print(f"{scene}: onnxruntime against PyTorch, largest disparity difference {diff:.2e} px "
-                  f"over random pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
+                  f"over noise and shifted-texture pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
     return 0
