@@ -130,7 +130,8 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
     return manifest
 
 
-def shifted_pair(size: tuple[int, int], disparity: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+def shifted_pair(size: tuple[int, int], disparity: int,
+                 generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """A textured left image (1, 3, H, W) and its right view, the left shifted by ``disparity`` pixels:
     a pair whose answer depends on both images (uniform noise on both sides hardly does)."""
     h, w = size

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import torch
 
-from ragstereo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ragstereo.checkpoint import CheckpointError, load_checkpoint, read_manifest, save_checkpoint
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.growing import GrowingNet
@@ -289,8 +289,9 @@ class Initialisation:
     what a run records, so a resume with another initialisation is refused.
     """
 
-    def __init__(self, folder: str | os.PathLike, config: NetConfig):
+    def __init__(self, folder: str | os.PathLike, config: NetConfig, name: str | None = None):
         self.folder = Path(folder)
+        self.name = name  # the shipped weights' name (``pretrained:cpu``), recorded instead of the folder
         self.base = self._load("base", config, supernet=False)
         self.supernet = self._load("supernet", config, supernet=True) if (
             self.folder / "supernet" / "model" / "manifest.json").is_file() else None
@@ -307,9 +308,52 @@ class Initialisation:
         return net
 
     def describe(self) -> dict:
-        return {"folder": str(self.folder.resolve()), "steps": self.steps, "supernet": self.supernet is not None}
+        return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps,
+                "supernet": self.supernet is not None}
 
     def base_weights(self, net: StereoNet) -> StereoNet:
         """``net`` (a base-genotype network) with the pretrained base weights."""
         net.load_state_dict(self.base.state_dict())
         return net
+
+
+PRETRAINED = Path(__file__).resolve().parent / "pretrained"  # shipped ``ragstereo pretrain`` folders, one per preset
+
+
+def shipped_pretrained(config: NetConfig) -> Path | None:
+    """The shipped pretraining folder (``PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
+    folders = sorted(p for p in PRETRAINED.iterdir() if p.is_dir()) if PRETRAINED.is_dir() else []
+    for folder in folders:
+        if not (folder / "base" / "model" / "manifest.json").is_file():
+            continue
+        spec = read_manifest(folder / "base" / "model").get("model")
+        saved = spec.get("config") if isinstance(spec, dict) else None
+        if isinstance(saved, dict) and NetConfig.from_dict(saved) == config:
+            return folder
+    return None
+
+
+def resolve_initialisation(spec: str | os.PathLike, config: NetConfig) -> Initialisation | None:
+    """What ``--init`` names: ``scratch`` (None), ``pretrained`` (the shipped weights for ``config``'s
+    network, or None where none ship: the ``smoke`` and ``paper`` networks), ``pretrained:NAME`` (the
+    shipped folder NAME, as a run records it) or a ``ragstereo pretrain`` folder."""
+    spec = str(spec)
+    if spec == "scratch":
+        return None
+    if spec == "pretrained":
+        folder = shipped_pretrained(config)
+        return None if folder is None else Initialisation(folder, config, name=f"pretrained:{folder.name}")
+    if spec.startswith("pretrained:"):
+        folder = PRETRAINED / spec.split(":", 1)[1]
+        if not (folder / "base" / "model" / "manifest.json").is_file():
+            raise CheckpointError(f"no shipped pretrained weights named {folder.name!r}")
+        return Initialisation(folder, config, name=spec)
+    return Initialisation(spec, config)
+
+
+def shipped_base_model() -> Path:
+    """The shipped base network's model folder (what ``predict`` runs without ``--model``)."""
+    folders = sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []
+    if not folders:
+        raise CheckpointError("no pretrained model ships with this installation; pass --model")
+    return folders[0].parent

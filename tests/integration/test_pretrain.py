@@ -61,3 +61,50 @@ def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, cap
     assert yaml.safe_load((run / "config.yaml").read_text())["init"]["steps"] == 1
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 2
     assert "init" in capsys.readouterr().err
+
+
+def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_path, monkeypatch, capsys):
+    import shutil
+
+    import numpy as np
+    import torch
+    import yaml
+
+    from ragstereo import models
+    from ragstereo.data import formats
+    from ragstereo.presets import get_preset
+
+    monkeypatch.setattr(models, "PRETRAINED", tmp_path / "shipped")
+    left, right = tmp_path / "l.png", tmp_path / "r.png"
+    image = (np.random.default_rng(0).random((24, 36, 3)) * 255).astype(np.uint8)
+    formats.write_image(left, image), formats.write_image(right, image)
+    assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.png")]) == 2
+    assert "no pretrained model ships" in capsys.readouterr().err
+    assert models.resolve_initialisation("pretrained", get_preset("smoke").net) is None  # none ships: scratch
+
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "1", "--pairs", "4",
+                 "--device", "cpu"]) == 0
+    shutil.copytree(out, tmp_path / "shipped" / "smoke")
+    init = models.resolve_initialisation("pretrained", get_preset("smoke").net)
+    assert init.describe()["folder"] == "pretrained:smoke" and init.supernet is not None
+    assert models.resolve_initialisation("pretrained", get_preset("cpu").net) is None  # another network
+    run = tmp_path / "run"
+    assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 0
+    config = yaml.safe_load((run / "config.yaml").read_text())
+    assert config["init"]["folder"] == "pretrained:smoke"
+    # the run's config names the shipped weights and repeats from them; a scratch start is another run
+    again = tmp_path / "again"
+    assert main(["run", "--config", str(run / "config.yaml"), "--out", str(again), "--device", "cpu"]) == 0
+    assert yaml.safe_load((again / "config.yaml").read_text())["init"] == config["init"]
+    assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
+                 "--init", "scratch"]) == 2
+    assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.npy")]) == 0
+    net, _ = models.load_model(tmp_path / "shipped" / "smoke" / "base" / "model")
+    with torch.no_grad():
+        to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None]
+        want = net(to_t(formats.read_image(left)), to_t(formats.read_image(right)))[0].numpy()
+    got, _ = formats.read_npy_disparity(tmp_path / "d.npy")
+    assert np.abs(got - want).max() < 1e-5
+    assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
+                 "--init", "pretrained:gone"]) == 2

@@ -10,7 +10,8 @@ from ragstereo.cli.common import command, load_stream, model_dir, number, resolv
 
 
 def _predict_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
+    p.add_argument("--model", type=Path, help="model folder (or a run folder holding model/); default: the "
+                   "pretrained base network that ships with ragstereo (disparities up to its maxdisp, 36 px)")
     p.add_argument("--left", type=Path, required=True)
     p.add_argument("--right", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
@@ -66,7 +67,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data import formats
-    from ragstereo.models import check_size, load_model
+    from ragstereo.models import check_size, load_model, shipped_base_model
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
@@ -83,7 +84,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    model, manifest = load_model(model_dir(args.model), device)
+    model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
     check_size(model.config, *left.shape[:2], args.max_pixels)
     if args.scene:
         model.select(args.scene)

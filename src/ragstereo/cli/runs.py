@@ -12,6 +12,9 @@ from ragstereo.cli.common import command, load_stream, number, resolve_device, s
 
 RUN_DEFAULTS = {"benchmark": "synthetic-weather", "method": "rag", "preset": "cpu", "supervision": "supervised",
                 "seed": 0}
+INIT_HELP = ("where every network starts: pretrained (default: the weights shipped for the preset's network, the "
+             "base network and RAG's supernet; from scratch where none ship, as for smoke), scratch, or a "
+             "ragstereo pretrain folder")
 CONFIG_KEYS = {"command", "benchmark", "method", "preset", "supervision", "seed", "device", "scenes", "settings",
                "init"}
 
@@ -69,8 +72,7 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
     p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
                    "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
-    p.add_argument("--init", type=Path, help="start every network from a ragstereo pretrain folder (the base "
-                   "network; RAG's cell search from its supernet); default: from scratch")
+    p.add_argument("--init", help=INIT_HELP)
     p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
                    "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
     p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
@@ -99,8 +101,8 @@ def apply_config(args) -> None:
             setattr(args, key, config.get(key, default))
     if getattr(args, "order", None) is None and config.get("scenes"):  # the scene order the run had
         args.order = ",".join(config["scenes"])
-    if getattr(args, "init", None) is None and isinstance(config.get("init"), dict):  # its pretrained start
-        args.init = Path(config["init"]["folder"])
+    if getattr(args, "init", None) is None and config:  # the start it had (a run records a pretrained one)
+        args.init = config["init"]["folder"] if isinstance(config.get("init"), dict) else "scratch"
     args.config_settings = config.get("settings")
 
 
@@ -185,11 +187,10 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
         from ragstereo.tensorboard import TensorBoardMirror
 
         mirror = TensorBoardMirror(out / "tensorboard")
-    init = None
-    if getattr(args, "init", None) is not None:
-        from ragstereo.models import Initialisation
+    from ragstereo.models import resolve_initialisation
 
-        init = Initialisation(args.init, preset.net)
+    init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
+    if init is not None:
         resolved["init"] = init.describe()
     context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
                               progress=is_main(), supervision=args.supervision, proxy=proxy, init=init)
@@ -264,7 +265,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
                    "gives mean ± std and a verdict per pair of methods")
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
-    p.add_argument("--init", type=Path, help="every method starts from this ragstereo pretrain folder")
+    p.add_argument("--init", help=INIT_HELP)
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
 

@@ -18,6 +18,8 @@ def _train_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=number(int, at_least=1), help="training iterations (default: the preset's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
+    p.add_argument("--init", help="pretrained (default: the base network shipped for the preset's network; "
+                   "from scratch where none ships), scratch, or a ragstereo pretrain folder")
 
 
 @command("train", "train one model on one scene of a benchmark")(_train_options)
@@ -44,7 +46,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
 
     from ragstereo.classical import mean_disparity_baseline
     from ragstereo.distributed import is_main
-    from ragstereo.models import save_stereonet
+    from ragstereo.models import resolve_initialisation, save_stereonet
     from ragstereo.nn.network import StereoNet, count_parameters
     from ragstereo.presets import get_preset
     from ragstereo.training import JsonlLog, TrainTarget, evaluate, fit
@@ -54,9 +56,12 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
     preset = get_preset(args.preset)
     config = replace(preset.train, steps=args.steps) if args.steps else preset.train
     scene = pick_scene(args)
-    net = StereoNet(preset.net).to(device)
+    init = resolve_initialisation(args.init or "pretrained", preset.net)
+    net = StereoNet(preset.net)
+    net = (net if init is None else init.base_weights(net)).to(device)
     resolved = {"command": "train", "benchmark": args.benchmark, "scene": scene.name, "preset": args.preset,
-                "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict()}
+                "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict(),
+                "init": "scratch" if init is None else init.describe()}
     if is_main():
         config_path.write_text(yaml.safe_dump(resolved, sort_keys=False))
     print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
