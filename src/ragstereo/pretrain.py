@@ -3,7 +3,8 @@
 Trains, on ``synthetic-flying`` (SceneFlow FlyingThings3D's role; ``pairs`` renders a larger copy
 than the preset's), the base network (the base genotype) and, with ``supernet``, the
 weight-sharing supernet with a uniformly sampled path per step, so that any searched genotype can
-inherit pretrained weights. Each runs in chunks of ``config.val_every`` steps; after every chunk
+inherit pretrained weights. Each runs in chunks of ``config.val_every`` steps (at least a twelfth of
+the steps); after every chunk
 the weights, the steps done and the validation curve are saved (``OUT/<kind>/model``), so an
 interrupted run continues from its last chunk with the same learning-rate schedule (Adam's
 moments restart at a resume). ``OUT/pretrain.png`` plots the validation EPE against the steps.
@@ -62,7 +63,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
     net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
     folder = out / kind / "model"
     done, curve = _resume(folder, net)
-    chunk = max(1, preset.train.val_every)
+    chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
     predict = _uniform_paths(net, seed) if kind == "supernet" else net
     trainer = Trainer(TrainTarget(net, predict), source.train, config, device=device,
