@@ -33,19 +33,24 @@ def method_row(results: RunResults) -> dict:
             "last_epe": results.last_epe, "last_d1": results.last_d1}
 
 
-def _fmt(value, kind: str) -> str:
+def format_value(value, kind: str = "px") -> str:
+    """A table cell: ``px`` (3 decimals), ``pct`` / ``acc`` (a share in %, 2 / 1 decimals), ``spx`` /
+    ``spct`` (signed), ``int`` (thousands separated), ``s`` (seconds), ``ms``, ``m`` (millions); n/a for
+    None and NaN."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "n/a"
     return {"px": f"{value:.3f}", "pct": f"{100 * value:.2f}", "spx": f"{value:+.3f}", "spct": f"{100 * value:+.2f}",
-            "int": f"{int(value):,}", "s": f"{value:.0f}", "acc": f"{100 * value:.1f}"}[kind]
+            "int": f"{int(round(value)):,}", "s": f"{value:.0f}", "acc": f"{100 * value:.1f}", "ms": f"{value:.1f}",
+            "m": f"{value / 1e6:.3f}"}[kind]
+
 
 
 def _spread(value, std, kind: str) -> str:
     """``mean +- std`` where a row folds several seeds, the value alone otherwise."""
-    text = _fmt(value, kind)
+    text = format_value(value, kind)
     if std is None or text == "n/a":
         return text
-    return f"{text} ± {_fmt(std, {'spx': 'px', 'spct': 'pct'}.get(kind, kind))}"
+    return f"{text} ± {format_value(std, {'spx': 'px', 'spct': 'pct'}.get(kind, kind))}"
 
 
 def markdown_table(rows: list[dict], marks: dict[str, str] | None = None) -> str:
@@ -99,11 +104,11 @@ def routing_table(results: RunResults) -> str:
     lines = ["| path chosen by | " + " | ".join(scenes) + " | all | FAE EPE (px) | FAE D1 (%) |",
              "|" + "---|" * (len(scenes) + 4),
              "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + " | 100 | "
-             f"{_fmt(results.fae.epe, 'px')} | {_fmt(results.fae.d1, 'pct')} |"]
+             f"{format_value(results.fae.epe, 'px')} | {format_value(results.fae.d1, 'pct')} |"]
     for name, r in routers.items():
-        cells = " | ".join(_fmt(a, "acc") for a in r.per_scene)
-        lines.append(f"| {name} | {cells} | {_fmt(r.accuracy, 'acc')} | {_fmt(r.fae.epe, 'px')} | "
-                     f"{_fmt(r.fae.d1, 'pct')} |")
+        cells = " | ".join(format_value(a, "acc") for a in r.per_scene)
+        lines.append(f"| {name} | {cells} | {format_value(r.accuracy, 'acc')} | {format_value(r.fae.epe, 'px')} | "
+                     f"{format_value(r.fae.d1, 'pct')} |")
     return "\n".join(lines)
 
 

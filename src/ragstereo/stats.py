@@ -31,6 +31,11 @@ def summary(values: Sequence[float]) -> dict:
     return {"mean": mean, "std": std, "n": n}
 
 
+def mean(values: Sequence[float]) -> float | None:
+    """The mean of the finite ``values`` (None, NaN and inf left out); None if there is none."""
+    return summary(values)["mean"]
+
+
 def _betacf(a: float, b: float, x: float) -> float:
     """Continued fraction of the regularised incomplete beta function (modified Lentz)."""
     tiny, qab, qap, qam = 1e-300, a + b, a + 1.0, a - 1.0

@@ -30,15 +30,14 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ragstereo.report import pyplot, save_figure, write_text
+from ragstereo.report import format_value, pyplot, save_figure, write_text
 from ragstereo.results import RunResults
-from ragstereo.stats import summary
+from ragstereo.stats import mean, summary
 
 
 @dataclass(frozen=True)
@@ -138,24 +137,19 @@ def run_folders(out: Path, variant: Variant, seeds: Sequence[int] | None) -> lis
 
 # -- tables ---------------------------------------------------------------------------------------
 
-def _mean(values: list) -> float | None:
-    finite = [v for v in values if v is not None and not (isinstance(v, float) and math.isnan(v))]
-    return sum(finite) / len(finite) if finite else None
-
-
 def figures(runs: Sequence[RunResults]) -> dict:
     """A variant's figures, means over its seeds (``fae_epe_std`` is the spread of the FAE EPE)."""
     n = len(runs[0].scenes)
     fae = summary([r.fae.epe for r in runs])
     return {"seeds": [r.seed for r in runs], "fae_epe": fae["mean"], "fae_epe_std": fae["std"],
-            "per_seed": [r.fae.epe for r in runs], "fae_d1": _mean([r.fae.d1 for r in runs]),
-            "bwt_epe": _mean([r.bwt.epe if r.bwt else None for r in runs]), "arr": _mean([r.arr for r in runs]),
-            "params_per_scene": _mean([r.params.total / n for r in runs]),
+            "per_seed": [r.fae.epe for r in runs], "fae_d1": mean([r.fae.d1 for r in runs]),
+            "bwt_epe": mean([r.bwt.epe if r.bwt else None for r in runs]), "arr": mean([r.arr for r in runs]),
+            "params_per_scene": mean([r.params.total / n for r in runs]),
             "scenes": runs[0].scenes,
-            "last_epe": [_mean([r.last_epe[j] for r in runs]) for j in range(n)],
-            "last_d1": [_mean([r.last_d1[j] for r in runs]) for j in range(n)],
-            "new_params": [_mean([r.params.per_scene[i] - r.params.reused[i] for r in runs]) for i in range(n)],
-            "reused_params": [_mean([r.params.reused[i] for r in runs]) for i in range(n)],
+            "last_epe": [mean([r.last_epe[j] for r in runs]) for j in range(n)],
+            "last_d1": [mean([r.last_d1[j] for r in runs]) for j in range(n)],
+            "new_params": [mean([r.params.per_scene[i] - r.params.reused[i] for r in runs]) for i in range(n)],
+            "reused_params": [mean([r.params.reused[i] for r in runs]) for i in range(n)],
             "routing": _routing(runs)}
 
 
@@ -164,21 +158,14 @@ def _routing(runs: Sequence[RunResults]) -> dict | None:
         return None
     names = list(runs[0].routing.routers)
     n = len(runs[0].scenes)
-    return {name: {"accuracy": _mean([r.routing.routers[name].accuracy for r in runs]),
-                   "per_scene": [_mean([r.routing.routers[name].per_scene[j] for r in runs]) for j in range(n)],
-                   "fae_epe": _mean([r.routing.routers[name].fae.epe for r in runs])} for name in names}
-
-
-def _f(value, kind: str = "px") -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n/a"
-    return {"px": f"{value:.3f}", "pct": f"{100 * value:.2f}", "acc": f"{100 * value:.1f}", "m": f"{value / 1e6:.3f}",
-            "int": f"{int(round(value)):,}", "spx": f"{value:+.3f}", "ms": f"{value:.1f}"}[kind]
+    return {name: {"accuracy": mean([r.routing.routers[name].accuracy for r in runs]),
+                   "per_scene": [mean([r.routing.routers[name].per_scene[j] for r in runs]) for j in range(n)],
+                   "fae_epe": mean([r.routing.routers[name].fae.epe for r in runs])} for name in names}
 
 
 def _fae(row: dict) -> str:
     std = row.get("fae_epe_std")
-    return _f(row["fae_epe"]) + (f" ± {_f(std)}" if std is not None else "")
+    return format_value(row["fae_epe"]) + (f" ± {format_value(std)}" if std is not None else "")
 
 
 def ablation_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
@@ -188,9 +175,9 @@ def ablation_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
         r = rows[v.name]
-        cells = [v.label[k] or "-" for k in head[:3]] + [_f(r["params_per_scene"], "m")]
-        cells += [f"{_f(e)} / {_f(d, 'pct')}" for e, d in zip(r["last_epe"], r["last_d1"])]
-        cells += [_fae(r), _f(r["fae_d1"], "pct"), _f(r["arr"], "acc"), v.name]
+        cells = [v.label[k] or "-" for k in head[:3]] + [format_value(r["params_per_scene"], "m")]
+        cells += [f"{format_value(e)} / {format_value(d, 'pct')}" for e, d in zip(r["last_epe"], r["last_d1"])]
+        cells += [_fae(r), format_value(r["fae_d1"], "pct"), format_value(r["arr"], "acc"), v.name]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -205,8 +192,8 @@ def reusability_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str
                  "|---|---|---|---|---|---|"]
         for text, v in sorted(members, key=lambda m: m[0]):
             r = rows[v.name]
-            lines.append(f"| {text} | {_fae(r)} | {_f(r['fae_d1'], 'pct')} | {_f(r['arr'], 'acc')} | "
-                         f"{_f(r['params_per_scene'], 'm')} | {v.name} |")
+            lines.append(f"| {text} | {_fae(r)} | {format_value(r['fae_d1'], 'pct')} | {format_value(r['arr'], 'acc')} | "
+                         f"{format_value(r['params_per_scene'], 'm')} | {v.name} |")
         parts.append("\n".join(lines))
     return "\n\n".join(parts)
 
@@ -217,8 +204,8 @@ def growth_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
              "|" + "---|" * (len(scenes) + 3)]
     for v in variants:
         r = rows[v.name]
-        cells = [f"{_f(n, 'int')} / {_f(u, 'int')}" for n, u in zip(r["new_params"], r["reused_params"])]
-        lines.append(f"| {v.name} | " + " | ".join(cells) + f" | {_f(r['arr'], 'acc')} | {_fae(r)} |")
+        cells = [f"{format_value(n, 'int')} / {format_value(u, 'int')}" for n, u in zip(r["new_params"], r["reused_params"])]
+        lines.append(f"| {v.name} | " + " | ".join(cells) + f" | {format_value(r['arr'], 'acc')} | {_fae(r)} |")
     return "\n".join(lines)
 
 
@@ -234,8 +221,8 @@ def router_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
                  "|" + "---|" * (len(scenes) + 3),
                  "| oracle (true scene) | " + " | ".join("100" for _ in scenes) + f" | 100 | {_fae(r)} |"]
         for name, router in r["routing"].items():
-            lines.append(f"| {name} | " + " | ".join(_f(a, "acc") for a in router["per_scene"])
-                         + f" | {_f(router['accuracy'], 'acc')} | {_f(router['fae_epe'])} |")
+            lines.append(f"| {name} | " + " | ".join(format_value(a, "acc") for a in router["per_scene"])
+                         + f" | {format_value(router['accuracy'], 'acc')} | {format_value(router['fae_epe'])} |")
         tables.append("\n".join(lines))
     return "\n\n".join(tables)
 
@@ -244,13 +231,13 @@ def order_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
     lines = ["| order | FAE EPE (px) | FAE D1 (%) | BWT EPE (px) | ARR (%) | run |", "|---|---|---|---|---|---|"]
     for v in variants:
         r = rows[v.name]
-        lines.append(f"| {v.label.get('order', v.name)} | {_fae(r)} | {_f(r['fae_d1'], 'pct')} | "
-                     f"{_f(r['bwt_epe'], 'spx')} | {_f(r['arr'], 'acc')} | {v.name} |")
+        lines.append(f"| {v.label.get('order', v.name)} | {_fae(r)} | {format_value(r['fae_d1'], 'pct')} | "
+                     f"{format_value(r['bwt_epe'], 'spx')} | {format_value(r['arr'], 'acc')} | {v.name} |")
     if len(variants) > 2:
         values = [rows[v.name]["fae_epe"] for v in variants]
         s = summary(values)
-        lines.append(f"\nOver the {len(values)} orders: FAE EPE {_f(s['mean'])} ± {_f(s['std'])} px "
-                     f"(min {_f(min(values))}, max {_f(max(values))}).")
+        lines.append(f"\nOver the {len(values)} orders: FAE EPE {format_value(s['mean'])} ± {format_value(s['std'])} px "
+                     f"(min {format_value(min(values))}, max {format_value(max(values))}).")
     return "\n".join(lines)
 
 
@@ -259,9 +246,9 @@ def unseen_table(rows: dict[str, dict], old: Sequence[str]) -> str:
             "ms per frame"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, r in rows.items():
-        cells = [_f(r.get(k)) for k in ("unseen (routed)", "unseen (own path)", *old, "old scenes (mean)",
+        cells = [format_value(r.get(k)) for k in ("unseen (routed)", "unseen (own path)", *old, "old scenes (mean)",
                                          "online EPE")]
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {_f(r.get('ms per frame'), 'ms')} |")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {format_value(r.get('ms per frame'), 'ms')} |")
     return "\n".join(lines)
 
 
@@ -272,10 +259,10 @@ def repetition_table(rows: dict[str, dict], variants: Sequence[Variant]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for v in variants:
         r = rows[v.name]
-        reuse = [_f(u / (u + n) if u is not None and n is not None and u + n else None, "acc")
+        reuse = [format_value(u / (u + n) if u is not None and n is not None and u + n else None, "acc")
                  for u, n in zip(r["reused_params"][1:], r["new_params"][1:])]
-        lines.append(f"| {v.name} | " + " | ".join(_f(e) for e in r["last_epe"]) + f" | {_fae(r)} | "
-                     f"{_f(r['bwt_epe'], 'spx')} | {_f(r['arr'], 'acc')} | " + " | ".join(reuse) + " |")
+        lines.append(f"| {v.name} | " + " | ".join(format_value(e) for e in r["last_epe"]) + f" | {_fae(r)} | "
+                     f"{format_value(r['bwt_epe'], 'spx')} | {format_value(r['arr'], 'acc')} | " + " | ".join(reuse) + " |")
     return "\n".join(lines)
 
 

@@ -108,7 +108,8 @@ def run_method(manifest: dict) -> str | None:
 
 def _held_out(out: Path, scene: Scene, index: int, device) -> dict:
     """On the held-out frames: the share the router sends to the new scene, and EPE / D1 where they
-    have ground truth (on the new scene's path, and routed)."""
+    have ground truth (on the new scene's path, and routed). Read back from ``out``: the figures are
+    those of the model as saved."""
     model, _ = load_model(out / "model", device)
     result = {"pairs": len(scene.test)}
     if model.routed:  # where the router sends the held-out frames
