@@ -146,6 +146,11 @@ def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, 
     assert diff < 1e-3, printed
     assert main(["export", "--model", str(trained), "--out", str(out), "--size", "50x96"]) == 2
     assert "multiple of the stride" in capsys.readouterr().err
+    from ragstereo.locks import folder_lock
+
+    with folder_lock(out):  # another writer in the folder: refused before anything is written
+        assert main(["export", "--model", str(trained), "--out", str(out), "--size", "48x96"]) == 2
+    assert "in use by process" in capsys.readouterr().err
 
 
 def test_predict_refuses_a_pair_too_large_for_the_memory_or_the_limit(trained, tmp_path, monkeypatch, capsys):

@@ -53,6 +53,19 @@ def test_resume_refuses_other_settings_and_keeps_the_config(tmp_path, capsys):
     assert main(base + ["--steps", "1"]) == 0  # the same settings resume (here: nothing left to do)
 
 
+def test_resume_refuses_a_run_of_code_that_computes_differently(tmp_path, capsys, monkeypatch):
+    from ragstereo.continual import runner
+
+    out = tmp_path / "run"
+    base = ["run", "--method", "finetune", "--preset", "smoke", "--steps", "1", "--out", str(out)]
+    assert main(base) == 0
+    saved = json.loads((out / "model" / "manifest.json").read_text())["run"]["numerics"]
+    assert saved == runner.NUMERICS
+    monkeypatch.setattr(runner, "NUMERICS", saved + 1)
+    assert main(base) == 2
+    assert f"numerics version {saved}, this one {saved + 1}" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("option,value", [("--gamma", "nan"), ("--gamma", "0"), ("--c0", "-1"), ("--c0", "inf"),
                                           ("--phi-ratio", "-0.5"), ("--search-samples", "0"), ("--steps", "x")])
 def test_out_of_range_numbers_are_refused_before_anything_runs(tmp_path, capsys, option, value):

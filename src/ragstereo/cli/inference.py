@@ -251,11 +251,13 @@ def _export_options(p: argparse.ArgumentParser) -> None:
 @command("export", "ONNX graphs of a saved model's paths (extra ragstereo[onnx])")(_export_options)
 def cmd_export(args: argparse.Namespace) -> int:
     from ragstereo.export import check_export, export_model
+    from ragstereo.locks import folder_lock
     from ragstereo.models import load_model
 
     model, _ = load_model(model_dir(args.model), "cpu")
     scenes = model.paths if args.all_scenes else args.scene
-    manifest = export_model(model, args.out, scenes, args.size)
+    with folder_lock(args.out, "export folder"):
+        manifest = export_model(model, args.out, scenes, args.size)
     print(f"wrote {', '.join(manifest['paths'].values())} and manifest.json to {args.out} "
           f"(inputs: H and W multiples of {manifest['stride']})")
     if not args.no_check:

@@ -79,6 +79,12 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
+# Bumped by every change that alters what a run computes for the same settings and seed (1: until
+# 2026-12-14; 2: the seed scheme of ``seeds.derive_seed``). A run is resumed only by the same version,
+# so no run mixes scenes learned by two versions of the code.
+NUMERICS = 2
+
+
 def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str, preset: str,
                seed: int = 0, progress: bool = True, stop_after: int | None = None,
                config: dict | None = None) -> dict | None:
@@ -115,6 +121,10 @@ def _differences(saved, now, prefix: str = "") -> list[str]:
 def _check_resume(out: Path, run: dict, strategy: Strategy, names: list[str], seed: int, settings: dict) -> None:
     if run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed:
         raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
+    if run.get("numerics", 1) != NUMERICS:
+        raise ValueError(f"{out} holds a run started by a ragstereo that computes differently (numerics version "
+                         f"{run.get('numerics', 1)}, this one {NUMERICS}); finish it with that version or choose "
+                         "a new --out")
     if "settings" not in run:  # written before settings were recorded: only supervision to compare
         if run.get("supervision", "supervised") != settings["supervision"]:
             raise ValueError(f"{out} holds a run of another supervision; choose a new --out")
@@ -170,7 +180,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         description, tensors = strategy.state()
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
-               "supervision": strategy.context.supervision, "settings": settings}
+               "supervision": strategy.context.supervision, "settings": settings, "numerics": NUMERICS}
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
         distributed.barrier()
