@@ -9,3 +9,26 @@ def _isolated_cache(tmp_path_factory):
     mp.setenv("RAGSTEREO_CACHE", str(tmp_path_factory.getbasetemp() / "cache"))
     yield
     mp.undo()
+
+
+@pytest.fixture
+def sensitive_net():
+    """A fresh smoke-sized network whose BatchNorm statistics were taken on textured shifted pairs:
+    unlike one with the initial statistics, its disparity depends on both images (as a trained
+    network's does), so comparisons of two ways to run it can fail."""
+    import torch
+
+    from ragstereo.export import shifted_pair
+    from ragstereo.nn.network import NetConfig, StereoNet
+
+    torch.manual_seed(0)
+    net = StereoNet(NetConfig(maxdisp=24, feature_width=4, matching_width=4))
+    for m in net.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.momentum = None  # a cumulative average over the calibration passes
+    generator = torch.Generator().manual_seed(1)
+    net.train()
+    with torch.no_grad():
+        for d in (2, 5, 8):
+            net(*shifted_pair((48, 96), d, generator))
+    return net.eval()

@@ -280,6 +280,60 @@ def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
                          f"{have / 1e9:.1f} GB are available; resize it (or crop it)")
 
 
+# Rows each strip reads beyond the rows it answers for, above and below. The Matching Net's 1/12 level
+# sees far: on a 480 x 96 pair a BN-calibrated smoke network in strips of 48 rows is off by 0.44 px on
+# average with 48 rows of overlap, 0.011 px with 96, and at most 0.001 px with 144.
+STRIP_OVERLAP = 144
+
+
+def plan_strips(config: NetConfig, height: int, width: int, max_pixels: int | None = None,
+                rows: int | None = None, memory: int | None = None) -> int | None:
+    """How to run a ``height`` x ``width`` pair: None (whole), or the rows per horizontal strip.
+
+    ``rows`` forces strips; otherwise a pair that this machine's memory (``memory`` bytes, default
+    MemAvailable) cannot hold whole runs in the tallest strips (multiples of the stride) that it
+    can. Strips span the whole width, so the disparity search along each row is never cut; each
+    reads :data:`STRIP_OVERLAP` more rows above and below than it answers for. Refuses a pair over
+    ``max_pixels`` and one whose narrowest strip does not fit either.
+    """
+    if max_pixels is not None and height * width > max_pixels:
+        raise ValueError(f"a {width} x {height} pair has more than --max-pixels {max_pixels} pixels; resize it")
+    if rows is not None:
+        return rows if rows < height else None
+    have = available_memory() if memory is None else memory
+    if have is None or inference_bytes(config, height, width) <= have:
+        return None
+    stride = config.stride
+    fits = [r for r in range(stride, height, stride) if inference_bytes(config, r + 2 * STRIP_OVERLAP, width) <= have]
+    if not fits:
+        need = inference_bytes(config, stride + 2 * STRIP_OVERLAP, width)
+        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model even in strips "
+                         f"of {stride} rows, and {have / 1e9:.1f} GB are available; resize it")
+    return fits[-1]
+
+
+def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Tensor, rows: int,
+                      overlap: int = STRIP_OVERLAP) -> torch.Tensor:
+    """The disparity (1, H, W) of one pair, run in horizontal strips of ``rows`` rows (see
+    :func:`plan_strips`). A routing model routes the whole left image once and runs that path in
+    every strip (``model.last_route`` holds the routing)."""
+    if left.shape[0] != 1:
+        raise ValueError("strips are for one pair at a time")
+    scene = None
+    if model.routed:
+        model.last_route = model.route(left)
+        scene = int(model.last_route.scene[0])
+    height = left.shape[2]
+    out = None
+    for top in range(0, height, rows):
+        bottom = min(top + rows, height)
+        a, b = max(0, top - overlap), min(height, bottom + overlap)
+        disp = model(left[:, :, a:b], right[:, :, a:b], scene)
+        out = disp.new_empty((1, height, disp.shape[2])) if out is None else out
+        out[:, top:bottom] = disp[:, top - a:bottom - a]
+    return out
+
+
 class Initialisation:
     """Pretrained weights every method starts from (``--init DIR``: a ``ragstereo pretrain`` folder).
 

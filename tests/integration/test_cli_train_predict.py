@@ -163,3 +163,21 @@ def test_predict_refuses_a_pair_too_large_for_the_memory_or_the_limit(trained, t
     monkeypatch.setattr(models, "available_memory", lambda: 1000)
     assert main(args) == 2
     assert "needs about" in capsys.readouterr().err and not (tmp_path / "d.png").exists()
+
+
+def test_predict_runs_a_pair_in_strips_when_the_whole_does_not_fit(trained, tmp_path, monkeypatch, capsys):
+    from ragstereo import models
+    from ragstereo.nn.network import inference_bytes
+
+    left, right = _pair(tmp_path, 400, 40)
+    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
+    assert main(args + ["--out", str(tmp_path / "whole.npy")]) == 0
+    config = models.load_model(trained / "model")[0].config
+    monkeypatch.setattr(models, "available_memory", lambda: inference_bytes(config, 400, 40) - 1)
+    assert main(args + ["--out", str(tmp_path / "strips.npy")]) == 0
+    assert " strips of " in capsys.readouterr().out
+    whole, _ = formats.read_npy_disparity(tmp_path / "whole.npy")
+    strips, _ = formats.read_npy_disparity(tmp_path / "strips.npy")
+    assert np.abs(whole - strips).max() < 0.01
+    assert main(args + ["--out", str(tmp_path / "forced.npy"), "--strip-rows", "50"]) == 0
+    assert "in 8 strips of 50 rows" in capsys.readouterr().out

@@ -22,7 +22,9 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
                    "with AVX512-BF16 or AMX; see the README for its accuracy cost")
     p.add_argument("--max-pixels", type=number(int, at_least=1), help="refuse larger pairs (default: refuse only "
-                   "what this machine's memory cannot hold)")
+                   "what this machine's memory cannot hold even in strips)")
+    p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
+                   "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
     camera_options(p)
 
 
@@ -67,7 +69,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data import formats
-    from ragstereo.models import check_size, load_model, shipped_base_model
+    from ragstereo.models import STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, shipped_base_model
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
@@ -85,15 +87,18 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
-    check_size(model.config, *left.shape[:2], args.max_pixels)
+    rows = plan_strips(model.config, *left.shape[:2], args.max_pixels, args.strip_rows)
     if args.scene:
         model.select(args.scene)
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     start = time.perf_counter()
     with torch.inference_mode(), precision(device, args.bf16):
-        disp = model(to_t(left), to_t(right))[0].float().cpu().numpy()
+        pair = to_t(left), to_t(right)
+        disp = (model(*pair) if rows is None else forward_in_strips(model, *pair, rows))[0].float().cpu().numpy()
     seconds = time.perf_counter() - start
     note = _path_note(model)
+    if rows is not None:
+        note += f"; in {-(-left.shape[0] // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
     disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)
     formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
