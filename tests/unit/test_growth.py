@@ -83,17 +83,26 @@ def test_run_max_skip_option_reaches_the_cell_search_only():
 
 def test_growing_net_paths_owners_and_accounting():
     net = GrowingNet(TINY)
-    first = [net.add_unit(n, u, 0, 0) for n, u in net.new_units(BASE_GENOTYPE).items()]
-    net.scene_genotypes.append(BASE_GENOTYPE)
-    net.paths.append(first)
-    net.freeze_all()
+    with pytest.raises(RuntimeError, match="begin_scene"):
+        net.add_new_unit(net.layers[0], torch.nn.Identity())
+    net.begin_scene(BASE_GENOTYPE)
+    first = [net.add_new_unit(n, u) for n, u in net.new_units(BASE_GENOTYPE).items()]
+    net.commit_path(first)
+    with pytest.raises(RuntimeError, match="paths stored"):
+        net.commit_path(first)  # one path per begun scene
+    net.begin_scene(BASE_GENOTYPE)
+    assert not any(p.requires_grad for p in net.parameters())  # the first scene's units are frozen
     for name, unit in net.new_units(BASE_GENOTYPE).items():
-        net.add_unit(name, unit, 1, 0)
+        net.add_new_unit(name, unit)
     second = [1 if i % 2 else 0 for i in range(len(net.layers))]
     for name, k in zip(net.layers, second):
         if k == 0:
             net.remove_unit(name, 1)  # the new unit lost: delete it
-    net.paths.append(second)
+    with pytest.raises(ValueError, match="names no unit"):
+        net.commit_path([1] * len(net.layers))
+    net.commit_path(second)
+    assert net.owned_units(second, 1) == [net.banks[n][1] for n, k in zip(net.layers, second) if k == 1]
+    assert net.owners[net.layers[1]] == [0, 1] and net.genotypes[net.layers[1]] == [0, 1]
     total, reused = net.path_parameters(second, 1)
     assert total == net.path_parameters(first, 0)[0]
     assert reused == sum(count_parameters(net.banks[n][0]) for n, k in zip(net.layers, second) if k == 0)

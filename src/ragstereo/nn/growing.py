@@ -58,6 +58,34 @@ class GrowingNet(nn.Module):
         for p in self.parameters():
             p.requires_grad_(False)
 
+    def begin_scene(self, genotype: Genotype) -> None:
+        """Start the next scene: every unit now in the banks frozen, ``genotype`` the one its new units
+        are built from (:meth:`add_new_unit`)."""
+        self.freeze_all()
+        self.scene_genotypes.append(genotype)
+
+    def add_new_unit(self, layer: str, unit: nn.Module) -> int:
+        """Add a unit of the scene begun last (its owner and genotype); returns its index in the bank."""
+        if not self.scene_genotypes:
+            raise RuntimeError("begin_scene() before adding its units")
+        scene = len(self.scene_genotypes) - 1
+        return self.add_unit(layer, unit, scene, scene)
+
+    def commit_path(self, path: Sequence[int]) -> None:
+        """Store the path of the scene begun last: one index per layer, each of a unit in its bank."""
+        if len(self.paths) != len(self.scene_genotypes) - 1:
+            raise RuntimeError(f"{len(self.paths)} paths stored for {len(self.scene_genotypes)} begun scenes")
+        if len(path) != len(self.layers):
+            raise ValueError(f"a path has one unit index per layer ({len(self.layers)}), got {len(path)}")
+        bad = [name for name, i in zip(self.layers, path) if not 0 <= i < len(self.banks[name])]
+        if bad:
+            raise ValueError(f"the path names no unit of {bad[0]}: {list(path)}")
+        self.paths.append(list(path))
+
+    def owned_units(self, path: Sequence[int], scene: int) -> list[nn.Module]:
+        """The units of ``path`` that scene ``scene`` created (its new units, the ones it trains)."""
+        return [self.banks[name][i] for name, i in zip(self.layers, path) if self.owners[name][i] == scene]
+
     # -- running ----------------------------------------------------------------------------------
 
     def units_of(self, path: Sequence[int]) -> dict[str, nn.Module]:

@@ -106,9 +106,10 @@ def _add_candidates(model: GrowingNet, genotype: Genotype, scene: int, config: G
     grows = [layer_part(name) in config.parts for name in model.layers]
     new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
                  if layer_part(name) in config.parts}
-    genotype_index = len(model.scene_genotypes) - 1
+    if len(model.scene_genotypes) != scene + 1:
+        raise RuntimeError(f"begin_scene() for scene {scene} before its growth")
     for name, unit in new_units.items():
-        model.add_unit(name, unit.to(device), scene, genotype_index)
+        model.add_new_unit(name, unit.to(device))
     return num_old, grows, new_units
 
 
@@ -136,7 +137,7 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
         return model.forward_path(state["path"], left, right)
 
     def on_path():
-        return [model.banks[name][i] for name, i in zip(model.layers, state["path"]) if model.owners[name][i] == scene]
+        return model.owned_units(state["path"], scene)
 
     params = [p for unit in new_units.values() for p in unit.parameters()]
     phase = config.phase_training(train_config)

@@ -65,8 +65,7 @@ class RAG(Strategy):
                                                           start=ctx.init.supernet if ctx.init else None)
         else:
             genotype, search_log = BASE_GENOTYPE, None
-        self.model.freeze_all()
-        self.model.scene_genotypes.append(genotype)
+        self.model.begin_scene(genotype)
         units = self.model.new_units(genotype)
         if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
             for name, unit in units.items():
@@ -77,16 +76,14 @@ class RAG(Strategy):
                 for name, unit in units.items():
                     inherit_weights(unit, source.units[name])
         if index == 0 or growth_config.epochs == 0:  # nothing to reuse, or growth switched off
-            path = [self.model.add_unit(name, unit.to(ctx.device), index, len(self.model.scene_genotypes) - 1)
-                    for name, unit in units.items()]
+            path = [self.model.add_new_unit(name, unit.to(ctx.device)) for name, unit in units.items()]
             growth_log = None
         else:
             path, growth_log = grow(self.model, genotype, index, search_train, search_val, preset.train,
                                     growth_config, self.base_params, ctx.device, self.seed_of(index, "growth"),
                                     ctx.logger, ctx.progress, f"growth {scene.name}", new_units=units)
-        self.model.paths.append(path)
-        new = [self.model.banks[name][i] for name, i in zip(self.model.layers, path)
-               if self.model.owners[name][i] == index]
+        self.model.commit_path(path)
+        new = self.model.owned_units(path, index)
         result = {}
         if new:
             result = self._train_units(new, path, scene, index, search_train, search_val)
