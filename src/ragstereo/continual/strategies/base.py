@@ -23,7 +23,6 @@ class StrategyContext:
     seed: int = 0
     logger: JsonlLog = field(default_factory=lambda: JsonlLog(None))
     progress: bool = True
-    options: dict = field(default_factory=dict)
     supervision: str = "supervised"  # or "self": no ground truth of a scene's training split is read
     proxy: Scene | None = None       # self mode: the labelled proxy source (preset.selfsup.proxy)
     init: object | None = None       # pretrained weights to start from (models.Initialisation); None: scratch
