@@ -75,6 +75,12 @@ def test_out_of_range_numbers_are_refused_before_anything_runs(tmp_path, capsys,
     assert not (tmp_path / "r").exists()
 
 
+def test_a_file_where_the_run_folder_should_be_is_named(tmp_path, capsys):
+    (tmp_path / "afile").write_text("")
+    assert main(["run", "--preset", "smoke", "--steps", "1", "--out", str(tmp_path / "afile")]) == 2
+    assert f"{tmp_path / 'afile'}: a file stands where a folder is needed" in capsys.readouterr().err
+
+
 def test_report_names_a_garbage_results_file(tmp_path, capsys):
     run = tmp_path / "r"
     run.mkdir()

@@ -128,6 +128,11 @@ def test_missing_file(tmp_path):
         assert "nope.png" in str(info.value)
 
 
+def test_a_folder_given_as_an_image_is_named_as_one(tmp_path):
+    with pytest.raises(FormatError, match="a folder, not an image file"):
+        formats.read_image(tmp_path)
+
+
 def test_corrupt_png(tmp_path):
     path = tmp_path / "bad.png"
     path.write_bytes(b"this is not a png at all")

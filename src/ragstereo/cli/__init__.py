@@ -33,6 +33,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def os_error_text(exc: OSError) -> str:
+    """One line for an OS error: ragstereo's own message, or the file and what went wrong with it."""
+    if exc.filename is None:
+        return str(exc)
+    if isinstance(exc, FileExistsError):  # mkdir where a file stands
+        return f"{exc.filename}: a file stands where a folder is needed"
+    return f"{exc.filename}: {exc.strerror or exc}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -46,13 +55,11 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout = open(os.devnull, "w")
     try:
         return run(args)
-    except (FormatError, LayoutError, CheckpointError, FileExistsError, FileNotFoundError, ValueError,
-            RuntimeError) as exc:
+    except (FormatError, LayoutError, CheckpointError, ValueError, RuntimeError) as exc:
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full disk, a read-only folder, ...: the file and the cause, no traceback
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"ragstereo {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        print(f"ragstereo {args.command}: error: {os_error_text(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)

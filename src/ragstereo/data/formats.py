@@ -94,7 +94,7 @@ def staged_directory(path: str | os.PathLike, replace: bool = False,
 def _open_image(path: str | os.PathLike) -> Image.Image:
     path = Path(path)
     if not path.is_file():
-        raise FormatError(path, "no such file")
+        raise FormatError(path, "a folder, not an image file" if path.is_dir() else "no such file")
     try:
         img = Image.open(path)
         img.load()
