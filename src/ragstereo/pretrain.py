@@ -88,8 +88,9 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
 
 def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bool = True, seed: int = 0,
              device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
-             meta: dict | None = None) -> dict:
-    """Pretrain the base network (and the supernet) into ``out``; returns and writes ``out/pretrain.json``."""
+             meta: dict | None = None, supernet_steps: int | None = None) -> dict:
+    """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) into
+    ``out``; returns and writes ``out/pretrain.json``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     root = None
@@ -100,7 +101,8 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
         if not is_complete(root, specs, size, seed):
             write_scenes(root, specs, size, seed, progress=progress)
     source = load_benchmark(SOURCE, root, preset.name, seed, progress=progress)[0]
-    results = {kind: pretrain_one(kind, out, preset, source, steps, seed, device, progress, meta)
+    budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
+    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta)
                for kind in (KINDS if supernet else KINDS[:1])}
     summary = {"source": SOURCE, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))

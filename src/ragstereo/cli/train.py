@@ -93,6 +93,7 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "preset's training steps per scene)")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of synthetic-flying to render "
                    "(default: the preset's pairs per scene)")
+    p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
     p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
@@ -110,7 +111,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     seed_everything(args.seed)
     with folder_lock(args.out, "pretraining folder"):
         summary = pretrain(args.out, preset, steps, supernet=not args.no_supernet, seed=args.seed,
-                           device=resolve_device(args.device), pairs=args.pairs,
+                           device=resolve_device(args.device), pairs=args.pairs, supernet_steps=args.supernet_steps,
                            meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
