@@ -346,6 +346,7 @@ class Initialisation:
     def __init__(self, folder: str | os.PathLike, config: NetConfig, name: str | None = None):
         self.folder = Path(folder)
         self.name = name  # the shipped weights' name (``pretrained:cpu``), recorded instead of the folder
+        self.steps: dict[str, int | None] = {}
         self.base = self._load("base", config, supernet=False)
         self.supernet = self._load("supernet", config, supernet=True) if (
             self.folder / "supernet" / "model" / "manifest.json").is_file() else None
@@ -358,12 +359,14 @@ class Initialisation:
                                   f"{config}")
         net = StereoNet(config, supernet=supernet)
         net.load_state_dict(tensors)
-        self.steps = manifest.get("pretrain", {}).get("steps_done")
+        self.steps[kind] = manifest.get("pretrain", {}).get("steps_done")
         return net
 
     def describe(self) -> dict:
-        return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps,
-                "supernet": self.supernet is not None}
+        """The folder (or the shipped weights' name), the pretraining steps of the base network
+        (``steps``) and of the supernet (``supernet_steps``, None without one)."""
+        return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps["base"],
+                "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet")}
 
     def base_weights(self, net: StereoNet) -> StereoNet:
         """``net`` (a base-genotype network) with the pretrained base weights."""

@@ -88,7 +88,7 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
                  "--device", "cpu"]) == 0
     shutil.copytree(out, tmp_path / "shipped" / "smoke")
     init = models.resolve_initialisation("pretrained", get_preset("smoke").net)
-    assert init.describe()["folder"] == "pretrained:smoke" and init.supernet is not None
+    assert init.describe() == {"folder": "pretrained:smoke", "steps": 1, "supernet": True, "supernet_steps": 1}
     assert models.resolve_initialisation("pretrained", get_preset("cpu").net) is None  # another network
     run = tmp_path / "run"
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 0
