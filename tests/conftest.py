@@ -32,3 +32,18 @@ def sensitive_net():
         for d in (2, 5, 8):
             net(*shifted_pair((48, 96), d, generator))
     return net.eval()
+
+
+@pytest.fixture
+def strip_digest():
+    """Turns a checkpoint folder into one saved before its weights carried the model section's digest
+    (so that what the digest catches first, the checks behind it still meet)."""
+    import json
+
+    from safetensors.torch import load_file, save_file
+
+    def strip(folder):
+        weights = folder / json.loads((folder / "manifest.json").read_text())["weights"]
+        save_file(load_file(weights), weights)
+
+    return strip

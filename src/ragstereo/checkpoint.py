@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 import ragstereo
@@ -28,6 +29,12 @@ class CheckpointError(ValueError):
     """A checkpoint folder is missing, incomplete or of an unknown format."""
 
 
+def model_digest(manifest: dict[str, Any]) -> str:
+    """A digest of the manifest's ``model`` section, kept in the weights file's metadata: a manifest
+    edited after saving (a changed ``maxdisp`` loads into the same tensor shapes) is then refused."""
+    return hashlib.sha256(json.dumps(manifest.get("model"), sort_keys=True).encode()).hexdigest()
+
+
 def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tensor], manifest: dict[str, Any]) -> Path:
     """Write ``tensors`` and ``manifest`` (plain JSON data) to ``directory`` atomically."""
     directory = Path(directory)
@@ -36,7 +43,7 @@ def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tenso
     fd, tmp = tempfile.mkstemp(prefix=".weights.", suffix=".safetensors", dir=directory)
     os.close(fd)
     try:
-        save_file(flat, tmp)
+        save_file(flat, tmp, metadata={"model_digest": model_digest(manifest)})
         os.chmod(tmp, file_mode())  # mkstemp's (and safetensors') 0600 -> what the umask gives a new file
         digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()[:16]
         weights = f"weights-{digest}.safetensors"
@@ -95,6 +102,11 @@ def load_checkpoint(directory: str | os.PathLike) -> tuple[dict[str, Any], dict[
         raise CheckpointError(f"{directory}: manifest names {manifest.get('weights')!r}, which is missing")
     try:
         tensors = load_file(weights)
+        with safe_open(weights, "pt") as fh:
+            saved = (fh.metadata() or {}).get("model_digest")
     except Exception as exc:  # safetensors raises its own error types
         raise CheckpointError(f"{weights}: unreadable weights ({exc})") from exc
+    if saved is not None and saved != model_digest(manifest):  # weights saved before digests have none
+        raise CheckpointError(f"{directory}: the manifest's model section is not the one its weights were saved "
+                              "with (edited after saving?)")
     return manifest, tensors

@@ -102,8 +102,11 @@ def test_manifests(tmp_path):
         _check(load_model, tmp_path / "m", CheckpointError, lambda loaded: loaded[0].config.maxdisp > 0)
 
 
-def test_manifest_fields_of_the_wrong_type(tmp_path):
+@pytest.mark.parametrize("digest", [True, False])
+def test_manifest_fields_of_the_wrong_type(tmp_path, strip_digest, digest):
     save_stereonet(tmp_path / "m", StereoNet(NetConfig(maxdisp=12, feature_width=2, matching_width=2)))
+    if not digest:
+        strip_digest(tmp_path / "m")
     good = json.loads((tmp_path / "m" / "manifest.json").read_text())
     edits = [("model", None), ("model", []), ("model", {"type": "stereonet"}), ("weights", 3),
              ("format_version", "1")]

@@ -102,8 +102,9 @@ def test_a_manifest_that_is_not_an_object_is_corrupt(tmp_path, text):
         load_model(tmp_path)
 
 
-def test_a_manifest_that_does_not_fit_its_weights_is_one_short_error(tmp_path):
+def test_a_manifest_that_does_not_fit_its_weights_is_one_short_error(tmp_path, strip_digest):
     save_stereonet(tmp_path / "m", _trained_net())
+    strip_digest(tmp_path / "m")  # the shape checks behind the digest's
     manifest = json.loads((tmp_path / "m" / "manifest.json").read_text())
     manifest["model"]["config"]["matching_width"] = 6  # other tensor shapes than the saved ones
     (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
@@ -114,6 +115,21 @@ def test_a_manifest_that_does_not_fit_its_weights_is_one_short_error(tmp_path):
     (tmp_path / "m" / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(CheckpointError, match="malformed|does not match"):
         load_model(tmp_path / "m")
+
+
+def test_an_edited_model_section_is_refused_even_where_the_shapes_still_fit(tmp_path):
+    save_stereonet(tmp_path / "m", _trained_net())
+    load_model(tmp_path / "m")  # as saved: fine
+    path = tmp_path / "m" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["model"]["config"]["maxdisp"] = 48  # same tensor shapes, other disparities
+    path.write_text(json.dumps(manifest))
+    with pytest.raises(CheckpointError, match="edited after saving"):
+        load_model(tmp_path / "m")
+    manifest["model"]["config"]["maxdisp"] = 24
+    manifest["note"] = "fields outside the model section may change"
+    path.write_text(json.dumps(manifest, indent=4))
+    load_model(tmp_path / "m")
 
 
 def test_saved_files_take_the_umask_mode_and_a_failed_manifest_leaves_no_temporary(tmp_path, monkeypatch):
