@@ -62,6 +62,14 @@ def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, cap
     assert yaml.safe_load((run / "config.yaml").read_text())["init"]["steps"] == 1
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 2
     assert "init" in capsys.readouterr().err
+    # RAG's new units take what they share with the base network from the pretrained base
+    rag = tmp_path / "rag"
+    assert main(["run", "--preset", "smoke", "--method", "rag", "--out", str(rag), "--device", "cpu",
+                 "--init", str(out), "--steps", "0", "--order", "0"]) == 0
+    log = json.loads(next((rag / "scenes").glob("0-*.json")).read_text())
+    whole = {name: len(unit.state_dict()) for name, unit in init.base.units.items()}
+    assert all(log["base_tensors"][name] == whole[name] for name in whole if "cell" not in name)  # stems, head
+    assert all(log["base_tensors"][name] >= 12 for name in whole if "cell" in name)  # pre0 and pre1 at least
 
 
 def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_path, monkeypatch, capsys):

@@ -79,6 +79,9 @@ def test_run_max_skip_option_reaches_the_cell_search_only():
     assert resolve_preset(build_parser().parse_args(["run", "--no-skip-cap"])).search.max_skip is None
     with pytest.raises(ValueError, match="contradict"):
         resolve_preset(build_parser().parse_args(["run", "--no-skip-cap", "--max-skip", "1"]))
+    assert resolve_preset(build_parser().parse_args(["run", "--preset", "smoke"])).search.inherit_base
+    assert not resolve_preset(build_parser().parse_args(["run", "--preset", "smoke",
+                                                         "--no-inherit-base"])).search.inherit_base
 
 
 def test_growing_net_paths_owners_and_accounting():
@@ -158,3 +161,27 @@ def test_recalibrate_batchnorm_rebuilds_only_the_given_units_and_restores_modes(
     assert torch.allclose(target.running_mean, conv_out.mean((0, 2, 3)), atol=1e-6)
     assert torch.equal(other.running_mean, other_before)
     assert not target.training and target.momentum == 0.1
+
+
+def test_new_units_take_what_they_share_with_the_base_network_from_it():
+    from ragstereo.nn.cell import inherit_shared
+    from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype
+    from ragstereo.nn.network import StereoNet
+
+    torch.manual_seed(0)
+    base = StereoNet(TINY, BASE_GENOTYPE)
+    # node 1 reads state 0 (not in the base chain) and state 2 (in it); node 2 has a skip on a base edge
+    mixed = Genotype(feature=(((0, "conv"), (1, "conv")), ((0, "conv"), (2, "conv")), ((2, "skip"), (3, "conv"))),
+                     matching=BASE_GENOTYPE.matching)
+    net = StereoNet(TINY, mixed)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    shared = inherit_shared(net.units["feature_cell0"], base.units["feature_cell0"])
+    assert "pre0.0.weight" in shared and "edges.1_2.0.weight" in shared and "edges.0_0.0.weight" in shared
+    assert not any(k.startswith("edges.1_0.") for k in shared)  # a conv the base genotype does not have there
+    cell, source = net.units["feature_cell0"].state_dict(), base.units["feature_cell0"].state_dict()
+    assert all(torch.equal(cell[k], source[k]) for k in shared)
+    assert torch.equal(cell["edges.1_0.0.weight"], before["units.feature_cell0.edges.1_0.0.weight"])
+    assert len(inherit_shared(net.units["feature_stem0"], base.units["feature_stem0"])) == len(
+        base.units["feature_stem0"].state_dict())  # a stem is copied whole
+    assert inherit_shared(net.units["matching_cell0"], base.units["matching_cell0"]) == list(
+        base.units["matching_cell0"].state_dict())

@@ -50,6 +50,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-skip-cap", action="store_true", help="cell search: no cap on skip edges (wave 1)")
     p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
                    "search supernet's")
+    p.add_argument("--no-inherit-base", action="store_true", help="from a pretrained start, new units take "
+                   "everything from the search supernet, nothing from the pretrained base network")
     p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
@@ -130,6 +132,8 @@ def resolve_preset(args):
         preset = replace(preset, search=replace(preset.search, **shared), growth=replace(preset.growth, **shared))
     if getattr(args, "no_inherit", False):
         preset = replace(preset, search=replace(preset.search, inherit=False))
+    if getattr(args, "no_inherit_base", False):
+        preset = replace(preset, search=replace(preset.search, inherit_base=False))
     if getattr(args, "max_skip", None) is not None or getattr(args, "no_skip_cap", False):
         if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
             raise ValueError("--max-skip and --no-skip-cap contradict each other")

@@ -142,3 +142,17 @@ def inherit_weights(unit: nn.Module, source: nn.Module) -> None:
         else:
             state[key] = have[key]
     unit.load_state_dict(state)
+
+
+def inherit_shared(unit: nn.Module, source: nn.Module) -> list[str]:
+    """Copy into ``unit`` every tensor that ``source`` (a unit of the same layer) has under the same
+    name and shape; return their names.
+
+    Between two cells of one part these are the input maps and the weights of each edge that holds
+    a conv in both (edges are keyed by node and input, so a conv on another edge is not shared); a
+    stem or the head is copied whole. The rest of ``unit`` keeps its weights.
+    """
+    have, mine = source.state_dict(), unit.state_dict()
+    shared = [k for k, v in mine.items() if k in have and have[k].shape == v.shape]
+    unit.load_state_dict({**mine, **{k: have[k] for k in shared}})
+    return shared

@@ -34,6 +34,7 @@ class SearchConfig(MdenasConfig):
     edge_ranking: str = "non-skip"  # rank a node's edges by their non-skip op (references) | by their best op
     max_skip: int | None = 2        # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
     inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
+    inherit_base: bool = True       # with a pretrained start, what the base network shares with them comes from it
 
     def __post_init__(self):
         super().__post_init__()

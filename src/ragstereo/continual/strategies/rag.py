@@ -2,8 +2,10 @@
 
 For scene t: search its cells on the supernet (or take the base genotype when the search is off);
 the new units of the derived genotype start from the supernet's weights of their ops
-(``search.inherit``); then, from the second scene on, grow the network over the frozen units of earlier scenes, and
-finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
+(``search.inherit``), and from a pretrained start every tensor they share with the base network
+(input maps, stems, head, a conv on an edge the base genotype also has) from the pretrained base,
+which trained longer (``search.inherit_base``); then, from the second scene on, grow the network
+over the frozen units of earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
 so their outputs never change (backward transfer exactly 0).
 
 In self-supervised mode (paper section 4.4) the scene's training pairs carry no labels: the cell
@@ -24,7 +26,7 @@ from dataclasses import replace
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.colour import scene_colour_stats, with_colour_target
-from ragstereo.nn.cell import inherit_weights
+from ragstereo.nn.cell import inherit_shared, inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
@@ -67,9 +69,12 @@ class RAG(Strategy):
             genotype, search_log = BASE_GENOTYPE, None
         self.model.begin_scene(genotype)
         units = self.model.new_units(genotype)
+        inherited = None
         if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
             for name, unit in units.items():
                 inherit_weights(unit, supernet.units[name])
+            if ctx.init is not None and preset.search.inherit_base:  # the longer-trained base where it matches
+                inherited = {name: len(inherit_shared(unit, ctx.init.base.units[name])) for name, unit in units.items()}
         elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
             source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
             if source is not None:
@@ -92,7 +97,7 @@ class RAG(Strategy):
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
         router_log = self._add_to_routers(scene, self.seed_of(index, "router"))
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
-               "search": search_log, "growth": growth_log, "val": result.get("val"), "router": router_log}
+               "search": search_log, "base_tensors": inherited, "growth": growth_log, "val": result.get("val"), "router": router_log}
         if proxy_log:
             log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
