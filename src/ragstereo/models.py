@@ -270,16 +270,6 @@ def available_memory() -> int | None:
     return None
 
 
-def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
-    """Refuse a pair larger than ``max_pixels`` or than this machine's memory can hold for ``config``."""
-    if max_pixels is not None and height * width > max_pixels:
-        raise ValueError(f"a {width} x {height} pair has more than --max-pixels {max_pixels} pixels; resize it")
-    need, have = inference_bytes(config, height, width), available_memory()
-    if have is not None and need > have:
-        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "
-                         f"{have / 1e9:.1f} GB are available; resize it (or crop it)")
-
-
 # Rows each strip reads beyond the rows it answers for, above and below. The Matching Net's 1/12 level
 # sees far: on a 480 x 96 pair a BN-calibrated smoke network in strips of 48 rows is off by 0.44 px on
 # average with 48 rows of overlap, 0.011 px with 96, and at most 0.001 px with 144.
@@ -310,6 +300,15 @@ def plan_strips(config: NetConfig, height: int, width: int, max_pixels: int | No
         raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model even in strips "
                          f"of {stride} rows, and {have / 1e9:.1f} GB are available; resize it")
     return fits[-1]
+
+
+def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
+    """Refuse a pair that cannot run whole (``stream`` runs every frame whole): one over
+    ``max_pixels``, or one that :func:`plan_strips` would split for this machine's memory."""
+    if plan_strips(config, height, width, max_pixels) is not None:
+        need, have = inference_bytes(config, height, width), available_memory()
+        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "
+                         f"{have / 1e9:.1f} GB are available; resize it (or crop it; predict runs it in strips)")
 
 
 def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Tensor, rows: int,

@@ -33,6 +33,20 @@ def test_plan_runs_whole_what_fits_and_the_tallest_fitting_strips_otherwise():
         plan_strips(config, h, w, max_pixels=h * w - 1)
 
 
+def test_stream_size_check_refuses_what_predict_would_split(monkeypatch):
+    from ragstereo import models
+
+    config = NetConfig(maxdisp=24, feature_width=4, matching_width=4)
+    h, w = 2400, 400
+    monkeypatch.setattr(models, "available_memory", lambda: inference_bytes(config, h, w))
+    models.check_size(config, h, w, None)  # fits whole
+    with pytest.raises(ValueError, match="max-pixels"):
+        models.check_size(config, h, w, h * w - 1)
+    monkeypatch.setattr(models, "available_memory", lambda: inference_bytes(config, h, w) // 3)
+    with pytest.raises(ValueError, match="GB are available; resize it"):
+        models.check_size(config, h, w, None)
+
+
 @pytest.mark.parametrize("rows", [7, 12, 50, 64])
 def test_strips_cover_every_row_once(rows):
     model = OnePath(PixelNet())
