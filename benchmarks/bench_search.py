@@ -1,6 +1,7 @@
 """Is the cell search informative? The derived genotype against the base one and random ones.
 
     python benchmarks/bench_search.py [--preset cpu] [--scene cloudy] [--random 4] [--seed 0] [--steps N]
+                                      [--init scratch|pretrained|DIR]
 
 On one scene of the benchmark, RAG's cell search derives a genotype (the preset's search
 settings). Then the derived genotype, the base genotype and ``--random`` random genotypes
@@ -9,6 +10,12 @@ way from the same initial seed (the preset's training, ``--steps`` to shorten it
 the scene's validation and test pairs. A last row trains the derived genotype from the supernet's
 weights, as RAG does. The table ranks every genotype by validation EPE; a search that does not
 beat the median random genotype is not working.
+
+From a pretrained start (``--init``, as ``run``'s) the search starts from the pretrained supernet,
+the base genotype from the pretrained base network, and every other genotype from the pretrained
+supernet's weights of its ops with what it shares with the base network from the base (RAG's
+inheritance without the search's training); the last row is RAG's: the searched supernet, then
+the base where shared.
 """
 
 from __future__ import annotations
@@ -22,7 +29,8 @@ from dataclasses import replace
 import torch
 
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.nn.cell import inherit_weights
+from ragstereo.models import resolve_initialisation
+from ragstereo.nn.cell import inherit_shared, inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype, edges_of_node
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.nn.ops import PARTS, op_names
@@ -54,15 +62,17 @@ def main() -> None:
     parser.add_argument("--random", type=int, default=4)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--steps", type=int, default=None)
+    parser.add_argument("--init", default="scratch", help="scratch (default), pretrained[:NAME] or a pretrain folder")
     args = parser.parse_args()
     preset = get_preset(args.preset)
+    init = resolve_initialisation(args.init, preset.net)
     train = replace(preset.train, steps=args.steps) if args.steps else preset.train
     stream = load_benchmark(args.benchmark, preset=args.preset, seed=args.seed, progress=False)
     scene = next((s for s in stream if s.name == args.scene), stream[0]) if args.scene else stream[0]
     device = torch.device("cpu")
     start = time.perf_counter()
     derived, _, supernet = search_cells(scene.train, scene.val, preset.net, train, preset.search, device,
-                                        args.seed * 1000, progress=False)
+                                        args.seed * 1000, progress=False, start=init.supernet if init else None)
     print(f"search on {scene.name}: {time.perf_counter() - start:.0f} s; derived {derived.to_json()}")
     rng = random.Random(args.seed)
     candidates = [("derived", derived), ("base", BASE_GENOTYPE)] + \
@@ -71,9 +81,13 @@ def main() -> None:
     for name, genotype in candidates + [("derived, inherited", derived)]:
         torch.manual_seed(args.seed)
         net = StereoNet(preset.net, genotype).to(device)
-        if name == "derived, inherited":
-            for layer, unit in net.units.items():
+        for layer, unit in net.units.items():
+            if name == "derived, inherited":
                 inherit_weights(unit, supernet.units[layer])
+            elif init is not None and init.supernet is not None:
+                inherit_weights(unit, init.supernet.units[layer])
+            if init is not None and (init.supernet is not None or name == "base"):
+                inherit_shared(unit, init.base.units[layer])
         t0 = time.perf_counter()
         fit(TrainTarget(net), scene.train, [], train, device=device, seed=args.seed, progress=False)
         val = evaluate(net, scene.val, device, progress=False, module=net)
@@ -82,7 +96,9 @@ def main() -> None:
                      time.perf_counter() - t0))
         print(f"  {name}: val EPE {val['epe']:.3f}, test EPE {test['epe']:.3f} ({rows[-1][-1]:.0f} s)", flush=True)
     ranked = sorted(rows[: len(candidates)], key=lambda r: r[3])
-    print(f"\n{scene.name}, preset {args.preset}, seed {args.seed}, {train.steps} training steps per genotype")
+    start_of = init.describe()["folder"] if init else "scratch"
+    print(f"\n{scene.name}, preset {args.preset}, seed {args.seed}, {train.steps} training steps per genotype, "
+          f"from {start_of}")
     print(f"{'genotype':20s} {'skips':>5s} {'params':>8s} {'val EPE':>8s} {'test EPE':>8s} {'test D1 %':>9s} {'rank':>4s}")
     for r in rows:
         rank = next((k + 1 for k, x in enumerate(ranked) if x is r), None)
