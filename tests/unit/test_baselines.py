@@ -89,3 +89,25 @@ def test_moe_gate_starts_uniform_over_top_k_and_mixes_experts():
         want = sum(0.5 * moe.bank.forward_scene(e, left[:1], left[:1]) for e in chosen)
     assert torch.allclose(out[:1], want, atol=1e-6)
     assert cv_squared(torch.tensor([1.0, 1.0, 1.0])).item() == 0.0
+
+
+def test_each_baseline_reads_its_own_settings_and_a_bad_one_fails_at_the_start():
+    from dataclasses import replace
+
+    from ragstereo.continual.strategies import STRATEGIES, StrategyContext
+    from ragstereo.continual.strategies.ewc import EWCSettings
+    from ragstereo.presets import get_preset
+
+    preset = get_preset("smoke")
+    preset = replace(preset, baselines=replace(preset.baselines, ewc_lambda=7.0, memory=0.25, moe_k=1,
+                                               relatedness=0.5))
+    built = {name: STRATEGIES[name](StrategyContext(preset, torch.device("cpu"), progress=False))
+             for name in ("ewc", "icarl", "expert-gate", "moe")}
+    assert built["ewc"].settings.lam == 7.0 and built["icarl"].settings.memory == 0.25
+    assert built["moe"].settings.k == 1 and built["expert-gate"].settings.relatedness == 0.5
+    assert built["expert-gate"].settings.gate.lam == 0.0  # the gate is the autoencoder without the contrastive term
+    assert STRATEGIES["finetune"](StrategyContext(preset, torch.device("cpu"), progress=False)).settings is None
+    with pytest.raises(ValueError, match="EWC mode"):  # before any training, not after the first scene
+        STRATEGIES["ewc"](StrategyContext(replace(preset, baselines=replace(preset.baselines, ewc_mode="x")),
+                                          torch.device("cpu"), progress=False))
+    assert EWCSettings.from_preset(preset).mode == "separate"

@@ -44,9 +44,11 @@ class Strategy:
 
     name = "strategy"
     sees_all_scenes = False
+    settings_type: type | None = None  # the strategy's own settings: a dataclass with from_preset(preset)
 
     def __init__(self, context: StrategyContext):
         self.context = context
+        self.settings = None if self.settings_type is None else self.settings_type.from_preset(context.preset)
         self.scenes: list[str] = []
         self.stream: list[Scene] = []
 

@@ -11,7 +11,7 @@ that of the self-supervised loss.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Callable, Iterable
 
 import torch
@@ -51,28 +51,49 @@ def ewc_penalty(model: torch.nn.Module, anchors: list[Anchor], lam: float) -> to
     return 0.5 * lam * total
 
 
+EWC_MODES = ("separate", "online")
+
+
+@dataclass(frozen=True)
+class EWCSettings:
+    """EWC's settings, from the preset's ``baselines`` section (``ewc_lambda``, ``ewc_mode``,
+    ``ewc_gamma``, ``fisher_samples``)."""
+
+    lam: float
+    mode: str
+    gamma: float
+    fisher_samples: int
+
+    def __post_init__(self):
+        if self.mode not in EWC_MODES:
+            raise ValueError(f"unknown EWC mode {self.mode!r}; use separate or online")
+
+    @classmethod
+    def from_preset(cls, preset) -> "EWCSettings":
+        b = preset.baselines
+        return cls(b.ewc_lambda, b.ewc_mode, b.ewc_gamma, b.fisher_samples)
+
+
 class EWC(SingleNetwork):
     name = "ewc"
+    settings_type = EWCSettings
 
     def __init__(self, context):
         super().__init__(context)
         self.anchors: list[Anchor] = []
 
     def loss_terms(self, scene: Scene, index: int) -> list[LossTerm]:
-        lam = self.context.preset.baselines.ewc_lambda
+        lam = self.settings.lam
         return [lambda batch, pred: ewc_penalty(self.net, self.anchors, lam)] if self.anchors else []
 
     def after_scene(self, scene: Scene, index: int) -> dict:
-        cfg = self.context.preset.baselines
         fisher = self.fisher(scene, self.seed_of(index, "fisher"))
         weights = {n: p.detach().clone() for n, p in self.net.named_parameters()}
-        if cfg.ewc_mode == "online" and self.anchors:
+        if self.settings.mode == "online" and self.anchors:
             old, _ = self.anchors[0]
-            self.anchors = [({n: cfg.ewc_gamma * old[n] + f for n, f in fisher.items()}, weights)]
-        elif cfg.ewc_mode in ("online", "separate"):
-            self.anchors.append((fisher, weights))
+            self.anchors = [({n: self.settings.gamma * old[n] + f for n, f in fisher.items()}, weights)]
         else:
-            raise ValueError(f"unknown EWC mode {cfg.ewc_mode!r}; use separate or online")
+            self.anchors.append((fisher, weights))
         return {"fisher_mean": float(torch.cat([f.flatten() for f in fisher.values()]).mean())}
 
     def fisher(self, scene: Scene, seed: int) -> dict[str, torch.Tensor]:
@@ -86,7 +107,7 @@ class EWC(SingleNetwork):
             batch = to_device(batch, ctx.device)
             return lambda: stereo_loss(self.net(batch["left"], batch["right"]), batch, config, self.net.config.maxdisp)
 
-        return diagonal_fisher(self.net, (one(next(batches)) for _ in range(ctx.preset.baselines.fisher_samples)))
+        return diagonal_fisher(self.net, (one(next(batches)) for _ in range(self.settings.fisher_samples)))
 
     def state(self):
         description, tensors = super().state()

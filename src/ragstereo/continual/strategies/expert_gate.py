@@ -14,7 +14,7 @@ whose autoencoder reconstructs the frame best (the argmax of the softmax of nega
 from __future__ import annotations
 
 import copy
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
@@ -26,8 +26,23 @@ from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
 
 
+@dataclass(frozen=True)
+class ExpertGateSettings:
+    """Expert Gate's settings, from the preset's ``baselines`` (``relatedness``, ``distill_weight``)
+    and ``router`` sections (the gate is the router's autoencoder without the contrastive term)."""
+
+    relatedness: float     # distil from the most related expert above this, fine-tune it below
+    distill_weight: float
+    gate: object           # router.RouterConfig with lam 0
+
+    @classmethod
+    def from_preset(cls, preset) -> "ExpertGateSettings":
+        return cls(preset.baselines.relatedness, preset.baselines.distill_weight, replace(preset.router, lam=0.0))
+
+
 class ExpertGate(Strategy):
     name = "expert-gate"
+    settings_type = ExpertGateSettings
 
     def __init__(self, context):
         super().__init__(context)
@@ -38,7 +53,7 @@ class ExpertGate(Strategy):
         return ScenePaths(self.bank, self.scenes, {"expert-gate": self.gate} if self.gate else {})
 
     def learn(self, scene: Scene, index: int) -> dict:
-        ctx, cfg = self.context, self.context.preset.baselines
+        ctx, cfg = self.context, self.settings
         self.bank.requires_grad_(False)
         info = {}
         if index == 0:
@@ -47,7 +62,7 @@ class ExpertGate(Strategy):
             self.pretrain_on_proxy(net)
             result = self._train(net, scene, index, None)
             train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
-            self.gate = SceneRouter(train_f.shape[1], replace(ctx.preset.router, lam=0.0)).to(ctx.device)
+            self.gate = SceneRouter(train_f.shape[1], cfg.gate).to(ctx.device)
             info["gate"] = self.gate.add_scene(train_f, held_f, self.seed_of(index, "router"))
         else:
             train_f, held_f = scene_features(self._paths().features(), scene, ctx.device)
@@ -69,7 +84,7 @@ class ExpertGate(Strategy):
 
     def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
         ctx = self.context
-        lwf = None if teacher is None else distillation_loss(teacher, ctx.preset.baselines.distill_weight)
+        lwf = None if teacher is None else distillation_loss(teacher, self.settings.distill_weight)
         return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", self.seed_of(index, "train"),
                         extra_loss=lwf)
 

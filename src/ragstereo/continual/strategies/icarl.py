@@ -14,6 +14,8 @@ self-supervised mode exemplars are replayed without their ground truth (photomet
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 import torch.nn.functional as F
 
@@ -65,8 +67,21 @@ def _record_from_dict(d: dict) -> StereoRecord:
                         d["scene"], d["disparity_format"], d.get("meta", {}))
 
 
+@dataclass(frozen=True)
+class ICaRLSettings:
+    """iCaRL's settings, from the preset's ``baselines`` section (``memory``, ``distill_weight``)."""
+
+    memory: float          # exemplars kept per scene, as a share of its training pairs
+    distill_weight: float
+
+    @classmethod
+    def from_preset(cls, preset) -> "ICaRLSettings":
+        return cls(preset.baselines.memory, preset.baselines.distill_weight)
+
+
 class ICaRL(SingleNetwork):
     name = "icarl"
+    settings_type = ICaRLSettings
 
     def __init__(self, context):
         super().__init__(context)
@@ -77,11 +92,11 @@ class ICaRL(SingleNetwork):
 
     def loss_terms(self, scene: Scene, index: int) -> list[LossTerm]:
         # the teacher is the network before this scene; the first scene has nothing to remember
-        weight = self.context.preset.baselines.distill_weight
+        weight = self.settings.distill_weight
         return [distillation_loss(frozen_teacher(self.net), weight)] if self.memory else []
 
     def after_scene(self, scene: Scene, index: int) -> dict:
-        count = max(1, round(self.context.preset.baselines.memory * len(scene.train)))
+        count = max(1, round(self.settings.memory * len(scene.train)))
         order = herding(pooled_features(self.net, scene.train, self.context.device), count)
         self.memory += [scene.train[i] for i in order]
         return {"exemplars": [str(scene.train[i].left) for i in order], "memory": len(self.memory)}

@@ -4,6 +4,8 @@ once and trains when the last scene arrives, for steps per scene x scenes."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 
 from ragstereo.continual.strategies.base import Strategy
@@ -15,9 +17,22 @@ from ragstereo.nn.network import count_parameters
 from ragstereo.data.transforms import colour_statistics
 
 
+@dataclass(frozen=True)
+class MoESettings:
+    """The mixture's settings, from the preset's ``baselines`` section (``moe_k``, ``moe_balance``)."""
+
+    k: int            # experts per frame
+    balance: float    # weight of the importance and load-balancing losses
+
+    @classmethod
+    def from_preset(cls, preset) -> "MoESettings":
+        return cls(preset.baselines.moe_k, preset.baselines.moe_balance)
+
+
 class MoE(Strategy):
     name = "moe"
     sees_all_scenes = True
+    settings_type = MoESettings
 
     def __init__(self, context):
         super().__init__(context)
@@ -26,8 +41,7 @@ class MoE(Strategy):
     def begin(self, stream):
         super().begin(stream)
         if self.model is None:
-            cfg = self.context.preset.baselines
-            self.model = MixtureOfExperts(self.context.preset.net, len(stream), cfg.moe_k, cfg.moe_balance)
+            self.model = MixtureOfExperts(self.context.preset.net, len(stream), self.settings.k, self.settings.balance)
             for expert in self.model.bank.experts:
                 self.initialise(expert)
             self.model.to(self.context.device)
