@@ -21,6 +21,19 @@ def supervised_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tenso
     return F.smooth_l1_loss(pred[mask], target[mask], reduction="mean")
 
 
+def silog_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, max_depth: float,
+               variance_focus: float = 0.85, min_depth: float = 1e-3) -> torch.Tensor:
+    """Scale-invariant log loss of monocular depth (Eigen et al. 2014, as BTS and NewCRFs train):
+    ``10 * sqrt(mean(g^2) - variance_focus * mean(g)^2)``, ``g = log p - log t`` over valid pixels
+    whose true depth lies in (``min_depth``, ``max_depth``). Returns 0 (with a gradient path) when
+    no pixel qualifies."""
+    mask = valid & (target > min_depth) & (target < max_depth)
+    if not mask.any():
+        return pred.sum() * 0.0
+    g = torch.log(pred[mask].clamp_min(min_depth)) - torch.log(target[mask])
+    return 10.0 * ((g**2).mean() - variance_focus * g.mean() ** 2).clamp_min(1e-12).sqrt()
+
+
 def warp_right_to_left(right: torch.Tensor, disparity: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Sample the right image at x - d for every left pixel (bilinear).
 

@@ -178,6 +178,58 @@ class StereoMeter:
         return {"epe": float(np.mean(self.epe)), "d1": float(np.mean(self.d1)), "images": len(self.epe)}
 
 
+class DepthMeter:
+    """Accumulates :func:`depth_metrics` per image over batches (depth in metres).
+
+    Its result also holds ``epe`` and ``d1``, the error and the share of bad pixels that the runner's
+    matrices, the searches' scores and the reports read for any task: for depth RMSE (m) and
+    1 - delta1 (the share of pixels off by a factor 1.25 or more).
+    """
+
+    KEYS = ("rmse", "rel", "log10", "delta1", "delta2", "delta3")
+
+    def __init__(self, max_depth: float = 80.0) -> None:
+        self.max_depth = max_depth
+        self.rows: list[dict[str, float]] = []
+
+    def update(self, pred: Array, target: Array, valid: Array | None = None) -> None:
+        p, t, m = _as_batch(pred, target, valid)
+        for i in range(p.shape[0]):
+            row = depth_metrics(p[i:i + 1], t[i:i + 1], m[i:i + 1], max_depth=self.max_depth)
+            if not math.isnan(row["rmse"]):
+                self.rows.append(row)
+
+    def gathered(self) -> "DepthMeter":
+        from ragstereo import distributed
+
+        if not distributed.is_distributed():
+            return self
+        meter = DepthMeter(self.max_depth)
+        meter.rows = distributed.gather_lists(self.rows)
+        return meter
+
+    def result(self) -> dict[str, float]:
+        if not self.rows:
+            return {"epe": math.nan, "d1": math.nan, **{k: math.nan for k in self.KEYS}, "images": 0}
+        out = {k: float(np.mean([r[k] for r in self.rows])) for k in self.KEYS}
+        return {"epe": out["rmse"], "d1": 1.0 - out["delta1"], **out, "images": len(self.rows)}
+
+
+def meter_for(task: str = "stereo", max_depth: float = 80.0):
+    """The meter of a task: :class:`StereoMeter` (disparity) or :class:`DepthMeter`."""
+    return DepthMeter(max_depth) if task == "depth" else StereoMeter()
+
+
+def ground_truth(batch: dict, task: str = "stereo"):
+    """A batch's target and validity mask for ``task``: its disparity, or its depth map."""
+    if task == "depth":
+        if "depth" not in batch:
+            raise ValueError("the depth task needs depth maps: these pairs have none (the synthetic benchmarks "
+                             "and DrivingStereo-layout data with a depth-map-half-size folder do)")
+        return batch["depth"], batch["depth_valid"]
+    return batch["disparity"], batch["valid"]
+
+
 # ----------------------------------------------------------------------------------------------
 # Result-matrix metrics
 

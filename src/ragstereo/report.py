@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ragstereo.results import RunResults, format_results
+from ragstereo.results import RunResults, format_results, relabel
 from ragstereo.search_plots import plot_search
 from ragstereo.seeds import fold, group
 from ragstereo.stats import best_and_ties, pair_verdicts
@@ -121,7 +121,28 @@ def pyplot():
     return plt
 
 
-def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
+DEPTH_COLUMNS = (("rmse", "RMSE (m)", "px"), ("rel", "REL", "px"), ("log10", "log10", "px"),
+                 ("delta1", "δ < 1.25 (%)", "pct"), ("delta2", "δ < 1.25² (%)", "pct"), ("delta3", "δ < 1.25³ (%)", "pct"))
+
+
+def depth_table(results: list[RunResults]) -> str:
+    """The paper's monocular depth table: per method the depth metrics after the last scene, each the
+    mean over the scenes (and over a method's seeds)."""
+    methods: dict[str, list[RunResults]] = {}
+    for res in results:
+        methods.setdefault(res.method, []).append(res)
+    lines = ["| method | " + " | ".join(name for _, name, _ in DEPTH_COLUMNS) + " | seeds |",
+             "|---" * (len(DEPTH_COLUMNS) + 2) + "|"]
+    for method, runs in methods.items():
+        cells = []
+        for key, _, kind in DEPTH_COLUMNS:
+            values = [float(np.nanmean(r.depth[key][-1])) for r in runs if r.depth]
+            cells.append(format_value(float(np.mean(values)), kind) if values else "n/a")
+        lines.append(f"| {method} | " + " | ".join(cells) + f" | {len(runs)} |")
+    return "\n".join(lines)
+
+
+def plot_last_rows(rows: list[dict], path: str | os.PathLike, task: str = "stereo") -> None:
     """Grouped bars: each method's EPE per scene after the last scene."""
     plt = pyplot()
     scenes = rows[0]["scenes"]
@@ -134,14 +155,14 @@ def plot_last_rows(rows: list[dict], path: str | os.PathLike) -> None:
         errors = None if std is None else [0.0 if v is None else v for v in std]
         ax.bar(x + (k - (len(rows) - 1) / 2) * width, values, width, yerr=errors, capsize=2, label=r["method"])
     ax.set_xticks(x, scenes)
-    ax.set_ylabel("EPE after the last scene (px)" + (" (mean ± std over seeds)" if any("std" in r for r in rows)
-                                                     else ""))
+    ax.set_ylabel(relabel("EPE after the last scene (px)", task)
+                  + (" (mean ± std over seeds)" if any("std" in r for r in rows) else ""))
     ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     save_figure(fig, path)
 
 
-def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
+def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike, task: str = "stereo") -> None:
     """Each method's FAE EPE at every seed (dots, joined per seed) beside its mean (bar)."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(1.5 + 1.1 * len(rows), 3.6))
@@ -153,7 +174,7 @@ def plot_fae_per_seed(rows: list[dict], path: str | os.PathLike) -> None:
         ax.plot(range(len(rows)), [np.nan if v is None else v for v in values], "o-", lw=0.8, ms=4,
                 label=f"seed {seed}")
     ax.set_xticks(range(len(rows)), [r["method"] for r in rows], rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel("FAE EPE (px)")
+    ax.set_ylabel(relabel("FAE EPE (px)", task))
     ax.legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, path)
@@ -182,7 +203,7 @@ def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
                             color="white" if m[i, j] > 0.6 * vmax else "black")
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
-    fig.colorbar(im, ax=axes, shrink=0.8, label="EPE (px)")
+    fig.colorbar(im, ax=axes, shrink=0.8, label=relabel("EPE (px)", results[0].task))
     save_figure(fig, path)
 
 
@@ -213,12 +234,14 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     row = method_row(results)
     routing = routing_table(results)
     text = (f"# {results.method} on {results.benchmark} ({results.preset})\n\n{markdown_table([row])}\n\n"
-            f"## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
+            + (f"## Depth metrics after the last scene\n\n{depth_table([results])}\n\n" if results.depth else "")
+            + f"## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
             + (f"## Routing accuracy (%) on the test splits\n\n{routing}\n\n" if routing else "")
             + f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n"
             "![last row](last_row.png)\n")
+    text = relabel(text, results.task)
     plot_matrices([results], run_dir / "matrix.png")
-    plot_last_rows([row], run_dir / "last_row.png")
+    plot_last_rows([row], run_dir / "last_row.png", results.task)
     if plot_search(run_dir, run_dir / "search.png"):
         text += "\n## Search probabilities\n\n![search](search.png)\n"
     write_text(run_dir / "report.md", text)
@@ -268,11 +291,15 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
                      "bwt_epe": None, "bwt_d1": None, "params": 0, "arr": None, "routing_accuracy": None,
                      "routed_fae_epe": None, "seconds": sgbm["seconds"], "scenes": sgbm["scenes"],
                      "last_epe": sgbm["epe"], "last_d1": sgbm["d1"]})
+    task = results[0].task if results else "stereo"
     write_text(out / "comparison.json", json.dumps({**meta, "rows": rows, "statistics": stats}, indent=2))
     seeds = sorted({seed for r in rows for seed in r.get("seeds", [])})
     text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, {meta.get('supervision', 'supervised')}, "
             f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds)) or meta.get('seed')})\n\n"
-            f"{markdown_table(rows, marks)}\n\nFAE: mean error over all scenes after the last one; BWT: mean change of "
+            f"{markdown_table(rows, marks)}\n\n"
+            + (f"Depth metrics after the last scene, means over the scenes (and seeds):\n\n{depth_table(results)}\n\n"
+               if task == "depth" else "")
+            + "FAE: mean error over all scenes after the last one; BWT: mean change of "
             "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
             "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "
             "router chose instead of the true scene's. Several seeds: mean ± sample standard deviation over "
@@ -283,8 +310,9 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
             "is not resolved, \"worse (resolved)\" when it is.\n\n"
             "![FAE per seed](fae_per_seed.png)\n\n## Error after the last scene (EPE px / D1 %)\n\n"
             f"{per_scene_table(rows)}\n\n![last row](last_row.png)\n\n![matrices](matrices.png)\n")
-    plot_last_rows(rows, out / "last_row.png")
-    plot_fae_per_seed([r for r in rows if "per_seed" in r], out / "fae_per_seed.png")
+    text = relabel(text, task)
+    plot_last_rows(rows, out / "last_row.png", task)
+    plot_fae_per_seed([r for r in rows if "per_seed" in r], out / "fae_per_seed.png", task)
     plot_matrices(_mean_matrices(results, groups), out / "matrices.png")
     write_text(out / "comparison.md", text)
     return out / "comparison.md"

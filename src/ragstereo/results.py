@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -71,6 +72,13 @@ class RunResults:
     supervision: str = "supervised"
     seed: int | None = None
     environment: dict | None = None
+    task: str = "stereo"           # depth: ``epe`` holds RMSE (m), ``d1`` 1 - delta1 (a share)
+    depth: dict | None = None      # depth: a matrix per metric (rmse, rel, log10, delta1, delta2, delta3)
+
+    @property
+    def error_name(self) -> str:
+        """What ``epe`` holds, for tables: EPE (px), or RMSE (m) for the depth task."""
+        return "RMSE (m)" if self.task == "depth" else "EPE (px)"
 
     def replace(self, **changes) -> "RunResults":
         return replace(self, **changes)
@@ -85,8 +93,8 @@ class RunResults:
         return _nan_to_none(self.d1[-1])
 
     def setting(self) -> tuple:
-        """What runs must share to be compared: benchmark, preset, scenes and supervision."""
-        return self.benchmark, self.preset, self.scenes, self.supervision
+        """What runs must share to be compared: benchmark, preset, scenes, supervision and task."""
+        return self.benchmark, self.preset, self.scenes, self.supervision, self.task
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -114,7 +122,9 @@ class RunResults:
                           bwt=None if data.get("bwt") is None else _errors(data["bwt"], "bwt"),
                           arr=float(data.get("arr", math.nan)), params=_params(data["params"]),
                           routing=None if data.get("routing") is None else _routing(data["routing"], n),
-                          seconds=dict(data.get("seconds") or {}))
+                          seconds=dict(data.get("seconds") or {}), task=str(data.get("task", "stereo")),
+                          depth=None if data.get("depth") is None else {
+                              str(k): _matrix(v, n, f"depth {k}") for k, v in data["depth"].items()})
             unknown = sorted(set(values) - FIELDS)
             if unknown:
                 raise ValueError(f"unknown key {unknown[0]!r}")
@@ -133,6 +143,19 @@ class RunResults:
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{path}: not a results file ({exc})") from None
         return cls.from_dict(data, str(path))
+
+
+_DEPTH_WORDS = ((r"\bEPE\b", "RMSE"), (r"\bpx\b", "m"), (r"\bD1\b", "bad-δ1"))
+
+
+def relabel(text: str, task: str) -> str:
+    """Tables and summaries name the error EPE (px) and the bad share D1; for the depth task, whose
+    matrices hold RMSE (m) and 1 - delta1, the same text with those names."""
+    if task != "depth":
+        return text
+    for pattern, word in _DEPTH_WORDS:
+        text = re.sub(pattern, word, text)
+    return text
 
 
 REQUIRED = ("benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "params")
@@ -219,4 +242,4 @@ def format_results(results: RunResults) -> str:
         lines.append(f"routed by {name}: accuracy {100 * r.accuracy:.1f} % (per scene "
                      + ", ".join(f"{s} {100 * a:.0f} %" for s, a in zip(scenes, r.per_scene))
                      + f"); FAE EPE {r.fae.epe:.3f} px, D1 {100 * r.fae.d1:.2f} %")
-    return "\n".join(lines)
+    return relabel("\n".join(lines), results.task)

@@ -24,8 +24,9 @@ from ragstereo import distributed
 from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
 from ragstereo.data.transforms import color_augment, random_crop
-from ragstereo.losses import self_supervised_loss, supervised_loss
-from ragstereo.metrics import StereoMeter
+from ragstereo.losses import self_supervised_loss, silog_loss, supervised_loss
+from ragstereo.metrics import ground_truth, meter_for
+from ragstereo.nn.network import NetConfig
 
 log = logging.getLogger(__name__)
 
@@ -152,9 +153,16 @@ def recalibrate_batchnorm(modules: Iterable[torch.nn.Module], predict: Predictor
         m.train(training)
 
 
-def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, maxdisp: int) -> torch.Tensor:
+def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, net: NetConfig) -> torch.Tensor:
+    """The training loss of the network ``net`` describes: smooth L1 on disparity (or the
+    self-supervised loss), or for the depth task the scale-invariant log loss on depth."""
+    if net.task == "depth":
+        if config.supervision != "supervised":
+            raise ValueError("the depth task trains with ground-truth depth only (no self-supervised mode)")
+        target, valid = ground_truth(batch, "depth")
+        return silog_loss(pred, target, valid, net.max_depth)
     if config.supervision == "supervised":
-        return supervised_loss(pred, batch["disparity"], batch["valid"], maxdisp)
+        return supervised_loss(pred, batch["disparity"], batch["valid"], net.maxdisp)
     if config.supervision == "self":
         return self_supervised_loss(pred, batch["left"], batch["right"], config.smooth_weight)
     raise ValueError(f"unknown supervision {config.supervision!r}; use supervised or self")
@@ -214,7 +222,7 @@ class TrainTarget:
     """What a trainer trains: the ``params`` of ``model`` (default: all of them) run through
     ``predict(left, right)`` (default: the model itself). ``train_mode`` puts the model in training
     mode (default ``model.train()``; growth uses it to keep frozen units in eval mode). The
-    disparity range of the loss is the model's own (``model.config.maxdisp``)."""
+    loss (and its disparity or depth range) is the model's own (``model.config``)."""
 
     model: torch.nn.Module
     predict: Predictor | None = None
@@ -230,8 +238,8 @@ class TrainTarget:
             raise ValueError("nothing to train: no parameter requires a gradient")
 
     @property
-    def maxdisp(self) -> int:
-        return self.model.config.maxdisp
+    def net(self) -> NetConfig:
+        return self.model.config
 
 
 class Trainer:
@@ -269,7 +277,7 @@ class Trainer:
             batch = to_device(next(self.batches), self.device)
             with precision(self.device, self.config.bf16):
                 pred = self.phase(batch["left"], batch["right"])
-                loss = stereo_loss(pred.float(), batch, self.config, self.target.maxdisp)
+                loss = stereo_loss(pred.float(), batch, self.config, self.target.net)
                 if self.extra_loss is not None:
                     loss = loss + self.extra_loss(batch, pred)
             self.optimizer.zero_grad(set_to_none=True)
@@ -295,7 +303,7 @@ class Trainer:
     def validate(self, records: Sequence[StereoRecord], desc: str = "val") -> dict:
         self.model.eval()
         result = evaluate(self.predict, records, self.device, progress=False, bf16=self.config.bf16,
-                          batch_size=self.config.eval_batch)
+                          batch_size=self.config.eval_batch, net=self.target.net)
         self.logger(event="val", phase=desc, step=self.step, **result)
         self.target.train_mode()
         return result
@@ -326,22 +334,26 @@ def eval_batches(records: Sequence[StereoRecord], batch_size: int) -> Iterator[d
 @torch.no_grad()
 def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.device,
              progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None,
-             bf16: bool = False, batch_size: int = 1) -> dict:
+             bf16: bool = False, batch_size: int = 1, net: NetConfig | None = None) -> dict:
     """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``
-    (``bf16``: under bfloat16 autocast; ``batch_size`` pairs of one size per forward pass).
+    (``bf16``: under bfloat16 autocast; ``batch_size`` pairs of one size per forward pass). For a
+    depth network (``net``, default ``module.config``) the depth metrics of
+    :class:`~ragstereo.metrics.DepthMeter`, whose ``epe`` and ``d1`` are RMSE and 1 - delta1.
 
     Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
     so every rank returns the same result.
     """
     if module is not None:
         module.eval()
-    meter = StereoMeter()
+    net = net or (module.config if module is not None else None)
+    task = "stereo" if net is None else net.task
+    meter = meter_for(task, net.max_depth if task == "depth" else 80.0)
     quiet = not progress or not distributed.is_main()
     records = distributed.shard(records)
     with tqdm(total=len(records), desc=desc, unit="pair", disable=quiet, leave=False) as bar:
         for batch in eval_batches(records, batch_size):
             with precision(device, bf16):
                 pred = predict(batch["left"].to(device), batch["right"].to(device)).float().cpu()
-            meter.update(pred, batch["disparity"], batch["valid"])
+            meter.update(pred, *ground_truth(batch, task))
             bar.update(len(pred))
     return meter.gathered().result()

@@ -23,7 +23,7 @@ def test_summarise_fills_the_matrices_and_the_figures():
     assert r.fae.epe == pytest.approx(1.75) and r.bwt.epe == pytest.approx(0.5)
     assert r.routing.default.accuracy == pytest.approx(7 / 8) and r.routing.accuracy == r.routing.default.accuracy
     assert r.routing.routers["expert-gate"].fae.epe == pytest.approx(1.9)
-    assert r.setting() == ("synthetic-weather", "smoke", ["cloudy", "foggy"], "supervised")
+    assert r.setting() == ("synthetic-weather", "smoke", ["cloudy", "foggy"], "supervised", "stereo")
     assert "FAE EPE 1.750 px" in format_results(r) and "routed by expert-gate: accuracy 62.5 %" in format_results(r)
 
 
@@ -36,7 +36,8 @@ def test_round_trip_gives_the_file_back_byte_for_byte(tmp_path):
     back.write(tmp_path / "results.json")
     assert (tmp_path / "results.json").read_text() == first
     assert list(json.loads(first)) == ["benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "bwt", "arr",
-                                       "params", "routing", "seconds", "supervision", "seed", "environment"]
+                                       "params", "routing", "seconds", "supervision", "seed", "environment", "task",
+                                       "depth"]
 
 
 def test_not_continual_has_no_backward_transfer():

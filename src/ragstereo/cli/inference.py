@@ -13,8 +13,10 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, help="model folder (or a run folder holding model/); default: the "
                    "pretrained base network that ships with ragstereo (disparities up to its maxdisp, 36 px)")
     p.add_argument("--left", type=Path, required=True)
-    p.add_argument("--right", type=Path, required=True)
-    p.add_argument("--out", type=Path, required=True, help="disparity file; a colourised PNG is written beside it")
+    p.add_argument("--right", type=Path, help="the right view (required, except by a depth model (run --task depth), "
+                   "which reads the left view only)")
+    p.add_argument("--out", type=Path, required=True, help="disparity file (a depth model's: depth in metres, as "
+                   "KITTI depth PNG, PFM or .npy); a colourised PNG is written beside it")
     p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
     p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
                    "chooses; a model without a router runs the last scene's)")
@@ -73,7 +75,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
-    left, right = formats.read_image(args.left), formats.read_image(args.right)
+    model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
+    depth_task = model.config.task == "depth"
+    if args.right is None and not depth_task:
+        raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")
+    if depth_task and resolve_camera(args) is not None:
+        raise ValueError("the camera options turn disparity into depth; a depth model answers in metres already")
+    left = formats.read_image(args.left)
+    right = formats.read_image(args.right) if args.right is not None else left
     if left.shape != right.shape:
         raise ValueError(f"left {left.shape[1]}x{left.shape[0]} and right {right.shape[1]}x{right.shape[0]} "
                          "images differ in size")
@@ -82,11 +91,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     colour = out.with_name(out.stem + "_color.png")
     camera = resolve_camera(args)
-    inputs = {args.left.resolve(), args.right.resolve()}
+    inputs = {args.left.resolve(), (args.right or args.left).resolve()}
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
     rows = plan_strips(model.config, *left.shape[:2], args.max_pixels, args.strip_rows)
     if args.scene:
         model.select(args.scene)
@@ -100,7 +108,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if rows is not None:
         note += f"; in {-(-left.shape[0] // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
     disp = np.clip(disp, 0.0, None)
-    formats.write_disparity(out, disp, fmt=fmt)
+    formats.write_disparity(out, disp, fmt=fmt)  # a depth model's metres: the PNG code of KITTI depth is the same
+    if depth_task:
+        formats.write_color_disparity(colour, 1.0 / np.maximum(disp, 1e-3), max_disp=1.0)  # inverse depth: near is warm
+        print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, depth {disp.min():.2f}..{disp.max():.2f} m, "
+              f"{seconds * 1000:.0f} ms on {device}{note})")
+        return 0
     formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
     depth = write_depth(out, disp, left, camera, args.edge_threshold) if camera is not None else ""
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
@@ -234,10 +247,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
             rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
-                                        bf16=args.bf16)
+                                        bf16=args.bf16, net=model.config)
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
     for name, r in rows.items():
-        print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+        if model.config.task == "depth":
+            print(f"{name:14s} RMSE {r['rmse']:7.3f} m   REL {r['rel']:.3f}   log10 {r['log10']:.3f}   "
+                  f"δ<1.25 {100 * r['delta1']:6.2f} %   δ<1.25² {100 * r['delta2']:6.2f} %   "
+                  f"δ<1.25³ {100 * r['delta3']:6.2f} %   ({r['images']} pairs)")
+        else:
+            print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
     return 0
 
 

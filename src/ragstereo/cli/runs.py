@@ -23,6 +23,8 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="a run's config.yaml: repeat that run (its benchmark, method, preset, "
                    "seed, supervision and every setting); options given here override the file")
     p.add_argument("--benchmark", help="default synthetic-weather")
+    p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
+                   "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
     p.add_argument("--method", help="rag (default), finetune, ewc, icarl, expert-gate, learn-to-grow, joint, moe")
     p.add_argument("--preset", choices=["smoke", "cpu", "paper"], help="default cpu")
     p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
@@ -119,6 +121,8 @@ def resolve_preset(args):
         apply_config(args)
     settings = getattr(args, "config_settings", None)
     preset = preset_from_dict(settings) if settings is not None else get_preset(args.preset)
+    if getattr(args, "task", None) is not None:
+        preset = replace(preset, net=replace(preset.net, task=args.task))
     if getattr(args, "steps", None) is not None:  # 0 is meaningful: in self mode, the proxy's training only
         preset = replace(preset, train=replace(preset.train, steps=args.steps))
     if getattr(args, "bf16", False):
@@ -232,7 +236,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
     seeds = _seed_list(args)
-    suffix = "-self" if args.supervision == "self" else ""
+    suffix = ("-self" if args.supervision == "self" else "") + ("-depth" if preset.net.task == "depth" else "")
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
     device = resolve_device(args.device)
     folders = []
@@ -269,6 +273,8 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
                    "gives mean ± std and a verdict per pair of methods")
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
+    p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
+                   "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
     p.add_argument("--init", help=INIT_HELP)
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
@@ -279,11 +285,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.distributed import is_main
     from ragstereo.report import load_results, write_comparison
 
-    methods = list(STRATEGIES) if args.methods == "all" else [m.strip() for m in args.methods.split(",") if m.strip()]
+    preset = resolve_preset(args)
+    task = preset.net.task
+    methods = ([m for m, cls in STRATEGIES.items() if task in cls.tasks] if args.methods == "all"
+               else [m.strip() for m in args.methods.split(",") if m.strip()])
     unknown = [m for m in methods if m not in STRATEGIES]
     if unknown or not methods:
         raise ValueError(f"unknown methods {unknown}; known: {sorted(STRATEGIES)}")
-    preset = resolve_preset(args)
+    unable = [m for m in methods if task not in STRATEGIES[m].tasks]
+    if unable:
+        raise ValueError(f"{', '.join(unable)} cannot learn the {task} task")
     device = resolve_device(args.device)
     results, sgbm, runs = [], None, _seed_list(args)
     for seed, sub in runs:
@@ -294,7 +305,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
             done = run_dir / "results.json"
             if done.is_file():
                 res = load_results(run_dir)
-                if res.setting() != (args.benchmark, args.preset, [s.name for s in stream], args.supervision):
+                if res.setting() != (args.benchmark, args.preset, [s.name for s in stream], args.supervision, task):
                     raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
                                      "choose a new --out")
                 print(f"{method}: reusing {done}")
@@ -302,11 +313,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
                 seed_everything(seed)
                 res = _run_method(method, preset, stream, run_dir, args, device)
             results.append(res if res.seed is not None else res.replace(seed=seed))
-        if sgbm is None and not args.no_sgbm and is_main():  # the classical row on the first seed's rendering
+        if sgbm is None and not args.no_sgbm and task == "stereo" and is_main():  # the classical row on the first seed's rendering
             sgbm = _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
     seeds = [seed for seed, _ in runs]
     meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": seeds[0] if len(seeds) == 1 else seeds,
-            "seeds": seeds, "methods": methods, "supervision": args.supervision}
+            "seeds": seeds, "methods": methods, "supervision": args.supervision, "task": task}
     if not is_main():
         return 0
     path = write_comparison(args.out, results, sgbm, meta)

@@ -14,47 +14,49 @@ from tqdm import tqdm
 from ragstereo import distributed
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
-from ragstereo.metrics import StereoMeter
+from ragstereo.metrics import StereoMeter, ground_truth, meter_for
 from ragstereo.training import eval_batches, precision
 
 
 def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress: bool = True) -> dict:
     """After learning scene ``learned``: oracle and routed EPE/D1 on scenes 0..learned.
 
-    Returns ``{"epe": [...], "d1": [...], "routers": {name: {"epe", "d1", "confusion"}}}``.
+    Returns ``{"epe": [...], "d1": [...], "scores": [...], "routers": {name: {"epe", "d1", "confusion"}}}``
+    (``scores``: every metric of the oracle per scene; for depth RMSE, REL, log10 and the deltas).
     """
     device = strategy.context.device
     routers = strategy.routers()
     n = learned + 1
-    result = {"epe": [], "d1": [], "routers": {name: {"epe": [], "d1": [], "confusion": [[0] * n for _ in range(n)]}
+    result = {"epe": [], "d1": [], "scores": [], "routers": {name: {"epe": [], "d1": [], "confusion": [[0] * n for _ in range(n)]}
                                                for name in routers}}
-    train = strategy.context.preset.train
+    train, net = strategy.context.preset.train, strategy.context.preset.net
     with torch.inference_mode(), precision(device, train.bf16):
         for j in range(n):
-            oracle = StereoMeter()
-            routed = {name: StereoMeter() for name in routers}
+            oracle = meter_for(net.task, net.max_depth)
+            routed = {name: meter_for(net.task, net.max_depth) for name in routers}
             desc = f"after {stream[learned].name}: test {stream[j].name}"
             records = distributed.shard(stream[j].test)  # each rank its share; metrics gathered below
             with tqdm(total=len(records), desc=desc, unit="pair", leave=False,
                       disable=not progress or not distributed.is_main()) as bar:
                 for batch in eval_batches(records, train.eval_batch):
-                    _evaluate_batch(strategy, routers, j, batch, device, oracle, routed, result["routers"])
+                    _evaluate_batch(strategy, routers, j, batch, device, oracle, routed, result["routers"], net.task)
                     bar.update(len(batch["left"]))
             for res, meter in [(result, oracle)] + [(result["routers"][m], routed[m]) for m in routers]:
                 value = meter.gathered().result()
                 res["epe"].append(value["epe"])
                 res["d1"].append(value["d1"])
+            result["scores"].append(oracle.gathered().result())
     for res in result["routers"].values():
         res["confusion"] = [[sum(col) for col in zip(*distributed.gather_lists([row]))] for row in res["confusion"]]
     return result
 
 
 def _evaluate_batch(strategy: Strategy, routers: dict, scene: int, batch: dict, device: torch.device,
-                    oracle: StereoMeter, routed: dict[str, StereoMeter], counts: dict) -> None:
+                    oracle: StereoMeter, routed: dict[str, StereoMeter], counts: dict, task: str = "stereo") -> None:
     """One batch of scene ``scene``'s test pairs: the oracle's prediction, then each router's, which
     runs another path only for the frames it sends elsewhere."""
     left, right = batch["left"].to(device), batch["right"].to(device)
-    target, valid = batch["disparity"], batch["valid"]
+    target, valid = ground_truth(batch, task)
     oracle_pred = strategy.predict(left, right, scene).float().cpu()
     oracle.update(oracle_pred, target, valid)
     for name, route in routers.items():

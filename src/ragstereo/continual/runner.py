@@ -27,7 +27,7 @@ from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.locks import folder_lock
-from ragstereo.metrics import average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.metrics import DepthMeter, average_reuse_rate, backward_transfer, final_average_error
 from ragstereo.results import Errors, Params, RouterResult, Routing, RunResults
 from ragstereo.seeds import derive_seed
 from ragstereo.timing import Clock, run_totals
@@ -37,6 +37,12 @@ log = logging.getLogger(__name__)
 
 def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
     return [row + [math.nan] * (n - len(row)) for row in rows]
+
+
+def depth_matrices(rows: list[list[dict]], n: int) -> dict[str, list[list[float]]]:
+    """Per depth metric its matrix, from each row's per-scene metric dicts (NaN where not evaluated)."""
+    return {key: _matrix([[scores.get(key, math.nan) for scores in row] for row in rows], n)
+            for key in DepthMeter.KEYS}
 
 
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
@@ -140,7 +146,9 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     started_with = environment()  # the code that starts the run, not what the checkout holds when it ends
     names = [s.name for s in stream]
     settings = resolved_settings(strategy, benchmark, preset)
+    task = strategy.context.preset.net.task
     epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": [], "cpu": [], "steal": []}, {}
+    scores: list[list[dict]] = []  # depth: every metric of each row's scenes
     done = 0
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
@@ -148,6 +156,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         _check_resume(out, run, strategy, names, seed, settings)
         strategy.load_state(manifest["model"], tensors)
         epe, d1, seconds, done = run["epe"], run["d1"], run["seconds"], run["completed"]
+        scores = run.get("scores", [])
         routed = run.get("routed", {})
         log.info("resuming %s after %d of %d scenes", out, done, len(stream))
     if config is not None and distributed.is_main():
@@ -170,6 +179,8 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         rows = _evaluate_scene(strategy, stream, i, progress, clock, seconds)
         epe.append(rows["epe"])
         d1.append(rows["d1"])
+        if task == "depth":
+            scores.append(rows.get("scores") or [{} for _ in rows["d1"]])
         for name, res in rows["routers"].items():
             mine = routed.setdefault(name, {"epe": [], "d1": []})
             mine["epe"].append(res["epe"])
@@ -181,13 +192,16 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
                "supervision": strategy.context.supervision, "settings": settings, "numerics": NUMERICS}
+        if task == "depth":
+            run["scores"] = scores
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
         distributed.barrier()
     seconds = dict(seconds, **run_totals(seconds))
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes, supervision=strategy.context.supervision,
-                        seed=seed, environment=started_with)
+                        seed=seed, environment=started_with, task=task,
+                        depth=depth_matrices(scores, len(names)) if task == "depth" else None)
     if distributed.is_main():
         results.write(out / "results.json")
     return results

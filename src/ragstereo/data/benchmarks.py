@@ -17,7 +17,7 @@ from pathlib import Path
 from ragstereo.data.layouts import get_layout
 from ragstereo.data.realdata import ensure_motorcycle
 from ragstereo.data.records import StereoRecord, seeded_split
-from ragstereo.data.synthetic import RENDER_SIZES, SceneSpec, is_complete, write_scenes
+from ragstereo.data.synthetic import GENERATOR_VERSION, RENDER_SIZES, SceneSpec, is_complete, write_scenes
 
 
 @dataclass(frozen=True)
@@ -125,7 +125,7 @@ def cache_dir() -> Path:
 
 
 def synthetic_root(name: str, preset: str, seed: int) -> Path:
-    return cache_dir() / "synthetic" / f"{name}-{preset}-seed{seed}"
+    return cache_dir() / "synthetic" / f"{name}-{preset}-seed{seed}-v{GENERATOR_VERSION}"
 
 
 def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,

@@ -14,7 +14,8 @@ from ragstereo.data.transforms import resize_sample
 
 
 def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
-    """Read one record: ``left``/``right`` (3, H, W) float32, ``disparity`` (H, W), ``valid`` (H, W).
+    """Read one record: ``left``/``right`` (3, H, W) float32, ``disparity`` (H, W), ``valid`` (H, W),
+    and where the record has one ``depth`` (H, W, metres) with ``depth_valid``.
 
     Ground truth is read only when ``with_labels`` and the record has it; unlabelled samples
     carry no ``disparity``/``valid`` keys at all, so nothing can train on them by mistake.
@@ -34,6 +35,12 @@ def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
             raise formats.FormatError(record.disparity, f"disparity {disp.shape} differs from image {left.shape[:2]}")
         sample["disparity"] = torch.from_numpy(disp)
         sample["valid"] = torch.from_numpy(valid)
+    if with_labels and record.depth is not None:
+        depth, depth_valid = formats.read_disparity(record.depth, "kitti")  # KITTI depth: the same uint16 code
+        if depth.shape != left.shape[:2]:
+            raise formats.FormatError(record.depth, f"depth {depth.shape} differs from image {left.shape[:2]}")
+        sample["depth"] = torch.from_numpy(depth)
+        sample["depth_valid"] = torch.from_numpy(depth_valid)
     if "resize" in record.meta:
         sample = resize_sample(sample, tuple(record.meta["resize"]))
     if "colour_target" in record.meta:  # a proxy pair dressed in a target scene's colours

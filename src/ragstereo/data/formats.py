@@ -169,6 +169,19 @@ def write_kitti_disparity(path: str | os.PathLike, disparity: np.ndarray,
         Image.fromarray(p).save(tmp, format="PNG")
 
 
+def write_kitti_depth(path: str | os.PathLike, depth: np.ndarray, valid: np.ndarray | None = None) -> None:
+    """Depth in metres as KITTI's depth maps store it: p = round(z * 256) as uint16 PNG, 0 invalid.
+
+    Depths beyond 255.996 m (and sky, inf) cannot be represented and are written invalid; read it
+    with ``read_disparity(path, "kitti")``, whose code is the same.
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    ok = np.isfinite(z) & (z > 0) & (z <= 65535 / 256.0)
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    write_kitti_disparity(path, np.where(ok, z, 0.0), ok)
+
+
 def read_cityscapes_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """CityScapes uint16 PNG: d = (p - 1) / 256 for p > 0, p = 0 invalid."""
     p = _read_png16(path, "CityScapes disparity")

@@ -25,6 +25,7 @@ class StereoRecord:
     disparity_format: str = "kitti"
     # Extra per-record facts a reader needs (camera focal and baseline for depth maps, ...).
     meta: dict = field(default_factory=dict, hash=False, compare=False)
+    depth: Path | None = None  # metric depth of the left view (KITTI depth PNG: z = p / 256 m), where there is one
 
     def unlabelled(self) -> "StereoRecord":
         """The same pair without ground truth (self-supervised training)."""

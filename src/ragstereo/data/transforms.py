@@ -2,7 +2,8 @@
 colour statistics of images (the Scene Router's and the mixture gate's input).
 
 A sample holds ``left``/``right`` (3, H, W) float in [0, 1] and, when labelled, ``disparity``
-(H, W) in pixels and ``valid`` (H, W) bool. Every transform keeps the two views consistent:
+(H, W) in pixels and ``valid`` (H, W) bool (and ``depth`` in metres with ``depth_valid`` where
+the record has a depth map). Every transform keeps the two views consistent:
 the same crop window and the same colour change for both.
 """
 
@@ -42,6 +43,9 @@ def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
                                  antialias=True)[0].clamp(0, 1)
     if "disparity" in sample:
         out["disparity"], out["valid"] = resize_disparity(sample["disparity"], sample["valid"], size)
+    if "depth" in sample:  # depth does not scale with the image: the same average without the width ratio
+        depth, out["depth_valid"] = resize_disparity(sample["depth"], sample["depth_valid"], size)
+        out["depth"] = depth * (sample["depth"].shape[1] / size[1])
     return out
 
 
@@ -56,7 +60,7 @@ def random_crop(sample: Sample, size: tuple[int, int], generator: torch.Generato
     out = dict(sample)
     for key in ("left", "right"):
         out[key] = sample[key][:, y:y + ch, x:x + cw]
-    for key in ("disparity", "valid"):
+    for key in ("disparity", "valid", "depth", "depth_valid"):
         if key in sample:
             out[key] = sample[key][y:y + ch, x:x + cw]
     return out

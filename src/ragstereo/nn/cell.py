@@ -19,7 +19,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from ragstereo.nn.genotype import STEPS, Node, all_edges
-from ragstereo.nn.ops import ConvBNReLU, make_op, op_names
+from ragstereo.nn.ops import PART_DIMS, ConvBNReLU, make_op, op_names
 
 
 def edge_key(node: int, state: int) -> str:
@@ -40,10 +40,10 @@ def resample(x: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
 
 
 class _CellBase(nn.Module):
-    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float):
+    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float, dims: int | None = None):
         super().__init__()
-        dims = 2 if part == "feature" else 3
-        self.part, self.width, self.scale = part, width, scale
+        dims = dims or PART_DIMS[part]
+        self.part, self.width, self.scale, self.dims = part, width, scale, dims
         self.pre0 = ConvBNReLU(c_prev_prev, width, dims, kernel=1)
         self.pre1 = ConvBNReLU(c_prev, width, dims, kernel=1)
 
@@ -76,10 +76,10 @@ class Cell(_CellBase):
     """A cell with the structure of one part of a genotype."""
 
     def __init__(self, part: str, nodes: tuple[Node, ...], c_prev_prev: int, c_prev: int, width: int,
-                 scale: float = 1.0):
-        super().__init__(part, c_prev_prev, c_prev, width, scale)
+                 scale: float = 1.0, dims: int | None = None):
+        super().__init__(part, c_prev_prev, c_prev, width, scale, dims)
         self.nodes = nodes
-        self.edges = nn.ModuleDict({edge_key(j, s): make_op(part, op, width)
+        self.edges = nn.ModuleDict({edge_key(j, s): make_op(part, op, width, self.dims)
                                     for j, node in enumerate(nodes) for s, op in node})
 
     def _inputs_of(self, node: int) -> list[int]:
@@ -95,9 +95,10 @@ class SuperCell(_CellBase):
     :meth:`sample` switches the ops in place (weight sharing): nothing is allocated.
     """
 
-    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float = 1.0):
-        super().__init__(part, c_prev_prev, c_prev, width, scale)
-        self.edges = nn.ModuleDict({edge_key(j, i): nn.ModuleDict({op: make_op(part, op, width)
+    def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float = 1.0,
+                 dims: int | None = None):
+        super().__init__(part, c_prev_prev, c_prev, width, scale, dims)
+        self.edges = nn.ModuleDict({edge_key(j, i): nn.ModuleDict({op: make_op(part, op, width, self.dims)
                                                                    for op in op_names(part)})
                                     for j, i in all_edges()})
         self.choice = {edge_key(j, i): op_names(part)[0] for j, i in all_edges()}

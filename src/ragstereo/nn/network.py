@@ -31,6 +31,7 @@ from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype
 from ragstereo.nn.ops import ConvBNReLU
 
 LAYOUTS = {"dhw": (2, 3, 4), "whd": (4, 3, 2), "hwd": (3, 4, 2)}  # axes of (B, C, D, H, W) kept, in order
+TASKS = ("stereo", "depth")
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,8 @@ class NetConfig:
     feature_path: tuple[int, ...] = (0, 1, 1, 0)
     matching_path: tuple[int, ...] = (0, 1, 2, 2, 1, 1, 0, 0)
     volume_layout: str = "whd"
+    task: str = "stereo"        # stereo | depth: monocular depth from the same cells (paper section 7.1)
+    max_depth: float = 80.0     # depth: the head's range, metres (max_depth * sigmoid, as NewCRFs)
 
     def __post_init__(self):
         if self.maxdisp % 12 or self.maxdisp <= 0:
@@ -56,6 +59,15 @@ class NetConfig:
                 raise ValueError(f"a path moves at most one level per layer, got {path}")
         if self.volume_layout not in LAYOUTS:
             raise ValueError(f"volume_layout must be one of {sorted(LAYOUTS)}")
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        if not self.max_depth > 0:
+            raise ValueError(f"max_depth must be positive, got {self.max_depth}")
+
+    @property
+    def matching_dims(self) -> int:
+        """3 for the stereo Matching Net (cost volumes), 2 for the depth network's decoder."""
+        return 3 if self.task == "stereo" else 2
 
     @property
     def stride(self) -> int:
@@ -104,10 +116,10 @@ def _channels(config: NetConfig) -> dict[str, tuple[int, int, int, float]]:
 class Head(nn.Module):
     """Last Matching Net output -> one score channel at 1/3 resolution."""
 
-    def __init__(self, c_in: int, upscale: float):
+    def __init__(self, c_in: int, upscale: float, dims: int = 3):
         super().__init__()
         self.upscale = int(upscale)
-        self.conv = ConvBNReLU(c_in, 1, 3, bn=False, relu=False)
+        self.conv = ConvBNReLU(c_in, 1, dims, bn=False, relu=False)
 
     def forward(self, s0, s1):
         if self.upscale > 1:
@@ -128,21 +140,23 @@ class Stem(nn.Module):
 
 def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, supernet: bool = False) -> nn.Module:
     """The unit for ``layer``: stems and head are fixed; cells follow the genotype (or are supernet cells)."""
-    cf, cm = config.feature_width, config.matching_width
+    cf, cm, md = config.feature_width, config.matching_width, config.matching_dims
+    views = 2 if config.task == "stereo" else 1  # the cost volume concatenates both views' features
     stems = {"feature_stem0": (3, 2 * cf, 2, 1), "feature_stem1": (2 * cf, 4 * cf, 2, 3),
-             "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (2 * STEPS * cf, STEPS * cm, 3, 1),
-             "matching_stem1": (STEPS * cm, STEPS * cm, 3, 1)}
+             "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (views * STEPS * cf, STEPS * cm, md, 1),
+             "matching_stem1": (STEPS * cm, STEPS * cm, md, 1)}
     if layer in stems:
         c_in, c_out, dims, stride = stems[layer]
         return Stem(c_in, c_out, dims, stride)
     c_pp, c_p, width, scale = _channels(config)[layer]
     if layer == "matching_head":
-        return Head(c_p, scale)
+        return Head(c_p, scale, md)
     part = layer.split("_")[0]
+    dims = 2 if part == "feature" else md
     if supernet:
-        return SuperCell(part, c_pp, c_p, width, scale)
+        return SuperCell(part, c_pp, c_p, width, scale, dims)
     genotype = genotype or BASE_GENOTYPE
-    return Cell(part, genotype.part(part), c_pp, c_p, width, scale)
+    return Cell(part, genotype.part(part), c_pp, c_p, width, scale, dims)
 
 
 def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: str = "dhw") -> torch.Tensor:
@@ -235,14 +249,31 @@ def forward_features(units: Mapping[str, nn.Module], config: NetConfig, images: 
     return _run_chain(units, names[1:], images, s)
 
 
+def forward_depth(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor) -> torch.Tensor:
+    """Depth (B, H, W) in metres of the left images (B, 3, H, W): the Feature Net, the Matching Net's
+    cells as a 2D decoder over its levels, the head's one channel upsampled (bilinear) to the
+    input size and mapped to (0, max_depth) by a sigmoid."""
+    h, w = left.shape[2:]
+    x = pad_to_stride(left, config.stride)
+    f = forward_features(units, config, x)
+    score = _run_chain(units, layer_names(config)[3 + len(config.feature_path):], f, f)
+    with torch.autocast(score.device.type, enabled=False):
+        up = F.interpolate(score.float(), size=tuple(x.shape[2:]), mode="bilinear", align_corners=False)
+        depth = config.max_depth * torch.sigmoid(up[:, 0])
+    return depth[:, :h, :w]
+
+
 def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor,
                   right: torch.Tensor) -> torch.Tensor:
-    """Disparity (B, H, W) of the pair (B, 3, H, W) through the given unit per layer.
+    """Disparity (B, H, W) of the pair (B, 3, H, W) through the given unit per layer; for the
+    depth task the depth of the left view (:func:`forward_depth`; the right view is not read).
 
     Inputs of any size are padded (replicate) to the network's stride and the result cropped.
     """
     if left.shape != right.shape:
         raise ValueError(f"left {tuple(left.shape)} and right {tuple(right.shape)} differ")
+    if config.task == "depth":
+        return forward_depth(units, config, left)
     h, w = left.shape[2:]
     x = pad_to_stride(torch.cat([left, right], 0), config.stride)
     f = forward_features(units, config, x)
@@ -290,6 +321,8 @@ def inference_bytes(config: NetConfig, height: int, width: int, batch: int = 1) 
     Matching Net states at 1/3 resolution, and the full-resolution score volume of the soft-argmin
     with its softmax (the largest tensors; float32)."""
     h, w = -(-height // config.stride) * config.stride, -(-width // config.stride) * config.stride
+    if config.task == "depth":  # no volume: the widest 2D states at 1/3 and the full-size output
+        return 4 * batch * ((h // 3) * (w // 3) * 2 * STEPS * (config.feature_width + config.matching_width) + 3 * h * w)
     cells = (h // 3) * (w // 3) * (config.maxdisp // 3)
     volume = cells * (2 * STEPS * config.feature_width + 2 * STEPS * config.matching_width)
     scores = 3 * h * w * config.maxdisp

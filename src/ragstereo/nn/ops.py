@@ -48,25 +48,32 @@ class ConvBNReLU(nn.Sequential):
         super().__init__(*layers)
 
 
-def _conv(dims: int) -> Callable[[int], nn.Module]:
-    return lambda c: ConvBNReLU(c, c, dims)
+def _conv(channels: int, dims: int) -> nn.Module:
+    return ConvBNReLU(channels, channels, dims)
 
 
-# part -> op name -> factory(channels) -> module
-OPS: dict[str, dict[str, Callable[[int], nn.Module]]] = {
-    "feature": {"conv": _conv(2), "skip": lambda c: nn.Identity()},
-    "matching": {"conv": _conv(3), "skip": lambda c: nn.Identity()},
+def _skip(channels: int, dims: int) -> nn.Module:
+    return nn.Identity()
+
+
+# part -> op name -> factory(channels, dims) -> module
+OPS: dict[str, dict[str, Callable[[int, int], nn.Module]]] = {
+    "feature": {"conv": _conv, "skip": _skip},
+    "matching": {"conv": _conv, "skip": _skip},
 }
 
 PARTS = tuple(OPS)
+PART_DIMS = {"feature": 2, "matching": 3}  # the stereo network's; the depth network's Matching Net is 2D
 
 
 def op_names(part: str) -> tuple[str, ...]:
     return tuple(OPS[part])
 
 
-def make_op(part: str, name: str, channels: int) -> nn.Module:
+def make_op(part: str, name: str, channels: int, dims: int | None = None) -> nn.Module:
+    """Op ``name`` of ``part`` on ``channels`` channels, 2D or 3D (``dims``; default the part's in stereo)."""
     try:
-        return OPS[part][name](channels)
+        factory = OPS[part][name]
     except KeyError:
         raise ValueError(f"unknown op {name!r} for the {part} net; known: {sorted(OPS.get(part, {}))}") from None
+    return factory(channels, dims or PART_DIMS[part])

@@ -32,6 +32,8 @@ class StrategyContext:
             raise ValueError(f"supervision must be supervised or self, got {self.supervision!r}")
         if self.supervision == "self" and self.proxy is None:
             raise ValueError("self-supervised mode needs a proxy source with ground truth")
+        if self.supervision == "self" and self.preset.net.task == "depth":
+            raise ValueError("the depth task has no self-supervised mode: it trains on ground-truth depth")
 
 
 class Strategy:
@@ -45,8 +47,12 @@ class Strategy:
     name = "strategy"
     sees_all_scenes = False
     settings_type: type | None = None  # the strategy's own settings: a dataclass with from_preset(preset)
+    tasks: tuple[str, ...] = ("stereo",)  # the networks' tasks it can learn (NetConfig.task)
 
     def __init__(self, context: StrategyContext):
+        if context.preset.net.task not in self.tasks:
+            raise ValueError(f"{self.name} learns {' and '.join(self.tasks)} only, not the {context.preset.net.task} "
+                             "task (depth: rag, finetune, expert-gate, learn-to-grow, joint)")
         self.context = context
         self.settings = None if self.settings_type is None else self.settings_type.from_preset(context.preset)
         self.scenes: list[str] = []

@@ -105,7 +105,7 @@ class EWC(SingleNetwork):
 
         def one(batch):
             batch = to_device(batch, ctx.device)
-            return lambda: stereo_loss(self.net(batch["left"], batch["right"]), batch, config, self.net.config.maxdisp)
+            return lambda: stereo_loss(self.net(batch["left"], batch["right"]), batch, config, self.net.config)
 
         return diagonal_fisher(self.net, (one(next(batches)) for _ in range(self.settings.fisher_samples)))
 

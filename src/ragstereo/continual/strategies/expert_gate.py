@@ -42,6 +42,7 @@ class ExpertGateSettings:
 
 class ExpertGate(Strategy):
     name = "expert-gate"
+    tasks = ("stereo", "depth")
     settings_type = ExpertGateSettings
 
     def __init__(self, context):

@@ -86,3 +86,4 @@ class Finetune(SingleNetwork):
     """Incremental fine-tuning: the template with no hooks."""
 
     name = "finetune"
+    tasks = ("stereo", "depth")

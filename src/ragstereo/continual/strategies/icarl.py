@@ -57,14 +57,16 @@ def pooled_features(net, records, device: torch.device) -> torch.Tensor:
 
 def _record_to_dict(r: StereoRecord) -> dict:
     return {"left": str(r.left), "right": str(r.right), "disparity": None if r.disparity is None else str(r.disparity),
-            "scene": r.scene, "disparity_format": r.disparity_format, "meta": r.meta}
+            "scene": r.scene, "disparity_format": r.disparity_format, "meta": r.meta,
+            "depth": None if r.depth is None else str(r.depth)}
 
 
 def _record_from_dict(d: dict) -> StereoRecord:
     from pathlib import Path
 
     return StereoRecord(Path(d["left"]), Path(d["right"]), None if d["disparity"] is None else Path(d["disparity"]),
-                        d["scene"], d["disparity_format"], d.get("meta", {}))
+                        d["scene"], d["disparity_format"], d.get("meta", {}),
+                        None if d.get("depth") is None else Path(d["depth"]))
 
 
 @dataclass(frozen=True)

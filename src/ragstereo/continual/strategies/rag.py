@@ -40,6 +40,7 @@ from ragstereo.training import Trainer, TrainTarget
 
 class RAG(Strategy):
     name = "rag"
+    tasks = ("stereo", "depth")
 
     def __init__(self, context: StrategyContext):
         super().__init__(context)

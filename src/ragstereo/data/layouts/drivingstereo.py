@@ -5,6 +5,7 @@ Layout under the data root (the embedded synthetic benchmark is written the same
     <root>/<weather>/left-image-half-size/<name>.{jpg,png}
     <root>/<weather>/right-image-half-size/<name>.{jpg,png}
     <root>/<weather>/disparity-map-half-size/<name>.png      uint16, d = p / 256
+    <root>/<weather>/depth-map-half-size/<name>.png          optional, uint16, z = p / 256 metres
     <root>/splits/<weather>_{train,test}.txt                  optional split lists
 
 Split lists hold one left-image path per line, relative to the root. A scene with split lists
@@ -23,6 +24,7 @@ from ragstereo.data.records import (LayoutError, SceneSplit, StereoRecord, list_
 NAME = "drivingstereo"
 SCENES = ("cloudy", "foggy", "rainy", "sunny")
 LEFT, RIGHT, DISP = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
+DEPTH = "depth-map-half-size"
 COUNTS = (400, 100)
 
 
@@ -36,7 +38,8 @@ def _record(root: Path, rel: str, scene: str) -> StereoRecord:
     disp = Path(*parts[:i], DISP, *parts[i + 1:]).with_suffix(".png")
     for path, what in ((left, "left image"), (right, "right image"), (disp, "disparity map")):
         require_file(path, f"DrivingStereo {scene} {what}")
-    return StereoRecord(left, right, disp, scene, "kitti")
+    depth = Path(*parts[:i], DEPTH, *parts[i + 1:]).with_suffix(".png")
+    return StereoRecord(left, right, disp, scene, "kitti", depth=depth if depth.is_file() else None)
 
 
 def scene_split(root: str | Path, scene: str, seed: int = 0) -> SceneSplit:

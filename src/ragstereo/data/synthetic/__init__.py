@@ -30,8 +30,9 @@ from ragstereo.data.synthetic.worlds import build_world
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = 2
+GENERATOR_VERSION = 3  # 3: the left view's depth map beside the disparity (images and disparities as in 2)
 LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
+DEPTH_DIR = "depth-map-half-size"
 
 
 @dataclass(frozen=True)
@@ -181,6 +182,7 @@ def _write_pair(job) -> dict:
     formats.write_image(root / spec.name / LEFT_DIR / name, pair["left"])
     formats.write_image(root / spec.name / RIGHT_DIR / name, pair["right"])
     formats.write_kitti_disparity(root / spec.name / DISP_DIR / name, pair["disparity"], pair["valid"])
+    formats.write_kitti_depth(root / spec.name / DEPTH_DIR / name, pair["depth"], pair["valid"])
     occ = occlusion_mask(pair["disparity"], pair["valid"], pair["disparity_right"])
     luma = pair["left"] @ np.array([0.299, 0.587, 0.114])
     valid = pair["valid"]
