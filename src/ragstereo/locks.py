@@ -21,9 +21,12 @@ class FolderBusy(RuntimeError):
 def folder_lock(folder: str | os.PathLike, what: str = "run folder") -> Iterator[Path]:
     """Hold the lock of ``folder`` (created if needed) for the ``with`` block.
 
-    Raises :class:`FolderBusy`, naming the holder's pid, when another process holds it.
+    Raises :class:`FolderBusy`, naming the holder's pid, when another process holds it. A folder
+    this call created is removed again when the block fails before anything but the lock was
+    written in it (bad input leaves nothing behind).
     """
     folder = Path(folder)
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / ".lock"
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
@@ -37,5 +40,10 @@ def folder_lock(folder: str | os.PathLike, what: str = "run folder") -> Iterator
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         yield folder
+    except BaseException:
+        if created and [p.name for p in folder.iterdir()] == [".lock"]:
+            path.unlink(missing_ok=True)
+            folder.rmdir()
+        raise
     finally:
         os.close(fd)  # closing the descriptor releases the lock

@@ -66,5 +66,20 @@ def test_methods_without_depth_and_mixed_tasks_are_refused(depth_runs, tmp_path,
     assert main(["compare", "--preset", "smoke", "--methods", "finetune", "--out", str(depth_runs),
                  "--device", "cpu"]) == 2
     assert "another" in capsys.readouterr().err
+    # stream and learn are for stereo models: refused before anything is written
+    frames = tmp_path / "frames"
+    (frames / "left").mkdir(parents=True)
+    (frames / "right").mkdir()
+    from ragstereo.data.benchmarks import load_benchmark
+
+    record = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0].test[0]
+    for side in ("left", "right"):
+        (frames / side / "000000.png").write_bytes(getattr(record, side).read_bytes())
+    assert main(["stream", "--model", str(depth_runs / "rag"), "--frames", str(frames),
+                 "--out", str(tmp_path / "s")]) == 2
+    assert "depth model" in capsys.readouterr().err and not (tmp_path / "s").exists()
+    assert main(["learn", "--model", str(depth_runs / "rag"), "--frames", str(frames), "--scene", "night",
+                 "--out", str(tmp_path / "l")]) == 2
+    assert "depth model" in capsys.readouterr().err and not (tmp_path / "l").exists()
     config = json.loads((depth_runs / "rag" / "model" / "manifest.json").read_text())["run"]
     assert len(config["scores"]) == 4 and set(config["scores"][-1][0]) >= set(DepthMeter.KEYS)

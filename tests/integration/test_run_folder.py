@@ -130,3 +130,23 @@ def test_tensorboard_mirror_holds_losses_validation_matrix_and_search_probabilit
     assert [e.value for e in events.Scalars("train cloudy/loss")] == pytest.approx(want) and len(want) == 4
     matrix = json.loads((out / "results.json").read_text())["epe"]
     assert [e.value for e in events.Scalars("matrix/epe_on_scene0")] == pytest.approx([row[0] for row in matrix])
+
+
+def test_a_failed_block_leaves_no_folder_it_created_and_keeps_everything_else(tmp_path):
+    new = tmp_path / "new" / "run"
+    with pytest.raises(ValueError):
+        with folder_lock(new):
+            raise ValueError("bad input")
+    assert not new.exists()
+    kept = tmp_path / "kept"
+    with pytest.raises(ValueError):
+        with folder_lock(kept):
+            (kept / "results.json").write_text("{}")
+            raise ValueError("failed later")
+    assert (kept / "results.json").is_file()
+    existing = tmp_path / "existing"
+    existing.mkdir()
+    with pytest.raises(ValueError):
+        with folder_lock(existing):
+            raise ValueError("bad input")
+    assert existing.is_dir()

@@ -171,6 +171,9 @@ def cmd_stream(args: argparse.Namespace) -> int:
     device = resolve_device(args.device)
     frames = read_frames(args.frames)
     model, _ = load_model(model_dir(args.model), device)
+    if model.config.task == "depth":
+        raise ValueError(f"{args.model} is a depth model; stream runs stereo models (predict reads one frame of a "
+                         "depth model)")
     if args.scene:
         model.select(args.scene)
     if args.router:

@@ -77,6 +77,8 @@ def learn_scene(model_dir: str | os.PathLike, frames, name: str, out: str | os.P
     if (out / "model" / "manifest.json").is_file():
         raise FileExistsError(f"{out / 'model'} holds a model already; choose a new --out")
     manifest, tensors = load_checkpoint(model_dir)
+    if manifest.get("run", {}).get("settings", {}).get("settings", {}).get("net", {}).get("task", "stereo") != "stereo":
+        raise ValueError(f"{model_dir} is a depth model; learn adds scenes to stereo models")
     if name in model_scenes(manifest):
         raise ValueError(f"the model knows a scene {name!r} already; its scenes: {', '.join(model_scenes(manifest))}")
     scene = frames_scene(frames, name, supervision, held_out, seed)
