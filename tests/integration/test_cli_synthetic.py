@@ -82,4 +82,6 @@ def test_two_processes_rendering_the_same_benchmark_both_succeed(tmp_path):
     assert [p.returncode for p in procs] == [0, 0], [err[-500:] for _, err in outs]
     assert [out.strip() for out, _ in outs] == ["4", "4"]
     synthetic = tmp_path / "cache" / "synthetic"
-    assert [p.name for p in synthetic.iterdir()] == ["synthetic-weather-smoke-seed0"]  # no partial left
+    from ragstereo.data.synthetic import GENERATOR_VERSION
+
+    assert [p.name for p in synthetic.iterdir()] == [f"synthetic-weather-smoke-seed0-v{GENERATOR_VERSION}"]  # no partial

@@ -51,7 +51,7 @@ def test_silog_known_answer_and_scale_invariance_of_its_variance_term():
                                                                                  rel=1e-5)
     empty = silog_loss(pred, target, torch.zeros_like(valid), 80.0)
     empty.backward()
-    assert float(empty) == 0.0 and pred.grad is not None
+    assert empty.item() == 0.0 and pred.grad is not None
 
 
 def test_depth_meter_is_the_per_image_mean_of_the_metrics_and_names_epe_and_d1():
