@@ -56,7 +56,7 @@ def export_path(model: ContinualModel, path: int, file: str | os.PathLike, size:
     graph = PathGraph(model.eval(), path)
     with torch.no_grad():
         program = torch.onnx.export(graph, (left, right), input_names=["left", "right"],
-                                    output_names=["disparity"], dynamo=True, dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
+                                    output_names=["depth" if model.config.task == "depth" else "disparity"], dynamo=True, dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
                                     verbose=False)
     file = Path(file)
     with atomic_path(file) as tmp:
@@ -112,7 +112,8 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
                 "maxdisp": model.config.maxdisp,
                 "inputs": "left, right: float32 (1, 3, H, W) in [0, 1]; H, W multiples of the stride "
                           "(pad bottom and right by replication, crop the output)",
-                "output": "disparity: float32 (1, H, W) in pixels",
+                "output": ("depth: float32 (1, H, W) in metres (the right input is not read)"
+                           if model.config.task == "depth" else "disparity: float32 (1, H, W) in pixels"),
                 "routing": "one path"}
     if model.routed and set(scenes) == set(names):  # every path is there for the router to pick from
         export_router(model, out / "router.onnx", size)

@@ -83,3 +83,14 @@ def test_methods_without_depth_and_mixed_tasks_are_refused(depth_runs, tmp_path,
     assert "depth model" in capsys.readouterr().err and not (tmp_path / "l").exists()
     config = json.loads((depth_runs / "rag" / "model" / "manifest.json").read_text())["run"]
     assert len(config["scores"]) == 4 and set(config["scores"][-1][0]) >= set(DepthMeter.KEYS)
+
+
+def test_a_depth_path_exports_to_onnx_named_and_checked_as_depth(depth_runs, tmp_path, capsys):
+    onnx = pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    assert main(["export", "--model", str(depth_runs / "rag"), "--out", str(tmp_path / "onnx"), "--scene", "cloudy",
+                 "--size", "48x96"]) == 0
+    assert "largest depth difference" in capsys.readouterr().out
+    graph = onnx.load(str(tmp_path / "onnx" / "path-cloudy.onnx")).graph
+    assert [o.name for o in graph.output] == ["depth"]
+    assert "metres" in json.loads((tmp_path / "onnx" / "manifest.json").read_text())["output"]

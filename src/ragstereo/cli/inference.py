@@ -294,6 +294,7 @@ def cmd_export(args: argparse.Namespace) -> int:
                 print(f"router.onnx: onnxruntime against PyTorch, largest reconstruction-error difference "
                       f"{diff:.2e} of the largest error, on a random left image of {args.size[0]}x{args.size[1]}")
                 continue
-            print(f"{scene}: onnxruntime against PyTorch, largest disparity difference {diff:.2e} px "
+            what = "depth difference {:.2e} m" if model.config.task == "depth" else "disparity difference {:.2e} px"
+            print(f"{scene}: onnxruntime against PyTorch, largest {what.format(diff)} "
                   f"over noise and shifted-texture pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
     return 0
