@@ -347,7 +347,7 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
         module.eval()
     net = net or (module.config if module is not None else None)
     task = "stereo" if net is None else net.task
-    meter = meter_for(task, net.max_depth if task == "depth" else 80.0)
+    meter = meter_for(task) if net is None else meter_for(task, net.max_depth)
     quiet = not progress or not distributed.is_main()
     records = distributed.shard(records)
     with tqdm(total=len(records), desc=desc, unit="pair", disable=quiet, leave=False) as bar:

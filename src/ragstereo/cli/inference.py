@@ -77,9 +77,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     device = resolve_device(args.device)
     model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
     depth_task = model.config.task == "depth"
+    camera = resolve_camera(args)
     if args.right is None and not depth_task:
         raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")
-    if depth_task and resolve_camera(args) is not None:
+    if depth_task and camera is not None:
         raise ValueError("the camera options turn disparity into depth; a depth model answers in metres already")
     left = formats.read_image(args.left)
     right = formats.read_image(args.right) if args.right is not None else left
@@ -90,7 +91,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
                           else "png")
     out = args.out if args.out.suffix.lower() == f".{fmt}" else args.out.with_suffix(f".{fmt}")
     colour = out.with_name(out.stem + "_color.png")
-    camera = resolve_camera(args)
     inputs = {args.left.resolve(), (args.right or args.left).resolve()}
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
