@@ -83,7 +83,7 @@ PRESETS: dict[str, Preset] = {
                   # several samples scored per epoch on the same weights, each after its BatchNorm statistics
                   # were rebuilt: 8 single-sample epochs leave the search at chance (README, "Cell search")
                   SearchConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
-                               recalibrate=2),
+                               recalibrate=2, guard_steps=50),
                   GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
                                recalibrate=2),
                   # self-supervised adaptation: at the training's lr on 72 x 144 crops the photometric loss

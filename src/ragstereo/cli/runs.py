@@ -54,6 +54,9 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "search supernet's")
     p.add_argument("--no-inherit-base", action="store_true", help="from a pretrained start, new units take "
                    "everything from the search supernet, nothing from the pretrained base network")
+    p.add_argument("--guard-steps", type=number(int, at_least=0), help="cell search: a derived genotype replaces "
+                   "the base one only if it validates better after this many training steps, both from their "
+                   "inherited weights (0: always take the derived one; default: the preset's)")
     p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
@@ -138,6 +141,8 @@ def resolve_preset(args):
         preset = replace(preset, search=replace(preset.search, inherit=False))
     if getattr(args, "no_inherit_base", False):
         preset = replace(preset, search=replace(preset.search, inherit_base=False))
+    if getattr(args, "guard_steps", None) is not None:
+        preset = replace(preset, search=replace(preset.search, guard_steps=args.guard_steps))
     if getattr(args, "max_skip", None) is not None or getattr(args, "no_skip_cap", False):
         if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
             raise ValueError("--max-skip and --no-skip-cap contradict each other")

@@ -35,6 +35,8 @@ class SearchConfig(MdenasConfig):
     max_skip: int | None = 2        # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
     inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
     inherit_base: bool = True       # with a pretrained start, what the base network shares with them comes from it
+    guard_steps: int = 0            # > 0: a derived genotype replaces the base one only if it validates better
+                                    # after this many training steps, both from their inherited weights (search.guard)
 
     def __post_init__(self):
         super().__post_init__()
@@ -42,6 +44,8 @@ class SearchConfig(MdenasConfig):
             raise ValueError(f"edge_ranking must be one of {EDGE_RANKINGS}, got {self.edge_ranking!r}")
         if self.max_skip is not None and self.max_skip < 0:
             raise ValueError("max_skip must be 0 or more")
+        if self.guard_steps < 0:
+            raise ValueError("guard_steps must be 0 or more")
 
 
 CHOICES = [(part, edge) for part in PARTS for edge in all_edges()]

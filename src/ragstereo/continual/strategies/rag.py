@@ -32,6 +32,7 @@ from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.search.cells import search_cells
 from ragstereo.search.growth import grow
+from ragstereo.search.guard import choose
 from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
@@ -68,19 +69,16 @@ class RAG(Strategy):
                                                           start=ctx.init.supernet if ctx.init else None)
         else:
             genotype, search_log = BASE_GENOTYPE, None
+        units, inherited = self._initial_units(genotype, supernet)
+        guard_log = None
+        if supernet is not None and preset.search.guard_steps > 0 and genotype != BASE_GENOTYPE:
+            candidates = {"base": (BASE_GENOTYPE, *self._initial_units(BASE_GENOTYPE, supernet)),
+                          "derived": (genotype, units, inherited)}  # base first: a tie keeps it
+            kept, guard_log = choose({name: c[:2] for name, c in candidates.items()}, preset.net, search_train,
+                                     search_val, preset.train, preset.search.guard_steps, ctx.device,
+                                     self.seed_of(index, "guard"), ctx.logger, ctx.progress, f"guard {scene.name}")
+            genotype, units, inherited = candidates[kept]
         self.model.begin_scene(genotype)
-        units = self.model.new_units(genotype)
-        inherited = None
-        if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
-            for name, unit in units.items():
-                inherit_weights(unit, supernet.units[name])
-            if ctx.init is not None and preset.search.inherit_base:  # the longer-trained base where it matches
-                inherited = {name: len(inherit_shared(unit, ctx.init.base.units[name])) for name, unit in units.items()}
-        elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
-            source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
-            if source is not None:
-                for name, unit in units.items():
-                    inherit_weights(unit, source.units[name])
         if index == 0 or growth_config.epochs == 0:  # nothing to reuse, or growth switched off
             path = [self.model.add_new_unit(name, unit.to(ctx.device)) for name, unit in units.items()]
             growth_log = None
@@ -98,10 +96,29 @@ class RAG(Strategy):
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
         router_log = self._add_to_routers(scene, self.seed_of(index, "router"))
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
-               "search": search_log, "base_tensors": inherited, "growth": growth_log, "val": result.get("val"), "router": router_log}
+               "search": search_log, "guard": guard_log, "base_tensors": inherited, "growth": growth_log,
+               "val": result.get("val"), "router": router_log}
         if proxy_log:
             log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
+
+    def _initial_units(self, genotype, supernet) -> tuple[dict, dict | None]:
+        """New units of ``genotype`` with their starting weights, and per unit the number of tensors
+        taken from the pretrained base (None where none were)."""
+        ctx, preset = self.context, self.context.preset
+        units = self.model.new_units(genotype)
+        inherited = None
+        if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
+            for name, unit in units.items():
+                inherit_weights(unit, supernet.units[name])
+            if ctx.init is not None and preset.search.inherit_base:  # the longer-trained base where it matches
+                inherited = {name: len(inherit_shared(unit, ctx.init.base.units[name])) for name, unit in units.items()}
+        elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
+            source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
+            if source is not None:
+                for name, unit in units.items():
+                    inherit_weights(unit, source.units[name])
+        return units, inherited
 
     def _train_units(self, new, path, scene: Scene, index: int, proxy_train, proxy_val) -> dict:
         """Train the scene's new units (old ones frozen); in self mode first on the (transferred)

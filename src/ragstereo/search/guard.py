@@ -1,0 +1,61 @@
+"""The base guard: a derived genotype replaces the base genotype only on evidence.
+
+The cell search ranks ops on a weight-sharing supernet; what a scene finally gets is its derived
+cells trained on their own. Before RAG builds a scene's path from a derived genotype that is not
+the base one, each candidate (derived and base, their new units initialised as RAG would) trains
+``steps`` iterations on copies of its units, on the scene's training pairs with the scene's
+training settings (the schedule shortened to ``steps``), and is validated on the held-out pairs; the one with the lower EPE is kept. The
+copies are then dropped, so the kept units start training from the same weights as without the
+guard. This is our addition, not the paper's (README, "Cell search"): from a pretrained start the
+base genotype inherits a whole network trained as one, which a short search rarely beats.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+from typing import Mapping, Sequence
+
+import torch
+import torch.nn as nn
+
+from ragstereo.data.records import StereoRecord
+from ragstereo.nn.genotype import Genotype
+from ragstereo.nn.growing import GrowingNet
+from ragstereo.nn.network import NetConfig, count_parameters
+from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget
+
+
+def trial(units: Mapping[str, nn.Module], genotype: Genotype, net_config: NetConfig,
+          train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, steps: int,
+          device: torch.device, seed: int, logger: JsonlLog | None = None, progress: bool = True,
+          desc: str = "guard") -> dict:
+    """Train copies of ``units`` (one per layer, built from ``genotype``) as one network for ``steps``
+    iterations; return its validation metrics and parameter count. ``units`` are not changed."""
+    net = GrowingNet(net_config)
+    net.begin_scene(genotype)
+    path = [net.add_new_unit(name, copy.deepcopy(unit)) for name, unit in units.items()]
+    net.commit_path(path)
+    net = net.to(device)
+    for p in net.parameters():
+        p.requires_grad_(True)
+    target = TrainTarget(net, lambda left, right: net.forward_path(path, left, right))
+    short = replace(config, steps=steps, warmup=min(config.warmup, steps // 4))  # a short run of the schedule
+    trainer = Trainer(target, train, short, device=device, seed=seed, logger=logger)
+    trainer.run(steps, desc, progress)
+    return {**trainer.validate(val, desc), "parameters": count_parameters(net)}
+
+
+def choose(candidates: Mapping[str, tuple[Genotype, Mapping[str, nn.Module]]], net_config: NetConfig,
+           train: Sequence[StereoRecord], val: Sequence[StereoRecord], config: TrainConfig, steps: int,
+           device: torch.device, seed: int, logger: JsonlLog | None = None, progress: bool = True,
+           desc: str = "guard") -> tuple[str, dict]:
+    """The name of the candidate with the lowest validation EPE after its trial (ties: the first
+    named), and the log ``{"steps", "val": {name: metrics}, "kept"}``. Every candidate trains on the
+    same batches (one seed)."""
+    if not val:
+        raise ValueError("the base guard needs held-out validation pairs")
+    scores = {name: trial(units, genotype, net_config, train, val, config, steps, device, seed, logger, progress,
+                          f"{desc} {name}") for name, (genotype, units) in candidates.items()}
+    kept = min(scores, key=lambda name: scores[name]["epe"])
+    return kept, {"steps": steps, "val": scores, "kept": kept}
