@@ -117,12 +117,12 @@ def test_adaptation_learning_rate_applies_to_the_self_supervised_training_only(p
 
     preset = replace(PRESET, selfsup=replace(PRESET.selfsup, adapt_lr=1e-5, adapt_crop=(24, 48), adapt_steps=7))
     strategy = Finetune(StrategyContext(preset, torch.device("cpu"), supervision="self", proxy=proxy))
-    adapt = strategy.train_config()
+    adapt = strategy.view.train_config()
     assert (adapt.lr, adapt.crop, adapt.steps, adapt.supervision) == (1e-5, (24, 48), 7, "self")
-    assert strategy.train_config(steps=2).steps == 2
-    default = Finetune(StrategyContext(PRESET, torch.device("cpu"), supervision="self", proxy=proxy)).train_config()
+    assert strategy.view.train_config(steps=2).steps == 2
+    default = Finetune(StrategyContext(PRESET, torch.device("cpu"), supervision="self", proxy=proxy)).view.train_config()
     assert (default.lr, default.crop, default.steps) == (PRESET.train.lr, PRESET.train.crop, PRESET.train.steps)
-    supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).train_config()
+    supervised = Finetune(StrategyContext(preset, torch.device("cpu"))).view.train_config()
     assert (supervised.lr, supervised.crop, supervised.supervision) == (PRESET.train.lr, PRESET.train.crop, "supervised")
     with pytest.raises(SystemExit) as exit_:  # refused by the option's type, before anything runs
         main(["run", "--preset", "smoke", "--supervision", "self", "--adapt-lr", "0"])

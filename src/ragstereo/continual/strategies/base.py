@@ -7,6 +7,7 @@ from typing import Callable
 
 import torch
 
+from ragstereo.continual.supervision import Supervision
 from ragstereo.data.benchmarks import Scene
 from ragstereo.presets import Preset
 from ragstereo.seeds import derive_seed
@@ -26,14 +27,10 @@ class StrategyContext:
     supervision: str = "supervised"  # or "self": no ground truth of a scene's training split is read
     proxy: Scene | None = None       # self mode: the labelled proxy source (preset.selfsup.proxy)
     init: object | None = None       # pretrained weights to start from (models.Initialisation); None: scratch
+    view: Supervision = field(init=False, repr=False)  # what the mode lets a strategy read, and its loss
 
     def __post_init__(self):
-        if self.supervision not in ("supervised", "self"):
-            raise ValueError(f"supervision must be supervised or self, got {self.supervision!r}")
-        if self.supervision == "self" and self.proxy is None:
-            raise ValueError("self-supervised mode needs a proxy source with ground truth")
-        if self.supervision == "self" and self.preset.net.task == "depth":
-            raise ValueError("the depth task has no self-supervised mode: it trains on ground-truth depth")
+        self.view = Supervision(self.supervision, self.preset, self.proxy)
 
 
 class Strategy:
@@ -66,47 +63,28 @@ class Strategy:
         return derive_seed(self.context.seed, *keys)
 
     @property
-    def self_supervised(self) -> bool:
-        return self.context.supervision == "self"
+    def view(self) -> Supervision:
+        return self.context.view
 
     def initialise(self, net: torch.nn.Module) -> torch.nn.Module:
         """A new base network of this strategy: from the pretrained base weights with ``--init``."""
         return self.context.init.base_weights(net) if self.context.init is not None else net
-
-    def train_config(self, steps: int | None = None) -> TrainConfig:
-        """The preset's training settings; in self mode with the photometric + smoothness loss (and
-        ``selfsup.adapt_lr``, ``adapt_crop`` and ``adapt_steps`` where set); ``steps`` overrides."""
-        config = self.context.preset.train
-        if self.self_supervised:
-            ss = self.context.preset.selfsup
-            config = replace(config, supervision="self", lr=config.lr if ss.adapt_lr is None else ss.adapt_lr,
-                             crop=config.crop if ss.adapt_crop is None else tuple(ss.adapt_crop),
-                             steps=config.steps if ss.adapt_steps is None else ss.adapt_steps)
-        return config if steps is None else replace(config, steps=steps)
-
-    def train_records(self, records) -> list[StereoRecord]:
-        """Training records as a strategy may use them: without ground truth in self mode."""
-        return [r.unlabelled() for r in records] if self.self_supervised else list(records)
-
-    def val_records(self, scene: Scene) -> list[StereoRecord]:
-        """Held-out pairs for validation; in self mode the proxy's (a scene's val is its training data)."""
-        return list(self.context.proxy.val) if self.self_supervised else list(scene.val)
 
     def fit(self, net: torch.nn.Module, records, val, desc: str, seed: int, steps: int | None = None,
             extra_loss=None, params=None, predict=None, supervised: bool = False) -> dict:
         """Train ``net`` (or ``params`` through ``predict``) on ``records``; ``supervised`` forces
         ground-truth training (the proxy) whatever the mode."""
         ctx = self.context
-        config = self.context.preset.train if supervised else self.train_config()
+        config = self.context.preset.train if supervised else self.view.train_config()
         if steps is not None:
             config = replace(config, steps=steps)
-        records = list(records) if supervised else self.train_records(records)
+        records = list(records) if supervised else self.view.train_records(records)
         return fit(TrainTarget(net, predict, params), records, val, config, device=ctx.device, seed=seed,
                    logger=ctx.logger, desc=desc, progress=ctx.progress, extra_loss=extra_loss)
 
     def pretrain_on_proxy(self, net: torch.nn.Module) -> dict | None:
         """Self mode: supervised pre-training on the proxy source, the start of every baseline."""
-        if not self.self_supervised:
+        if not self.view.self_supervised:
             return None
         proxy = self.context.proxy
         return self.fit(net, proxy.train, proxy.val, f"pretrain {proxy.name}", self.seed_of("proxy"),

@@ -99,8 +99,8 @@ class EWC(SingleNetwork):
     def fisher(self, scene: Scene, seed: int) -> dict[str, torch.Tensor]:
         """Diagonal Fisher on ``fisher_samples`` training crops of ``scene`` (train-mode BN off)."""
         ctx = self.context
-        config = replace(self.train_config(), batch_size=1)
-        batches = batch_stream(self.train_records(scene.train), config, seed, config.supervision == "supervised")
+        config = replace(self.view.train_config(), batch_size=1)
+        batches = batch_stream(self.view.train_records(scene.train), config, seed, config.supervision == "supervised")
         self.net.eval()  # BatchNorm with its running statistics: the model as it will be used
 
         def one(batch):

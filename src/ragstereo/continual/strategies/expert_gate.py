@@ -86,7 +86,7 @@ class ExpertGate(Strategy):
     def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
         ctx = self.context
         lwf = None if teacher is None else distillation_loss(teacher, self.settings.distill_weight)
-        return self.fit(net, scene.train, self.val_records(scene), f"train {scene.name}", self.seed_of(index, "train"),
+        return self.fit(net, scene.train, self.view.val_records([scene]), f"train {scene.name}", self.seed_of(index, "train"),
                         extra_loss=lwf)
 
     def predict(self, left, right, scene=None):

@@ -43,7 +43,7 @@ class SingleNetwork(Strategy):
         if index == 0:
             self.pretrain_on_proxy(self.net)
         extra = sum_of(self.loss_terms(scene, index))
-        result = self.fit(self.net, self.scene_records(scene), self.val_records(scene), f"train {scene.name}",
+        result = self.fit(self.net, self.scene_records(scene), self.view.val_records([scene]), f"train {scene.name}",
                           self.seed_of(index, "train"), extra_loss=extra)
         info = {"val": result["val"], **self.after_scene(scene, index)}
         self.scenes.append(scene.name)

@@ -26,8 +26,8 @@ class Joint(SingleNetwork):
         if index < len(self.stream) - 1:
             return {"deferred": "joint training runs when the last scene arrives"}
         self.pretrain_on_proxy(self.net)
-        steps = self.train_config().steps * len(self.stream)
-        val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
+        steps = self.view.train_config().steps * len(self.stream)
+        val = self.view.val_records(self.stream)
         result = self.fit(self.net, union(self.stream, "train"), val, f"train joint ({len(self.stream)} scenes)",
                           self.seed_of("train"), steps=steps)
         self.net.eval()

@@ -59,8 +59,8 @@ class MoE(Strategy):
         if self.pretrain_on_proxy(model.bank.experts[0]) is not None:
             for expert in model.bank.experts[1:]:  # every expert starts from the proxy weights
                 expert.load_state_dict(model.bank.experts[0].state_dict())
-        steps = self.train_config().steps * len(self.stream)
-        val = self.val_records(scene) if self.self_supervised else union(self.stream, "val")
+        steps = self.view.train_config().steps * len(self.stream)
+        val = self.view.val_records(self.stream)
         result = self.fit(model, train, val, f"train moe ({len(self.stream)} experts)", self.seed_of("train"),
                           steps=steps, extra_loss=lambda batch, pred: model.balance_loss)
         model.eval()

@@ -25,7 +25,6 @@ from dataclasses import replace
 
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
-from ragstereo.data.colour import scene_colour_stats, with_colour_target
 from ragstereo.nn.cell import inherit_shared, inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
@@ -51,16 +50,8 @@ class RAG(Strategy):
 
     def learn(self, scene: Scene, index: int) -> dict:
         ctx, preset = self.context, self.context.preset
-        # labels for the search and growth: the scene's own, or in self mode the proxy's, dressed in
-        # the scene's colours (statistics of its training images; their ground truth is never read)
-        search_train, search_val, growth_config, proxy_log = scene.train, scene.val, preset.growth, None
-        if self.self_supervised:
-            ss = preset.selfsup
-            target = scene_colour_stats(scene.train) if ss.transfer else None
-            search_train = with_colour_target(ctx.proxy.train, target)
-            search_val = with_colour_target(ctx.proxy.val, target)
-            growth_config = replace(preset.growth, c0=ss.c0, phi_ratio=ss.phi_ratio)
-            proxy_log = {"proxy": ctx.proxy.name, "colour_target": target.to_dict() if target else None}
+        search_train, search_val, proxy_log = self.view.labelled_view(scene)  # labels for search and growth
+        growth_config = self.view.growth(preset.growth)
         supernet = None
         if preset.search.epochs > 0:
             genotype, search_log, supernet = search_cells(search_train, search_val, preset.net, preset.train,
@@ -90,7 +81,7 @@ class RAG(Strategy):
         new = self.model.owned_units(path, index)
         result = {}
         if new:
-            result = self._train_units(new, path, scene, index, search_train, search_val)
+            result = self._train_units(new, path, scene, index, (search_train, search_val))
         self.model.eval()
         self.scenes.append(scene.name)
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
@@ -120,26 +111,19 @@ class RAG(Strategy):
                     inherit_weights(unit, source.units[name])
         return units, inherited
 
-    def _train_units(self, new, path, scene: Scene, index: int, proxy_train, proxy_val) -> dict:
-        """Train the scene's new units (old ones frozen); in self mode first on the (transferred)
-        proxy with its labels, then on the scene's unlabelled pairs with the self-supervised loss."""
-        ctx, preset = self.context, self.context.preset
-
-        def trainer(records, config, seed):
+    def _train_units(self, new, path, scene: Scene, index: int, labelled) -> dict:
+        """Train the scene's new units (old ones frozen) through the stages of the mode
+        (:meth:`Supervision.unit_stages`: in self mode the transferred proxy first, then the scene)."""
+        ctx, results = self.context, {}
+        for stage in self.view.unit_stages(scene, labelled):
             target = TrainTarget(self.model, lambda l, r: self.model.forward_path(path, l, r),
                                  [p for unit in new for p in unit.parameters()], lambda: self.model.train_only(new))
-            return Trainer(target, records, config, device=ctx.device, seed=seed, logger=ctx.logger)
-
-        if not self.self_supervised:
-            return trainer(scene.train, preset.train, self.seed_of(index, "train")).run(
-                preset.train.steps, f"train {scene.name}", ctx.progress, scene.val, preset.train.val_every)
-        steps = preset.selfsup.pretrain_steps
-        pre = trainer(proxy_train, replace(preset.train, steps=steps), self.seed_of(index, "proxy")).run(
-            steps, f"pretrain {scene.name} on proxy", ctx.progress, proxy_val, preset.train.val_every)
-        config = self.train_config()
-        adapt = trainer(self.train_records(scene.train), config, self.seed_of(index, "train")).run(
-            config.steps, f"adapt {scene.name}", ctx.progress, proxy_val, preset.train.val_every)
-        return {**adapt, "pretrain_val": pre.get("val")}
+            trainer = Trainer(target, stage.records, stage.config, device=ctx.device,
+                              seed=self.seed_of(index, stage.key), logger=ctx.logger)
+            results[stage.key] = trainer.run(stage.config.steps, stage.desc, ctx.progress, stage.val,
+                                             ctx.preset.train.val_every)
+        return {**results["train"], "pretrain_val": results["proxy"].get("val")} if "proxy" in results \
+            else results["train"]
 
     def _add_to_routers(self, scene: Scene, seed: int) -> dict:
         config = self.context.preset.router
