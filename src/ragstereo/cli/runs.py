@@ -36,6 +36,34 @@ def _run_options(p: argparse.ArgumentParser) -> None:
                    "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's); in self mode the "
                    "adaptation's, where 0 leaves the adaptation out")
+    _search_options(p)
+    p.add_argument("--grow", choices=["feature", "matching", "both"], help="growth: the parts that grow (default "
+                   "both); the other part reuses the first scene's units, frozen (the paper's ablation)")
+    p.add_argument("--order", help="the scenes in this order: comma-separated names or 0-based indices of the "
+                   "benchmark's scenes (a subset is allowed), or 'reverse'")
+    p.add_argument("--supervision", choices=["supervised", "self"],
+                   help="self: no training labels of the scenes; search and growth on the colour-transferred "
+                   "proxy (synthetic-proxy), training with the photometric loss (default: supervised)")
+    p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
+                   "as it is (the ablation of the colour transfer)")
+    p.add_argument("--pretrain-steps", type=number(int, at_least=0), help="self mode: supervised steps on the proxy")
+    p.add_argument("--adapt-lr", type=number(above=0), help="self mode: learning rate of the adaptation to each scene "
+                   "(default: the training one)")
+    p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
+                   "scene (default: the training one)")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
+                   "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
+    p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
+                   "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
+    p.add_argument("--init", help=INIT_HELP)
+    p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
+                   "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
+    p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
+    p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
+
+
+def _search_options(p: argparse.ArgumentParser) -> None:
+    """The cell search's and the growth's options of ``run``."""
     p.add_argument("--search-epochs", type=number(int, at_least=0), help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=number(int, at_least=0), help="growth epochs per scene")
     p.add_argument("--update-rule", choices=["additive", "softmax"], help="search and growth: keep probabilities "
@@ -61,29 +89,6 @@ def _run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
-    p.add_argument("--grow", choices=["feature", "matching", "both"], help="growth: the parts that grow (default "
-                   "both); the other part reuses the first scene's units, frozen (the paper's ablation)")
-    p.add_argument("--order", help="the scenes in this order: comma-separated names or 0-based indices of the "
-                   "benchmark's scenes (a subset is allowed), or 'reverse'")
-    p.add_argument("--supervision", choices=["supervised", "self"],
-                   help="self: no training labels of the scenes; search and growth on the colour-transferred "
-                   "proxy (synthetic-proxy), training with the photometric loss (default: supervised)")
-    p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
-                   "as it is (the ablation of the colour transfer)")
-    p.add_argument("--pretrain-steps", type=number(int, at_least=0), help="self mode: supervised steps on the proxy")
-    p.add_argument("--adapt-lr", type=number(above=0), help="self mode: learning rate of the adaptation to each scene "
-                   "(default: the training one)")
-    p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
-                   "scene (default: the training one)")
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
-                   "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
-    p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
-                   "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
-    p.add_argument("--init", help=INIT_HELP)
-    p.add_argument("--tensorboard", action="store_true", help="mirror the logs as TensorBoard scalars in "
-                   "OUT/tensorboard (losses, validation, search and growth probabilities; the tensorboard extra)")
-    p.add_argument("--ewc-lambda", type=number(at_least=0), help="EWC penalty weight")
-    p.add_argument("--ewc-mode", choices=["separate", "online"], help="EWC: one Fisher per scene or one running")
 
 
 def apply_config(args) -> None:
@@ -130,51 +135,69 @@ def resolve_preset(args):
         preset = replace(preset, train=replace(preset.train, steps=args.steps))
     if getattr(args, "bf16", False):
         preset = replace(preset, train=replace(preset.train, bf16=True))
-    if getattr(args, "search_epochs", None) is not None:
-        preset = replace(preset, search=replace(preset.search, epochs=args.search_epochs))
-    shared = {k: getattr(args, a) for k, a in (("rule", "update_rule"), ("samples_per_epoch", "search_samples"),
-                                               ("grace_epochs", "grace_epochs"), ("recalibrate", "recalibrate"))
-              if getattr(args, a, None) is not None}  # the loop both searches run
-    if shared:
-        preset = replace(preset, search=replace(preset.search, **shared), growth=replace(preset.growth, **shared))
-    if getattr(args, "no_inherit", False):
-        preset = replace(preset, search=replace(preset.search, inherit=False))
-    if getattr(args, "no_inherit_base", False):
-        preset = replace(preset, search=replace(preset.search, inherit_base=False))
-    if getattr(args, "guard_steps", None) is not None:
-        preset = replace(preset, search=replace(preset.search, guard_steps=args.guard_steps))
-    if getattr(args, "max_skip", None) is not None or getattr(args, "no_skip_cap", False):
-        if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
-            raise ValueError("--max-skip and --no-skip-cap contradict each other")
-        preset = replace(preset, search=replace(preset.search, max_skip=None if args.no_skip_cap else args.max_skip))
-    growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
-                                               ("score", "score"), ("phi_ratio", "phi_ratio"))
-              if getattr(args, a, None) is not None}
-    if getattr(args, "grow", None) is not None:
-        growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)
-    if growth:
-        preset = replace(preset, growth=replace(preset.growth, **growth))
+    growth = _growth_overrides(args)
+    preset = replace(preset, search=_search_overrides(args, preset.search))
+    preset = replace(preset, growth=replace(preset.growth, **_loop_overrides(args), **growth))
     if getattr(args, "router_similarity", None) is not None:
         preset = replace(preset, router=replace(preset.router, similarity=args.router_similarity))
     baselines = {k: getattr(args, k) for k in ("ewc_lambda", "ewc_mode") if getattr(args, k, None) is not None}
     if baselines:
         preset = replace(preset, baselines=replace(preset.baselines, **baselines))
     if getattr(args, "supervision", "supervised") == "self":  # c0 and phi of self mode live in preset.selfsup
-        selfsup = {k: v for k, v in growth.items() if k in ("c0", "phi_ratio")}
-        if getattr(args, "steps", None) is not None:  # in self mode the training per scene is the adaptation
-            selfsup["adapt_steps"] = args.steps
-        if getattr(args, "no_colour_transfer", False):
-            selfsup["transfer"] = False
-        if getattr(args, "pretrain_steps", None) is not None:
-            selfsup["pretrain_steps"] = args.pretrain_steps
-        if getattr(args, "adapt_lr", None) is not None:
-            if args.adapt_lr <= 0:
-                raise ValueError("--adapt-lr must be positive")
-            selfsup["adapt_lr"] = args.adapt_lr
-        if getattr(args, "adapt_crop", None) is not None:
-            selfsup["adapt_crop"] = args.adapt_crop
-        preset = replace(preset, selfsup=replace(preset.selfsup, **selfsup))
+        preset = replace(preset, selfsup=replace(preset.selfsup, **_selfsup_overrides(args, growth)))
     return preset
+
+
+def _loop_overrides(args) -> dict:
+    """Settings of the MdeNAS loop that the cell search and the growth share."""
+    return {k: getattr(args, a) for k, a in (("rule", "update_rule"), ("samples_per_epoch", "search_samples"),
+                                             ("grace_epochs", "grace_epochs"), ("recalibrate", "recalibrate"))
+            if getattr(args, a, None) is not None}
+
+
+def _search_overrides(args, search):
+    """The cell search's settings with the command line's overrides."""
+    from dataclasses import replace
+
+    own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"))
+           if getattr(args, a, None) is not None}
+    if getattr(args, "no_inherit", False):
+        own["inherit"] = False
+    if getattr(args, "no_inherit_base", False):
+        own["inherit_base"] = False
+    if getattr(args, "max_skip", None) is not None or getattr(args, "no_skip_cap", False):
+        if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
+            raise ValueError("--max-skip and --no-skip-cap contradict each other")
+        own["max_skip"] = None if args.no_skip_cap else args.max_skip
+    return replace(search, **_loop_overrides(args), **own)
+
+
+def _growth_overrides(args) -> dict:
+    """The growth settings the command line sets (the search's shared loop settings apart)."""
+    growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
+                                               ("score", "score"), ("phi_ratio", "phi_ratio"))
+              if getattr(args, a, None) is not None}
+    if getattr(args, "grow", None) is not None:
+        growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)
+    return growth
+
+
+def _selfsup_overrides(args, growth: dict) -> dict:
+    """Self mode's settings the command line sets (its c0 and phi are growth's options)."""
+    selfsup = {k: v for k, v in growth.items() if k in ("c0", "phi_ratio")}
+    if getattr(args, "steps", None) is not None:  # in self mode the training per scene is the adaptation
+        selfsup["adapt_steps"] = args.steps
+    if getattr(args, "no_colour_transfer", False):
+        selfsup["transfer"] = False
+    if getattr(args, "pretrain_steps", None) is not None:
+        selfsup["pretrain_steps"] = args.pretrain_steps
+    if getattr(args, "adapt_lr", None) is not None:
+        if args.adapt_lr <= 0:
+            raise ValueError("--adapt-lr must be positive")
+        selfsup["adapt_lr"] = args.adapt_lr
+    if getattr(args, "adapt_crop", None) is not None:
+        selfsup["adapt_crop"] = args.adapt_crop
+    return selfsup
 
 
 def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:

@@ -181,11 +181,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         d1.append(rows["d1"])
         if task == "depth":
             scores.append(rows.get("scores") or [{} for _ in rows["d1"]])
-        for name, res in rows["routers"].items():
-            mine = routed.setdefault(name, {"epe": [], "d1": []})
-            mine["epe"].append(res["epe"])
-            mine["d1"].append(res["d1"])
-            mine["confusion"] = res["confusion"]
+        _append_routed(routed, rows["routers"])
         strategy.context.logger(event="scene", scene=scene.name, index=i, epe=rows["epe"], d1=rows["d1"],
                                 path=info.get("path"), reused_layers=info.get("reused_layers"))
         description, tensors = strategy.state()
@@ -205,6 +201,15 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     if distributed.is_main():
         results.write(out / "results.json")
     return results
+
+
+def _append_routed(routed: dict, rows: dict) -> None:
+    """Add one row of each router's errors (and its latest confusion matrix) to ``routed``."""
+    for name, res in rows.items():
+        mine = routed.setdefault(name, {"epe": [], "d1": []})
+        mine["epe"].append(res["epe"])
+        mine["d1"].append(res["d1"])
+        mine["confusion"] = res["confusion"]
 
 
 def _evaluate_scene(strategy, stream, i: int, progress: bool, clock: Clock, seconds: dict) -> dict:
