@@ -39,14 +39,18 @@ from ragstereo.search.cells import search_cells
 from ragstereo.training import TrainTarget, evaluate, fit
 
 
-def random_genotype(rng: random.Random) -> Genotype:
+def random_genotype(rng: random.Random, max_skip: int | None = None) -> Genotype:
+    """Two random inputs per node, a random op on each; with ``max_skip``, at most that many skip
+    edges per cell (the cap the derived genotype has): random skips beyond it become convs."""
     parts = {}
     for part in PARTS:
-        nodes = []
-        for j in range(STEPS):
-            inputs = sorted(rng.sample(list(edges_of_node(j)), 2))
-            nodes.append(tuple((i, rng.choice(op_names(part))) for i in inputs))
-        parts[part] = tuple(nodes)
+        edges = [(j, i, rng.choice(op_names(part))) for j in range(STEPS)
+                 for i in sorted(rng.sample(list(edges_of_node(j)), 2))]
+        skipped = [k for k, (_, _, op) in enumerate(edges) if op == "skip"]
+        for k in (rng.sample(skipped, len(skipped) - max_skip) if max_skip is not None and len(skipped) > max_skip
+                  else []):
+            edges[k] = (edges[k][0], edges[k][1], "conv")
+        parts[part] = tuple(tuple((i, op) for jj, i, op in edges if jj == j) for j in range(STEPS))
     return Genotype(**parts)
 
 
@@ -76,7 +80,7 @@ def main() -> None:
     print(f"search on {scene.name}: {time.perf_counter() - start:.0f} s; derived {derived.to_json()}")
     rng = random.Random(args.seed)
     candidates = [("derived", derived), ("base", BASE_GENOTYPE)] + \
-        [(f"random {k}", random_genotype(rng)) for k in range(args.random)]
+        [(f"random {k}", random_genotype(rng, preset.search.max_skip)) for k in range(args.random)]
     rows = []
     for name, genotype in candidates + [("derived, inherited", derived)]:
         torch.manual_seed(args.seed)
