@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ragstereo.results import RunResults, format_results, relabel
-from ragstereo.search_plots import plot_search
+from ragstereo.search_plots import guard_table, plot_search
 from ragstereo.seeds import fold, group
 from ragstereo.stats import best_and_ties, pair_verdicts
 
@@ -244,6 +244,10 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     plot_last_rows([row], run_dir / "last_row.png", results.task)
     if plot_search(run_dir, run_dir / "search.png"):
         text += "\n## Search probabilities\n\n![search](search.png)\n"
+    guard = guard_table(run_dir)
+    if guard:
+        text += ("\n## Base guard\n\nA derived genotype replaces the base one only where it validates better after "
+                 f"the same short training (README, \"Cell search\"):\n\n{relabel(guard, results.task)}\n")
     write_text(run_dir / "report.md", text)
     return run_dir / "report.md"
 

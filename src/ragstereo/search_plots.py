@@ -22,6 +22,18 @@ def search_logs(run_dir: str | os.PathLike) -> list[dict]:
     return [json.loads(p.read_text()) for p in files]
 
 
+def guard_table(run_dir: str | os.PathLike) -> str | None:
+    """Markdown: per scene where the base guard ran, both candidates' validation EPE after the trial
+    and the genotype kept (None when it never ran)."""
+    rows = [(log["scene"], log["guard"]) for log in search_logs(run_dir) if log.get("guard")]
+    if not rows:
+        return None
+    lines = ["| scene | derived: val EPE | base: val EPE | kept | trial steps |", "|---|---|---|---|---|"]
+    lines += [f"| {scene} | {g['val']['derived']['epe']:.3f} | {g['val']['base']['epe']:.3f} | {g['kept']} "
+              f"| {g['steps']} |" for scene, g in rows]
+    return "\n".join(lines)
+
+
 def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     """Write the figure; False (nothing written) when no scene holds a search or growth log."""
     logs = [log for log in search_logs(run_dir) if log.get("search") or log.get("growth")]

@@ -1,6 +1,7 @@
 """The base guard (search.guard): a derived genotype replaces the base genotype only on evidence."""
 
 import hashlib
+import json
 from dataclasses import replace
 
 import pytest
@@ -104,3 +105,15 @@ def test_guard_steps_option_and_its_preset_default():
         parse("--guard-steps", "-1")
     with pytest.raises(ValueError, match="guard_steps"):
         replace(SMOKE.search, guard_steps=-1)
+
+
+def test_the_report_lists_the_guard_decisions(tmp_path):
+    from ragstereo.search_plots import guard_table
+
+    (tmp_path / "scenes").mkdir()
+    decision = {"steps": 50, "kept": "base", "val": {"base": {"epe": 1.25, "d1": 0.1}, "derived": {"epe": 1.5, "d1": 0.2}}}
+    (tmp_path / "scenes" / "0-cloudy.json").write_text(json.dumps({"scene": "cloudy", "guard": decision}))
+    (tmp_path / "scenes" / "1-foggy.json").write_text(json.dumps({"scene": "foggy", "guard": None}))
+    table = guard_table(tmp_path)
+    assert table.splitlines()[2] == "| cloudy | 1.500 | 1.250 | base | 50 |" and len(table.splitlines()) == 3
+    assert guard_table(tmp_path / "nothing") is None
