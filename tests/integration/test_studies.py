@@ -37,8 +37,13 @@ def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, cap
 def test_study_reusability_has_a_sub_table_per_factor(tmp_path):
     out = tmp_path / "reuse"
     assert main(["study", "reusability", "--preset", "smoke", "--steps", "1", "--out", str(out),
-                 "--device", "cpu"]) == 0
+                 "--device", "cpu", "--run-options", "--guard-steps 2 --grace-epochs 0"]) == 0
     table = (out / "study.md").read_text()
+    for variant in ("default", "c0-20"):  # every variant ran with the options, beside its own flags
+        settings = yaml.safe_load((out / variant / "config.yaml").read_text())["settings"]
+        assert settings["search"]["guard_steps"] == 2 and settings["growth"]["grace_epochs"] == 0
+    assert settings["growth"]["c0"] == 20
+    assert json.loads((out / "study.json").read_text())["run_options"] == "--guard-steps 2 --grace-epochs 0"
     for factor in ("**c0**", "**gamma**", "**validation score**", "**target phi**"):
         assert factor in table
     for row in ("| 0 |", "| 10 (default) |", "| 20 |", "| 1 |", "| 2 (default) |", "| 5 |", "| Phi/3 |",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 from pathlib import Path
 
 from ragstereo.cli.common import command, number
@@ -23,6 +24,8 @@ def _study_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene for every variant")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
+    p.add_argument("--run-options", default="", metavar="OPTIONS", help="further options of run for every "
+                   "variant, in one quoted string (e.g. '--guard-steps 0'); a variant's own flags come after them")
 
 
 def _run_variant(variant, args, out: Path) -> list:
@@ -34,7 +37,8 @@ def _run_variant(variant, args, out: Path) -> list:
     from ragstereo.studies import run_folders
 
     argv = ["run", "--benchmark", args.benchmark, "--preset", args.preset, "--device", args.device,
-            "--supervision", args.supervision, "--out", str(out / variant.name), *variant.flags]
+            "--supervision", args.supervision, "--out", str(out / variant.name),
+            *shlex.split(getattr(args, "run_options", "")), *variant.flags]
     argv += ["--seeds", args.seeds] if args.seeds else ["--seed", "0"]
     if args.data_root is not None:
         argv += ["--data-root", str(args.data_root)]
@@ -154,7 +158,8 @@ def cmd_study(args: argparse.Namespace) -> int:
         return 0
     variants = list(static_variants(args.name, scenes))
     results = {v.name: _run_variant(v, args, out) for v in variants}
-    meta = {"benchmark": args.benchmark, "preset": args.preset, "seeds": seeds, "supervision": args.supervision}
+    meta = {"benchmark": args.benchmark, "preset": args.preset, "seeds": seeds, "supervision": args.supervision,
+            "run_options": args.run_options}
     if args.name == "task-order":  # the difficulty is measured by the probe, then the two orders run
         meta["difficulty"], ordered = difficulty_orders(results["single"])
         results.update({v.name: _run_variant(v, args, out) for v in ordered})
