@@ -82,4 +82,7 @@ def test_study_unseen_compares_routing_online_adaptation_and_learn(tmp_path):
         assert rows["learn the scene, then route"][scene] == rows["routed, no adaptation"][scene]
     manifest = json.loads((out / "learn" / "model" / "manifest.json").read_text())
     assert manifest["model"]["scenes"][-1] == "night"
+    streamed = json.loads((out / "learn" / "stream" / "summary.json").read_text())  # by the model that learned it
+    test_frames = (out / "frames" / "night-test.txt").read_text().splitlines()
+    assert streamed["scenes"][-1] == "night" and streamed["frames"] == len(test_frames)
     assert "| online adaptation (full) |" in (out / "study.md").read_text()

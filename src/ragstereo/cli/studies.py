@@ -100,10 +100,10 @@ def _study_unseen(args, out: Path) -> Path:
     parse = build_parser().parse_args
     rows = {}
 
-    def stream(name, frames, *extra):
+    def stream(name, frames, *extra, model=run):
         folder = out / name / "stream"
         if not (folder / "summary.json").is_file():
-            if cmd_stream(parse(["stream", "--model", str(run), "--frames", str(frames), "--out", str(folder),
+            if cmd_stream(parse(["stream", "--model", str(model), "--frames", str(frames), "--out", str(folder),
                                  "--device", args.device, *extra])) != 0:
                 raise RuntimeError(f"the {name} stream failed")
         return json.loads((folder / "summary.json").read_text())
@@ -121,7 +121,7 @@ def _study_unseen(args, out: Path) -> Path:
         if cmd_learn(parse(["learn", "--model", str(run), "--frames", str(train_list), "--scene", "night", "--out",
                             str(learned), "--device", args.device])) != 0:
             raise RuntimeError("learn failed")
-    after = stream("learn", test_list)
+    after = stream("learn", test_list, model=learned)  # the model that learned the night scene
     rows["learn the scene, then route"] = {**_scores(learned / "model", old, night, device), "online EPE": None,
                                            "ms per frame": after["total_ms"]}
     (out / "study.json").write_text(json.dumps({"study": "unseen", "benchmark": args.benchmark,
