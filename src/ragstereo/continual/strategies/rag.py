@@ -4,15 +4,18 @@ For scene t: search its cells on the supernet (or take the base genotype when th
 the new units of the derived genotype start from the supernet's weights of their ops
 (``search.inherit``), and from a pretrained start every tensor they share with the base network
 (input maps, stems, head, a conv on an edge the base genotype also has) from the pretrained base,
-which trained longer (``search.inherit_base``); then, from the second scene on, grow the network
-over the frozen units of earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only hold frozen units,
-so their outputs never change (backward transfer exactly 0).
+which trained longer (``search.inherit_base``); a derived genotype that is not the base one is kept
+only if it validates better after a short trial beside the base genotype (``search.guard``, when
+``guard_steps`` > 0); then, from the second scene on, grow the network over the frozen units of
+earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only
+hold frozen units, so their outputs never change (backward transfer exactly 0).
 
 In self-supervised mode (paper section 4.4) the scene's training pairs carry no labels: the cell
 search and the growth score on the proxy source's pairs with their colours transferred to the
 scene (``c0`` and ``phi`` from ``preset.selfsup``), the new units are pre-trained on those
 pairs, then adapted on the scene with the photometric + smoothness loss; validation uses the
-transferred proxy's held-out pairs.
+transferred proxy's held-out pairs. What each mode reads comes from ``self.view``
+(:class:`~ragstereo.continual.supervision.Supervision`); this module never asks which mode it is.
 
 After a scene is learned, its autoencoder is added to two routers over the same frozen
 features (see :mod:`ragstereo.router`): ``scene-router`` (with the scene contrastive loss, used
