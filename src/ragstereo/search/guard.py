@@ -36,9 +36,7 @@ def trial(units: Mapping[str, nn.Module], genotype: Genotype, net_config: NetCon
     net.begin_scene(genotype)
     path = [net.add_new_unit(name, copy.deepcopy(unit)) for name, unit in units.items()]
     net.commit_path(path)
-    net = net.to(device)
-    for p in net.parameters():
-        p.requires_grad_(True)
+    net = net.to(device)  # fresh units: every parameter requires a gradient
     target = TrainTarget(net, lambda left, right: net.forward_path(path, left, right))
     short = replace(config, steps=steps, warmup=min(config.warmup, steps // 4))  # a short run of the schedule
     trainer = Trainer(target, train, short, device=device, seed=seed, logger=logger)
