@@ -13,7 +13,7 @@ import sys
 from ragstereo.checkpoint import CheckpointError
 from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, load_stream, resolve_device
-from ragstereo.cli.runs import resolve_preset
+from ragstereo.cli.run_settings import resolve_preset
 from ragstereo.data.formats import FormatError
 from ragstereo.data.records import LayoutError
 
