@@ -30,6 +30,7 @@ from ragstereo.seeds import derive_seed
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
 SOURCE = "synthetic-flying"
+SOURCES = (SOURCE, "synthetic-flying-planes")  # the shipped pretraining's, and boxes with floors and slanted planes
 KINDS = ("base", "supernet")
 
 
@@ -45,24 +46,27 @@ def _uniform_paths(supernet: StereoNet, seed: int):
     return predict
 
 
-def _resume(folder: Path, net: StereoNet) -> tuple[int, list]:
+def _resume(folder: Path, net: StereoNet, source_name: str) -> tuple[int, list]:
     """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none)."""
     if not (folder / "manifest.json").is_file():
         return 0, []
     manifest, tensors = load_checkpoint(folder)
-    net.load_state_dict(tensors)
     state = manifest.get("pretrain", {})
+    if state.get("source", SOURCE) != source_name:
+        raise ValueError(f"{folder} holds a pretraining on {state.get('source')}, not {source_name}; choose a new --out")
+    net.load_state_dict(tensors)
     return int(state.get("steps_done", 0)), list(state.get("curve", []))
 
 
 def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed: int, device: torch.device,
-                 progress: bool = True, meta: dict | None = None) -> dict:
-    """Pretrain the ``base`` network or the ``supernet`` for ``steps`` steps (resuming in ``out/<kind>``)."""
+                 progress: bool = True, meta: dict | None = None, source_name: str = SOURCE) -> dict:
+    """Pretrain the ``base`` network or the ``supernet`` for ``steps`` steps on the scene ``source``
+    (of the benchmark ``source_name``), resuming in ``out/<kind>``."""
     if kind not in KINDS:
         raise ValueError(f"pretrain kind must be one of {KINDS}, got {kind!r}")
     net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
     folder = out / kind / "model"
-    done, curve = _resume(folder, net)
+    done, curve = _resume(folder, net, source_name)
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
     predict = _uniform_paths(net, seed) if kind == "supernet" else net
@@ -80,7 +84,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         manifest = {"model": {"type": "stereonet" if kind == "base" else "supernet", "config": net.config.to_dict(),
                               "genotype": None if net.genotype is None else net.genotype.to_dict(),
                               "scenes": ["pretrain"]},
-                    "pretrain": {"kind": kind, "source": SOURCE, "preset": preset.name, "seed": seed,
+                    "pretrain": {"kind": kind, "source": source_name, "preset": preset.name, "seed": seed,
                                  "steps": steps, "steps_done": done, "curve": curve, **(meta or {})}}
         save_checkpoint(folder, net.state_dict(), manifest)
     return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
@@ -88,29 +92,32 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
 
 def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bool = True, seed: int = 0,
              device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
-             meta: dict | None = None, supernet_steps: int | None = None) -> dict:
-    """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) into
-    ``out``; returns and writes ``out/pretrain.json``."""
+             meta: dict | None = None, supernet_steps: int | None = None, source_name: str = SOURCE) -> dict:
+    """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) on the
+    procedural benchmark ``source_name`` (one of :data:`SOURCES`) into ``out``; returns and writes
+    ``out/pretrain.json``."""
+    if source_name not in SOURCES:
+        raise ValueError(f"pretraining source must be one of {SOURCES}, got {source_name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     root = None
     if pairs is not None:  # a larger copy than the preset's, rendered once into the cache
         size = replace(RENDER_SIZES[preset.name], train=pairs)
-        root = cache_dir() / "synthetic" / f"{SOURCE}-{preset.name}-{pairs}pairs-seed{seed}"
-        specs = get_benchmark(SOURCE).synthetic
+        root = cache_dir() / "synthetic" / f"{source_name}-{preset.name}-{pairs}pairs-seed{seed}"
+        specs = get_benchmark(source_name).synthetic
         if not is_complete(root, specs, size, seed):
             write_scenes(root, specs, size, seed, progress=progress)
-    source = load_benchmark(SOURCE, root, preset.name, seed, progress=progress)[0]
+    source = load_benchmark(source_name, root, preset.name, seed, progress=progress)[0]
     budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
-    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta)
+    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name)
                for kind in (KINDS if supernet else KINDS[:1])}
-    summary = {"source": SOURCE, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
+    summary = {"source": source_name, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
-    plot_curves(results, out / "pretrain.png")
+    plot_curves(results, out / "pretrain.png", source_name)
     return summary
 
 
-def plot_curves(results: dict, path: Path) -> None:
+def plot_curves(results: dict, path: Path, source_name: str = SOURCE) -> None:
     from ragstereo.report import pyplot, save_figure
 
     plt = pyplot()
@@ -118,7 +125,7 @@ def plot_curves(results: dict, path: Path) -> None:
     for kind, r in results.items():
         ax.plot([c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3, label=kind)
     ax.set_xlabel("pretraining step")
-    ax.set_ylabel(f"validation EPE on {SOURCE} (px)")
+    ax.set_ylabel(f"validation EPE on {source_name} (px)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)

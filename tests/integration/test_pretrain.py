@@ -25,6 +25,19 @@ def test_pretrain_writes_both_networks_and_continues_an_interrupted_run(tmp_path
     assert "base: 8 steps" in capsys.readouterr().out
 
 
+def test_pretrain_on_the_planes_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys):
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--source", "synthetic-flying-planes"]) == 0
+    assert json.loads((out / "pretrain.json").read_text())["source"] == "synthetic-flying-planes"
+    _, manifest = load_model(out / "base" / "model")
+    assert manifest["pretrain"]["source"] == "synthetic-flying-planes"
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet"]) != 0
+    assert "holds a pretraining on synthetic-flying-planes, not synthetic-flying" in capsys.readouterr().err
+
+
 def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, capsys):
     import torch
 

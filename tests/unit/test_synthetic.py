@@ -112,3 +112,51 @@ def test_flying_pairs_cover_the_disparity_range_in_front_of_a_closed_background(
     assert d.max() <= nearest + 1e-6
     # no sky: a wall closes every view
     assert all(p["valid"].mean() > 0.99 for p in pairs)
+
+
+def _plain_material():
+    from ragstereo.data.synthetic.textures import Material
+    return Material((0.5, 0.5, 0.5), noise_amp=0.3, noise_freq=3.0, octaves=3, seed=1)
+
+
+def test_a_slanted_quad_has_the_exact_disparity_of_its_plane():
+    from ragstereo.data.synthetic.render import Quad, World, disparity_from_depth, render_view
+
+    tilt = np.radians(60)
+    axis_r = (0.0, np.cos(tilt), np.sin(tilt))  # turned about X: a ramp receding upwards
+    quad = Quad((0.0, 0.0, 6.0), (1.0, 0.0, 0.0), axis_r, (40.0, 3.0), _plain_material())
+    world = World(ground=[(-np.inf, np.inf, _plain_material())], quads=[quad], ground_y=1e9)
+    view = render_view(world, CAM, 0.0)
+    disp, valid = disparity_from_depth(view.depth, CAM)
+    hit = valid & (view.depth < 1e8)
+    assert 0.2 < hit.mean() < 1.0
+    # a plane's inverse depth is affine in the pixel coordinates: so is its disparity
+    v, u = np.nonzero(hit)
+    design = np.stack([u, v, np.ones_like(u)], 1).astype(np.float64)
+    coef, *_ = np.linalg.lstsq(design, disp[hit].astype(np.float64), rcond=None)
+    assert np.abs(design @ coef - disp[hit]).max() < 1e-3
+    assert abs(coef[1]) > 0.05 and abs(coef[0]) < 1e-6  # it slants along the rows only
+    # the plane is z = 6 + y tan(tilt): the ray (a, b, 1) meets it at z = 6 / (1 - b tan(tilt))
+    rows, cols = np.nonzero(hit)
+    b = (rows - CAM.cy) / CAM.focal
+    assert np.allclose(view.depth[rows, cols], 6.0 / (1 - b * np.tan(tilt)), rtol=1e-9)
+
+
+def test_a_quad_seen_from_behind_its_extent_is_missed():
+    from ragstereo.data.synthetic.render import Quad, World, render_view
+
+    quad = Quad((0.0, 0.0, -5.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (10.0, 10.0), _plain_material())
+    view = render_view(World(ground=[(-np.inf, np.inf, _plain_material())], quads=[quad], ground_y=1e9), CAM, 0.0)
+    assert (view.depth > 1e8).all()
+
+
+def test_flying_planes_put_a_floor_at_the_drawn_height_and_slanted_surfaces_in_view():
+    from ragstereo.data.synthetic.worlds import build_world
+
+    spec = SceneSpec("flying", "any", ("flying-planes",))
+    pair = render_stereo_pair(spec, CAM, seed=0, index=2)
+    world = build_world("flying-planes", np.random.default_rng(0), 0.0)
+    assert 0.8 <= world.ground_y <= 2.5 and 4 <= len(world.quads) <= 12
+    assert all(abs(np.linalg.norm(q.normal) - 1) < 1e-9 for q in world.quads)
+    d = pair["disparity"][pair["valid"]]
+    assert pair["valid"].mean() > 0.99 and np.percentile(d, 95) > 10

@@ -91,7 +91,10 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
     p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
-    p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of synthetic-flying to render "
+    p.add_argument("--source", default="synthetic-flying", choices=["synthetic-flying", "synthetic-flying-planes"],
+                   help="what to pretrain on: the flying boxes (the shipped pretraining's), or the boxes with a floor "
+                   "at a random height and slanted planes")
+    p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
     p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
@@ -112,7 +115,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     with folder_lock(args.out, "pretraining folder"):
         summary = pretrain(args.out, preset, steps, supernet=not args.no_supernet, seed=args.seed,
                            device=resolve_device(args.device), pairs=args.pairs, supernet_steps=args.supernet_steps,
-                           meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
+                           source_name=args.source, meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "

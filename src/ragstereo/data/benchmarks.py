@@ -81,6 +81,11 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "textured boxes at random depths (disparities roughly uniform over the range) in front of a far "
                   "wall, any weather",
                   (SceneRef("flying", "drivingstereo", "flying"),), (SceneSpec("flying", "any", ("flying",)),)),
+    BenchmarkSpec("synthetic-flying-planes", "synthetic-flying's boxes, plus a floor at a random height below the "
+                  "camera (near floors with large disparities, as in rooms) and 4-12 flat rectangles slanted up to 75 "
+                  "degrees (disparity gradients the boxes' fronts lack)",
+                  (SceneRef("flying-planes", "drivingstereo", "flying-planes"),),
+                  (SceneSpec("flying-planes", "any", ("flying-planes",)),)),
     BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "
                   "rainy-2 (each weather's first visit on open roads and in the city, its second in residential "
                   "streets and on campus: the task-order study's repetition)",

@@ -49,15 +49,38 @@ class Box:
     material: Material
 
 
+@dataclass(frozen=True)
+class Quad:
+    """A flat rectangle at any pose: ``centre`` plus s ``axis_s`` + r ``axis_r`` for |s| <= ``half[0]``,
+    |r| <= ``half[1]`` (the axes orthonormal, metres, world frame); (s, r) are its texture coordinates."""
+
+    centre: tuple[float, float, float]
+    axis_s: tuple[float, float, float]
+    axis_r: tuple[float, float, float]
+    half: tuple[float, float]
+    material: Material
+
+    def corners(self) -> np.ndarray:
+        c, s, r = (np.asarray(x, dtype=np.float64) for x in (self.centre, self.axis_s, self.axis_r))
+        return np.array([c + i * self.half[0] * s + j * self.half[1] * r for i in (-1, 1) for j in (-1, 1)])
+
+    @property
+    def normal(self) -> np.ndarray:
+        return np.cross(self.axis_s, self.axis_r)
+
+
 @dataclass
 class World:
-    """A ground plane (Y = cam_height) whose material depends on X, boxes, and a sky at infinity.
+    """A ground plane (Y = ``ground_y``, default the camera's height) whose material depends on X,
+    boxes, quads (rectangles at any pose), and a sky at infinity.
 
     ``ground`` lists (x_min, x_max, material) bands; the first band whose range holds X wins.
     """
 
     ground: list[tuple[float, float, Material]]
     boxes: list[Box] = field(default_factory=list)
+    quads: list[Quad] = field(default_factory=list)
+    ground_y: float | None = None
     sky: dict = field(default_factory=dict)
     light: tuple[float, float, float] = (0.4, -0.8, 0.45)
     ambient: float = 0.45
@@ -100,20 +123,34 @@ def _intersect_box(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
     return np.where(hit, t_near, np.inf), axis
 
 
-def _screen_window(box: Box, cam: Camera, origin_x: float):
-    """The pixel rectangle (row and column slices) that can see ``box``; None if none can.
+def _intersect_quad(ox: float, a: np.ndarray, b: np.ndarray, quad: Quad):
+    """Rays o + t (a, b, 1) against a quad: t (inf on a miss) and the hit's (s, r) coordinates."""
+    n = quad.normal
+    c = np.asarray(quad.centre, dtype=np.float64) - np.array([ox, 0.0, 0.0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (c @ n) / (n[0] * a + n[1] * b + n[2])
+    s = (t * a - c[0]) * quad.axis_s[0] + (t * b - c[1]) * quad.axis_s[1] + (t - c[2]) * quad.axis_s[2]
+    r = (t * a - c[0]) * quad.axis_r[0] + (t * b - c[1]) * quad.axis_r[1] + (t - c[2]) * quad.axis_r[2]
+    hit = np.isfinite(t) & (t > 1e-6) & (np.abs(s) <= quad.half[0]) & (np.abs(r) <= quad.half[1])
+    return np.where(hit, t, np.inf), s, r
 
-    Boxes reaching behind the image plane may project anywhere and get the whole image.
+
+def _screen_window(box: Box | Quad, cam: Camera, origin_x: float):
+    """The pixel rectangle (row and column slices) that can see ``box`` (or a quad); None if none can.
+
+    Shapes reaching behind the image plane may project anywhere and get the whole image.
     """
-    if box.hi[2] <= 1e-6:
+    if isinstance(box, Quad):
+        corners = box.corners()
+    else:
+        corners = np.array([[x, y, z] for x in (box.lo[0], box.hi[0]) for y in (box.lo[1], box.hi[1])
+                            for z in (box.lo[2], box.hi[2])])
+    if corners[:, 2].max() <= 1e-6:
         return None
-    if box.lo[2] <= 0.05:
+    if corners[:, 2].min() <= 0.05:
         return np.s_[:, :]
-    xs = np.array([box.lo[0], box.hi[0]]) - origin_x
-    ys = np.array([box.lo[1], box.hi[1]])
-    zs = np.array([box.lo[2], box.hi[2]])
-    us = (cam.focal * xs[:, None] / zs[None, :] + cam.cx).ravel()
-    vs = (cam.focal * ys[:, None] / zs[None, :] + cam.cy).ravel()
+    us = cam.focal * (corners[:, 0] - origin_x) / corners[:, 2] + cam.cx
+    vs = cam.focal * corners[:, 1] / corners[:, 2] + cam.cy
     u0, u1 = max(int(np.floor(us.min())) - 1, 0), min(int(np.ceil(us.max())) + 2, cam.width)
     v0, v1 = max(int(np.floor(vs.min())) - 1, 0), min(int(np.ceil(vs.max())) + 2, cam.height)
     if u0 >= u1 or v0 >= v1:
@@ -130,7 +167,8 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
     axis = np.zeros((h, w), dtype=np.int64)
 
     with np.errstate(divide="ignore"):
-        t_ground = np.where(b > 1e-9, cam.cam_height / b, np.inf)
+        ground_y = cam.cam_height if world.ground_y is None else world.ground_y
+        t_ground = np.where(b > 1e-9, ground_y / b, np.inf)
     depth = np.where(t_ground < depth, t_ground, depth)
     surface[np.isfinite(depth)] = 0
     axis[np.isfinite(depth)] = 1
@@ -143,6 +181,17 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
         depth[win] = np.where(closer, t, depth[win])
         surface[win][closer] = k + 1
         axis[win][closer] = ax[closer]
+    quad_hits = []
+    for k, quad in enumerate(world.quads):
+        win = _screen_window(quad, cam, origin_x)
+        if win is None:
+            quad_hits.append(None)
+            continue
+        t, s, r = _intersect_quad(origin_x, a[win], b[win], quad)
+        closer = t < depth[win]
+        depth[win] = np.where(closer, t, depth[win])
+        surface[win][closer] = len(world.boxes) + k + 1
+        quad_hits.append((win, s, r))
 
     image = np.zeros((h, w, 3))
     sky = surface < 0
@@ -179,7 +228,27 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
         normals[np.arange(t.size), ax] = -np.sign(dirs[np.arange(t.size), ax])
         col = albedo(box.material, u, v, fp_u, fp_v)
         image[sel] = shade(col, normals, light, world.ambient, world.diffuse)
+    for k, (quad, found) in enumerate(zip(world.quads, quad_hits)):
+        if found is None:
+            continue
+        win, s, r = found
+        sel = surface[win] == len(world.boxes) + k + 1
+        if sel.any():
+            image[win][sel] = _shade_quad(quad, depth[win][sel], a[win][sel], b[win][sel], s[sel], r[sel], cam,
+                                          light, world)
     return View(image=image, depth=depth, sky=sky)
+
+
+def _shade_quad(quad: Quad, t, a, b, s, r, cam: Camera, light: np.ndarray, world: World) -> np.ndarray:
+    """A quad's lit colour where it is seen: its texture at (s, r), filtered over the pixel's footprint
+    (across the line of sight t |dir| / f, stretched by 1 / |cos| of the incidence angle), its normal
+    turned to face the camera."""
+    n = quad.normal
+    facing = n[0] * a + n[1] * b + n[2]
+    norm = np.sqrt(a * a + b * b + 1.0)
+    footprint = t * norm / cam.focal / np.clip(np.abs(facing) / norm, 0.02, 1.0)
+    normals = -np.sign(facing)[:, None] * n[None, :]
+    return shade(albedo(quad.material, s, r, footprint, footprint), normals, light, world.ambient, world.diffuse)
 
 
 def _footprints(t: np.ndarray, a: np.ndarray, b: np.ndarray, axis: np.ndarray,

@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from ragstereo.data.synthetic.render import Box, World
+from ragstereo.data.synthetic.render import Box, Quad, World
 from ragstereo.data.synthetic.textures import Material
 
 Rng = np.random.Generator
@@ -223,13 +223,36 @@ def _flying(rng: Rng, camera_x: float) -> World:
     world.boxes.append(_box(camera_x - 400, camera_x + 400, 400, wall_z, wall_z + 1, _random_material(rng, 40.0),
                             rng, lift=-200))
     for _ in range(int(rng.integers(15, 41))):
-        z = 1.0 / float(rng.uniform(1 / 60, 1 / 2.5))
-        tx, ty = float(rng.uniform(-0.95, 0.95)), float(rng.uniform(-0.4, 0.45))  # direction (tan) of its centre
-        w, h = (float(a) * z for a in np.exp(rng.uniform(np.log(0.03), np.log(0.5), 2)))
+        z, x, y, w, h = _flying_place(rng, camera_x)
         depth = float(rng.uniform(0.05, 1.0)) * max(w, h)
-        x, y = camera_x + tx * z, ty * z
         mat = _random_material(rng, max(w, h))
         world.boxes.append(Box((x - w / 2, y - h / 2, z), (x + w / 2, y + h / 2, z + depth), mat))
+    return world
+
+
+def _flying_place(rng: Rng, camera_x: float) -> tuple[float, float, float, float, float]:
+    """Depth (inverse depth uniform over 1/60 .. 1/2.5 m), centre x, y and angular width, height."""
+    z = 1.0 / float(rng.uniform(1 / 60, 1 / 2.5))
+    tx, ty = float(rng.uniform(-0.95, 0.95)), float(rng.uniform(-0.4, 0.45))  # direction (tan) of its centre
+    w, h = (float(a) * z for a in np.exp(rng.uniform(np.log(0.03), np.log(0.5), 2)))
+    return z, camera_x + tx * z, ty * z, w, h
+
+
+def _flying_planes(rng: Rng, camera_x: float) -> World:
+    """The flying boxes, plus what real rooms and streets have and they lack: a floor at a random
+    height below the camera (0.8-2.5 m: the bottom rows at 13-40 px at the cpu size; the boxes'
+    floor is always 1.65 m) and 4-12 flat rectangles at random poses (slanted up to 75 degrees about
+    a random in-plane axis, as floors, walls and ramps are), at the boxes' depths."""
+    world = _flying(rng, camera_x)
+    world.ground_y = float(rng.uniform(0.8, 2.5))
+    for _ in range(int(rng.integers(4, 13))):
+        z, x, y, w, h = _flying_place(rng, camera_x)
+        tilt, spin = np.radians(rng.uniform(-75, 75)), float(rng.uniform(0, np.pi))
+        hinge = np.array([np.cos(spin), np.sin(spin), 0.0])  # the in-image-plane axis it turns about
+        across = np.cross([0.0, 0.0, 1.0], hinge)
+        axis_r = np.cos(tilt) * across + np.sin(tilt) * np.array([0.0, 0.0, 1.0])
+        world.quads.append(Quad((x, y, z), tuple(hinge), tuple(axis_r / np.linalg.norm(axis_r)), (w / 2, h / 2),
+                                _random_material(rng, max(w, h))))
     return world
 
 
@@ -239,6 +262,7 @@ ROAD_TYPES: dict[str, Callable[[Rng, float], World]] = {
     "residential": _residential,
     "campus": _campus,
     "flying": _flying,
+    "flying-planes": _flying_planes,
 }
 
 
