@@ -240,8 +240,8 @@ def _flying_place(rng: Rng, camera_x: float) -> tuple[float, float, float, float
 
 def _flying_planes(rng: Rng, camera_x: float) -> World:
     """The flying boxes, plus what real rooms and streets have and they lack: a floor at a random
-    height below the camera (0.8-2.5 m: the bottom rows at 13-40 px at the cpu size; the boxes'
-    floor is always 1.65 m) and 4-12 flat rectangles at random poses (slanted up to 75 degrees about
+    height below the camera (0.8-2.5 m: the bottom row at 14-44 px at the cpu size; the boxes'
+    floor is always 1.65 m, at most 21 px) and 4-12 flat rectangles at random poses (slanted up to 75 degrees about
     a random in-plane axis, as floors, walls and ramps are), at the boxes' depths."""
     world = _flying(rng, camera_x)
     world.ground_y = float(rng.uniform(0.8, 2.5))
