@@ -11,6 +11,16 @@ def _isolated_cache(tmp_path_factory):
     mp.undo()
 
 
+@pytest.fixture(scope="session")
+def smoke_rag_run(tmp_path_factory):
+    """A finished ``ragstereo run`` (RAG, smoke preset, seed 0) that tests read and never change."""
+    from ragstereo.cli import main
+
+    out = tmp_path_factory.mktemp("smoke-rag") / "run"
+    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
+    return out
+
+
 @pytest.fixture
 def sensitive_net():
     """A fresh smoke-sized network whose BatchNorm statistics were taken on textured shifted pairs:

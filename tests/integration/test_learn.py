@@ -11,10 +11,8 @@ from ragstereo.models import load_model
 
 
 @pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
-    out = tmp_path_factory.mktemp("learn") / "run"
-    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
-    return out
+def run_dir(smoke_rag_run):
+    return smoke_rag_run
 
 
 def _frame_list(tmp_path, records, with_disparity: bool):
