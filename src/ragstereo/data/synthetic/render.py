@@ -135,16 +135,16 @@ def _intersect_quad(ox: float, a: np.ndarray, b: np.ndarray, quad: Quad):
     return np.where(hit, t, np.inf), s, r
 
 
-def _screen_window(box: Box | Quad, cam: Camera, origin_x: float):
-    """The pixel rectangle (row and column slices) that can see ``box`` (or a quad); None if none can.
+def _screen_window(shape: Box | Quad, cam: Camera, origin_x: float):
+    """The pixel rectangle (row and column slices) that can see a box or quad; None if none can.
 
     Shapes reaching behind the image plane may project anywhere and get the whole image.
     """
-    if isinstance(box, Quad):
-        corners = box.corners()
+    if isinstance(shape, Quad):
+        corners = shape.corners()
     else:
-        corners = np.array([[x, y, z] for x in (box.lo[0], box.hi[0]) for y in (box.lo[1], box.hi[1])
-                            for z in (box.lo[2], box.hi[2])])
+        corners = np.array([[x, y, z] for x in (shape.lo[0], shape.hi[0]) for y in (shape.lo[1], shape.hi[1])
+                            for z in (shape.lo[2], shape.hi[2])])
     if corners[:, 2].max() <= 1e-6:
         return None
     if corners[:, 2].min() <= 0.05:
