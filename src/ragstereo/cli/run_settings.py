@@ -80,6 +80,12 @@ def _search_options(p: argparse.ArgumentParser) -> None:
                    "search supernet's")
     p.add_argument("--no-inherit-base", action="store_true", help="from a pretrained start, new units take "
                    "everything from the search supernet, nothing from the pretrained base network")
+    related = p.add_mutually_exclusive_group()
+    related.add_argument("--inherit-related", dest="inherit_related", action="store_const", const=True,
+                         help="from the second scene on, new units start from the units of the most related earlier "
+                         "scene where they share a tensor (relatedness by the plain autoencoders, as Expert Gate)")
+    related.add_argument("--no-inherit-related", dest="inherit_related", action="store_const", const=False,
+                         help="new units start from the supernet and the pretrained base only")
     p.add_argument("--guard-steps", type=number(int, at_least=0), help="cell search: a derived genotype replaces "
                    "the base one only if it validates better after this many training steps, both from their "
                    "inherited weights (0: always take the derived one; default: the preset's)")
@@ -157,7 +163,8 @@ def _search_overrides(args, search):
     """The cell search's settings with the command line's overrides."""
     from dataclasses import replace
 
-    own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"))
+    own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"),
+                                            ("inherit_related", "inherit_related"))
            if getattr(args, a, None) is not None}
     if getattr(args, "no_inherit", False):
         own["inherit"] = False

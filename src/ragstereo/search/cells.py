@@ -35,6 +35,8 @@ class SearchConfig(MdenasConfig):
     max_skip: int | None = 2        # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
     inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
     inherit_base: bool = True       # with a pretrained start, what the base network shares with them comes from it
+    inherit_related: bool = False   # from the second scene on, what the most related earlier scene's units share
+                                    # with them comes from those (Expert Gate's warm start)
     guard_steps: int = 0            # > 0: a derived genotype replaces the base one only if it validates better
                                     # after this many training steps, both from their inherited weights (search.guard)
 

@@ -63,10 +63,12 @@ class RAG(Strategy):
                                                           start=ctx.init.supernet if ctx.init else None)
         else:
             genotype, search_log = BASE_GENOTYPE, None
-        units, inherited = self._initial_units(genotype, supernet)
+        features = scene_features(self._paths().features(), scene, ctx.device) if index > 0 else None
+        related = self._most_related(features) if preset.search.inherit_related else None
+        units, inherited = self._initial_units(genotype, supernet, related)
         guard_log = None
         if supernet is not None and preset.search.guard_steps > 0 and genotype != BASE_GENOTYPE:
-            candidates = {"base": (BASE_GENOTYPE, *self._initial_units(BASE_GENOTYPE, supernet)),
+            candidates = {"base": (BASE_GENOTYPE, *self._initial_units(BASE_GENOTYPE, supernet, related)),
                           "derived": (genotype, units, inherited)}  # base first: a tie keeps it
             kept, guard_log = choose({name: c[:2] for name, c in candidates.items()}, preset.net, search_train,
                                      search_val, preset.train, preset.search.guard_steps, ctx.device,
@@ -88,17 +90,37 @@ class RAG(Strategy):
         self.model.eval()
         self.scenes.append(scene.name)
         reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
-        router_log = self._add_to_routers(scene, self.seed_of(index, "router"))
+        router_log = self._add_to_routers(scene, self.seed_of(index, "router"), features)
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
                "search": search_log, "guard": guard_log, "base_tensors": inherited, "growth": growth_log,
+               "related": None if related is None else {"scene": self.scenes[related["scene"]],
+                                                        "errors": related["errors"]},
                "val": result.get("val"), "router": router_log}
         if proxy_log:
             log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
 
-    def _initial_units(self, genotype, supernet) -> tuple[dict, dict | None]:
+    def _most_related(self, features) -> dict | None:
+        """The earlier scene whose plain autoencoder reconstructs this scene's router features best (the
+        most related one by Expert Gate's relatedness, which falls as that error grows); None on the first."""
+        if features is None:
+            return None
+        train, held_out = features
+        errors = self.scene_routers["expert-gate"].errors(held_out if len(held_out) else train).mean(0)
+        return {"scene": int(errors.argmin()), "errors": [round(float(e), 6) for e in errors]}
+
+    def _initial_units(self, genotype, supernet, related: dict | None = None) -> tuple[dict, dict | None]:
         """New units of ``genotype`` with their starting weights, and per unit the number of tensors
-        taken from the pretrained base (None where none were)."""
+        taken from the pretrained base (None where none were). With ``related`` (see :meth:`_most_related`)
+        every tensor a unit shares with that scene's unit of its layer comes from there last."""
+        units, inherited = self._start_units(genotype, supernet)
+        if related is not None:
+            old = self.model.scene_units(related["scene"])
+            for name, unit in units.items():
+                inherit_shared(unit, old[name])
+        return units, inherited
+
+    def _start_units(self, genotype, supernet) -> tuple[dict, dict | None]:
         ctx, preset = self.context, self.context.preset
         units = self.model.new_units(genotype)
         inherited = None
@@ -128,13 +150,15 @@ class RAG(Strategy):
         return {**results["train"], "pretrain_val": results["proxy"].get("val")} if "proxy" in results \
             else results["train"]
 
-    def _add_to_routers(self, scene: Scene, seed: int) -> dict:
+    def _add_to_routers(self, scene: Scene, seed: int, features=None) -> dict:
+        """Add the scene to both routers; ``features`` (train, held-out), where computed already, are
+        the same as computed here: the features' units are frozen from the second scene on."""
         config = self.context.preset.router
         if not self.scene_routers:
             dim = self._paths().features().dim
             self.scene_routers = {"scene-router": SceneRouter(dim, config),
                                   "expert-gate": SceneRouter(dim, replace(config, lam=0.0))}
-        train, held_out = scene_features(self._paths().features(), scene, self.context.device)
+        train, held_out = features or scene_features(self._paths().features(), scene, self.context.device)
         return {name: router.to(self.context.device).add_scene(train, held_out, seed)
                 for name, router in self.scene_routers.items()}
 
