@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from ragstereo.checkpoint import load_checkpoint, save_checkpoint
-from ragstereo.data.benchmarks import cache_dir, get_benchmark, load_benchmark
+from ragstereo.data.benchmarks import PRETRAINING_SOURCES, cache_dir, get_benchmark, load_benchmark
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
@@ -29,8 +29,8 @@ from ragstereo.search.cells import CHOICES, choice_dict
 from ragstereo.seeds import derive_seed
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
-SOURCE = "synthetic-flying"
-SOURCES = (SOURCE, "synthetic-flying-planes")  # the shipped pretraining's, and boxes with floors and slanted planes
+SOURCES = PRETRAINING_SOURCES  # the shipped pretraining's, and boxes with floors and slanted planes
+SOURCE = SOURCES[0]
 KINDS = ("base", "supernet")
 
 

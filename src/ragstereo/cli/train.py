@@ -9,6 +9,7 @@ import os
 from pathlib import Path
 
 from ragstereo.cli.common import command, number, pick_scene, resolve_device, scene_options, seed_everything
+from ragstereo.data.benchmarks import PRETRAINING_SOURCES
 from ragstereo.locks import folder_lock
 
 
@@ -91,7 +92,7 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
     p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
-    p.add_argument("--source", default="synthetic-flying", choices=["synthetic-flying", "synthetic-flying-planes"],
+    p.add_argument("--source", default=PRETRAINING_SOURCES[0], choices=PRETRAINING_SOURCES,
                    help="what to pretrain on: the flying boxes (the shipped pretraining's), or the boxes with a floor "
                    "at a random height and slanted planes")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "

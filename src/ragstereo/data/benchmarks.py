@@ -118,6 +118,10 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 )}
 
 
+PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes")
+"""The benchmarks ``ragstereo pretrain`` trains on: the shipped pretraining's first."""
+
+
 def get_benchmark(name: str) -> BenchmarkSpec:
     try:
         return BENCHMARKS[name]
