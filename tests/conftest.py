@@ -21,6 +21,31 @@ def smoke_rag_run(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="session")
+def weather_stream():
+    """The smoke ``synthetic-weather`` stream (four scenes), rendered once per session."""
+    from ragstereo.data.benchmarks import load_benchmark
+
+    return load_benchmark("synthetic-weather", preset="smoke", progress=False)
+
+
+@pytest.fixture(scope="session")
+def weight_hashes():
+    """``hashes(module)`` or ``hashes({name: module})``: a SHA-256 per tensor of the state dict(s), for
+    bit-identity checks (names prefixed by the mapping's keys)."""
+    import hashlib
+
+    def digest(v):
+        return hashlib.sha256(v.detach().contiguous().numpy().tobytes()).hexdigest()
+
+    def hashes(modules):
+        if isinstance(modules, dict):
+            return {f"{n}.{k}": digest(v) for n, m in modules.items() for k, v in m.state_dict().items()}
+        return {k: digest(v) for k, v in modules.state_dict().items()}
+
+    return hashes
+
+
 @pytest.fixture
 def sensitive_net():
     """A fresh smoke-sized network whose BatchNorm statistics were taken on textured shifted pairs:

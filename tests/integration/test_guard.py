@@ -1,6 +1,5 @@
 """The base guard (search.guard): a derived genotype replaces the base genotype only on evidence."""
 
-import hashlib
 import json
 from dataclasses import replace
 
@@ -9,7 +8,6 @@ import torch
 
 from ragstereo.continual.strategies import RAG, StrategyContext
 from ragstereo.continual.strategies import rag as rag_module
-from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.presets import get_preset
@@ -22,13 +20,9 @@ DERIVED = Genotype.from_dict({part: [[[0, "conv"], [1, "skip"]], [[1, "conv"], [
 
 
 @pytest.fixture(scope="module")
-def stream():
-    return load_benchmark("synthetic-weather", preset="smoke", progress=False)
+def stream(weather_stream):
+    return weather_stream
 
-
-def _hashes(units):
-    return {f"{n}.{k}": hashlib.sha256(v.detach().contiguous().numpy().tobytes()).hexdigest()
-            for n, unit in units.items() for k, v in unit.state_dict().items()}
 
 
 def _candidates():
@@ -36,12 +30,12 @@ def _candidates():
     return {"base": (BASE_GENOTYPE, net.new_units(BASE_GENOTYPE)), "derived": (DERIVED, net.new_units(DERIVED))}
 
 
-def test_trials_train_copies_and_the_lower_validation_error_is_kept(stream):
+def test_trials_train_copies_and_the_lower_validation_error_is_kept(stream, weight_hashes):
     candidates = _candidates()
-    before = {name: _hashes(units) for name, (_, units) in candidates.items()}
+    before = {name: weight_hashes(units) for name, (_, units) in candidates.items()}
     kept, log = guard.choose(candidates, SMOKE.net, stream[0].train, stream[0].val, SMOKE.train, 2,
                              torch.device("cpu"), seed=0, progress=False)
-    assert {name: _hashes(units) for name, (_, units) in candidates.items()} == before  # copies trained
+    assert {name: weight_hashes(units) for name, (_, units) in candidates.items()} == before  # copies trained
     epe = {name: log["val"][name]["epe"] for name in candidates}
     assert kept == min(epe, key=epe.get) and log["kept"] == kept and log["steps"] == 2
     assert log["val"]["derived"]["parameters"] < log["val"]["base"]["parameters"]  # a skip has no weights
@@ -60,7 +54,8 @@ def test_the_guard_needs_validation_pairs(stream):
 
 
 @pytest.mark.parametrize("winner", ["base", "derived"])
-def test_rag_builds_the_scene_from_the_kept_genotype_with_its_inherited_weights(stream, monkeypatch, winner):
+def test_rag_builds_the_scene_from_the_kept_genotype_with_its_inherited_weights(stream, monkeypatch, winner,
+                                                                               weight_hashes):
     search_cells = rag_module.search_cells
 
     def derive_skip(*args, **kwargs):  # the real search, then a derived genotype that is not the base one
@@ -70,7 +65,7 @@ def test_rag_builds_the_scene_from_the_kept_genotype_with_its_inherited_weights(
     offered = {}
 
     def decide(candidates, *args, **kwargs):
-        offered.update({name: (g, _hashes(units)) for name, (g, units) in candidates.items()})
+        offered.update({name: (g, weight_hashes(units)) for name, (g, units) in candidates.items()})
         return winner, {"kept": winner}
 
     monkeypatch.setattr(rag_module, "search_cells", derive_skip)
@@ -83,7 +78,7 @@ def test_rag_builds_the_scene_from_the_kept_genotype_with_its_inherited_weights(
     assert rag.model.scene_genotypes == [genotype] and Genotype.from_dict(log["genotype"]) == genotype
     assert log["guard"] == {"kept": winner}
     # with no training steps the scene's units are exactly the kept candidate's
-    assert _hashes(rag.model.scene_units(0)) == offered[winner][1]
+    assert weight_hashes(rag.model.scene_units(0)) == offered[winner][1]
 
 
 def test_no_guard_when_the_search_derives_the_base_genotype(stream, monkeypatch):

@@ -1,6 +1,5 @@
 """RAG end to end on the smoke preset: zero forgetting bit for bit, resume, the CLI."""
 
-import hashlib
 import json
 import math
 from dataclasses import replace
@@ -11,23 +10,18 @@ import torch
 from ragstereo.cli import main
 from ragstereo.continual.runner import run_stream
 from ragstereo.continual.strategies import RAG, StrategyContext
-from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.presets import get_preset
 
 SMOKE = get_preset("smoke")
 
 
 @pytest.fixture(scope="module")
-def stream():
-    return load_benchmark("synthetic-weather", preset="smoke", progress=False)
+def stream(weather_stream):
+    return weather_stream
 
 
-def _hashes(module):
-    return {k: hashlib.sha256(v.detach().contiguous().numpy().tobytes()).hexdigest()
-            for k, v in module.state_dict().items()}
 
-
-def test_learning_a_new_scene_never_changes_an_old_one(stream):
+def test_learning_a_new_scene_never_changes_an_old_one(stream, weight_hashes):
     # growth that mixes reused and new units (checked below), so gradients pass through frozen units
     preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=4, c0=0.0, gamma=1.0, score="error"),
                      search=replace(SMOKE.search, epochs=0))
@@ -36,7 +30,7 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream):
     x = torch.rand(2, 3, 48, 96)
     with torch.no_grad():
         before = rag.predict(x, x, 0)
-    old = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
+    old = {f"{name}.{i}": weight_hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
     added = {}  # the weights each unit of scene 1 had when it joined the model
     add_unit = rag.model.add_unit
 
@@ -58,7 +52,7 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream):
     with torch.no_grad():
         after = rag.predict(x, x, 0)
     assert torch.equal(before, after)
-    now = {f"{name}.{i}": _hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
+    now = {f"{name}.{i}": weight_hashes(unit) for name, bank in rag.model.banks.items() for i, unit in enumerate(bank)}
     for key, hashes in old.items():
         assert now[key] == hashes, f"unit {key} of scene 1 changed"
     # the new units on the path did train: their weights moved from those they joined with

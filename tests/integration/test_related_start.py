@@ -1,13 +1,11 @@
 """--inherit-related: from the second scene on, new units start from the most related earlier scene's units."""
 
-import hashlib
 from dataclasses import replace
 
 import pytest
 import torch
 
 from ragstereo.continual.strategies import LearnToGrow, StrategyContext
-from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.presets import get_preset
 from ragstereo.router.features import scene_features
@@ -16,13 +14,9 @@ SMOKE = get_preset("smoke")
 
 
 @pytest.fixture(scope="module")
-def stream():
-    return load_benchmark("synthetic-weather", preset="smoke", progress=False)
+def stream(weather_stream):
+    return weather_stream
 
-
-def _hashes(units):
-    return {f"{n}.{k}": hashlib.sha256(v.detach().contiguous().numpy().tobytes()).hexdigest()
-            for n, unit in units.items() for k, v in unit.state_dict().items()}
 
 
 def _strategy(related: bool, steps: int):
@@ -32,27 +26,27 @@ def _strategy(related: bool, steps: int):
 
 
 @pytest.mark.parametrize("related", [True, False])
-def test_the_second_scene_starts_from_the_first_scenes_units_only_when_asked(stream, related):
+def test_the_second_scene_starts_from_the_first_scenes_units_only_when_asked(stream, related, weight_hashes):
     ltg = _strategy(related, steps=0)  # no training: a scene's units are its starting weights
     assert ltg.learn(stream[0], 0)["related"] is None
     log = ltg.learn(stream[1], 1)
-    same = _hashes(ltg.model.scene_units(1)) == _hashes(ltg.model.scene_units(0))
+    same = weight_hashes(ltg.model.scene_units(1)) == weight_hashes(ltg.model.scene_units(0))
     assert same is related
     assert (log["related"] is not None) is related
     if related:
         assert log["related"]["scene"] == stream[0].name and len(log["related"]["errors"]) == 1
 
 
-def test_the_most_related_scene_is_the_one_whose_autoencoder_knows_the_frames(stream):
+def test_the_most_related_scene_is_the_one_whose_autoencoder_knows_the_frames(stream, weight_hashes):
     ltg = _strategy(True, steps=1)
     for index in range(2):
         ltg.learn(stream[index], index)
-    assert _hashes(ltg.model.scene_units(1)) != _hashes(ltg.model.scene_units(0))  # trained apart
+    assert weight_hashes(ltg.model.scene_units(1)) != weight_hashes(ltg.model.scene_units(0))  # trained apart
     for index in range(2):  # the frames of an earlier scene again: its own autoencoder reconstructs them best
         related = ltg._most_related(scene_features(ltg._paths().features(), stream[index], torch.device("cpu")))
         assert related["scene"] == index
         units, _ = ltg._initial_units(BASE_GENOTYPE, None, related)
-        assert _hashes(units) == _hashes(ltg.model.scene_units(index))
+        assert weight_hashes(units) == weight_hashes(ltg.model.scene_units(index))
 
 
 def test_the_option_on_the_command_line():
