@@ -4,7 +4,8 @@ For scene t: search its cells on the supernet (or take the base genotype when th
 the new units of the derived genotype start from the supernet's weights of their ops
 (``search.inherit``), and from a pretrained start every tensor they share with the base network
 (input maps, stems, head, a conv on an edge the base genotype also has) from the pretrained base,
-which trained longer (``search.inherit_base``); a derived genotype that is not the base one is kept
+which trained longer (``search.inherit_base``), and optionally from the second scene on what they
+share with the units of the most related earlier scene (``search.inherit_related``); a derived genotype that is not the base one is kept
 only if it validates better after a short trial beside the base genotype (``search.guard``, when
 ``guard_steps`` > 0); then, from the second scene on, grow the network over the frozen units of
 earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only
@@ -121,6 +122,7 @@ class RAG(Strategy):
         return units, inherited
 
     def _start_units(self, genotype, supernet) -> tuple[dict, dict | None]:
+        """New units from the searched supernet and the pretrained start (see :meth:`_initial_units`)."""
         ctx, preset = self.context, self.context.preset
         units = self.model.new_units(genotype)
         inherited = None
