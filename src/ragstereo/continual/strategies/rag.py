@@ -5,9 +5,9 @@ the new units of the derived genotype start from the supernet's weights of their
 (``search.inherit``), and from a pretrained start every tensor they share with the base network
 (input maps, stems, head, a conv on an edge the base genotype also has) from the pretrained base,
 which trained longer (``search.inherit_base``), and optionally from the second scene on what they
-share with the units of the most related earlier scene (``search.inherit_related``); a derived genotype that is not the base one is kept
-only if it validates better after a short trial beside the base genotype (``search.guard``, when
-``guard_steps`` > 0); then, from the second scene on, grow the network over the frozen units of
+share with the units of the most related earlier scene (``search.inherit_related``); a derived
+genotype that is not the base one is kept only if it validates better after a short trial beside
+the base genotype (``search.guard``, when ``guard_steps`` > 0); then, from the second scene on, grow the network over the frozen units of
 earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only
 hold frozen units, so their outputs never change (backward transfer exactly 0).
 
