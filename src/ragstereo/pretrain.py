@@ -29,8 +29,7 @@ from ragstereo.search.cells import CHOICES, choice_dict
 from ragstereo.seeds import derive_seed
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
-SOURCES = PRETRAINING_SOURCES  # the shipped pretraining's, and boxes with floors and slanted planes
-SOURCE = SOURCES[0]
+SOURCE = PRETRAINING_SOURCES[0]  # the shipped pretraining's
 KINDS = ("base", "supernet")
 
 
@@ -94,10 +93,10 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
              device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
              meta: dict | None = None, supernet_steps: int | None = None, source_name: str = SOURCE) -> dict:
     """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) on the
-    procedural benchmark ``source_name`` (one of :data:`SOURCES`) into ``out``; returns and writes
-    ``out/pretrain.json``."""
-    if source_name not in SOURCES:
-        raise ValueError(f"pretraining source must be one of {SOURCES}, got {source_name!r}")
+    procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``; returns and
+    writes ``out/pretrain.json``."""
+    if source_name not in PRETRAINING_SOURCES:
+        raise ValueError(f"pretraining source must be one of {PRETRAINING_SOURCES}, got {source_name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     root = None

@@ -7,9 +7,10 @@ the new units of the derived genotype start from the supernet's weights of their
 which trained longer (``search.inherit_base``), and optionally from the second scene on what they
 share with the units of the most related earlier scene (``search.inherit_related``); a derived
 genotype that is not the base one is kept only if it validates better after a short trial beside
-the base genotype (``search.guard``, when ``guard_steps`` > 0); then, from the second scene on, grow the network over the frozen units of
-earlier scenes, and finally train the new units of the scene's path. Earlier scenes' paths only
-hold frozen units, so their outputs never change (backward transfer exactly 0).
+the base genotype (``search.guard``, when ``guard_steps`` > 0); then, from the second scene on, grow
+the network over the frozen units of earlier scenes, and finally train the new units of the scene's
+path. Earlier scenes' paths only hold frozen units, so their outputs never change (backward transfer
+exactly 0).
 
 In self-supervised mode (paper section 4.4) the scene's training pairs carry no labels: the cell
 search and the growth score on the proxy source's pairs with their colours transferred to the
