@@ -333,6 +333,30 @@ def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Te
     return out
 
 
+
+def rescaled(predict, scale: float, disparity: bool = True):
+    """A predictor that runs ``predict`` on the pair resized by ``scale`` (bilinear, antialiased when
+    shrinking) and answers at the input size: the answer upsampled bilinearly and, for disparities,
+    multiplied by the ratio of the widths, so a network of maxdisp D answers up to about D / scale
+    px (a depth network's metres are not multiplied). ``scale`` 1 returns ``predict`` itself."""
+    if not scale > 0:
+        raise ValueError(f"the scale must be above 0, got {scale}")
+    if scale == 1:
+        return predict
+    import torch.nn.functional as F
+
+    def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        height, width = left.shape[-2:]
+        size = (max(1, round(height * scale)), max(1, round(width * scale)))
+        small = [F.interpolate(x.float(), size=size, mode="bilinear", align_corners=False, antialias=scale < 1)
+                 for x in (left, right)]
+        answer = predict(*small).float()
+        full = F.interpolate(answer[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]
+        return full * (width / size[1]) if disparity else full
+
+    return run
+
+
 class Initialisation:
     """Pretrained weights every method starts from (``--init DIR``: a ``ragstereo pretrain`` folder).
 

@@ -181,3 +181,22 @@ def test_predict_runs_a_pair_in_strips_when_the_whole_does_not_fit(trained, tmp_
     assert np.abs(whole - strips).max() < 0.01
     assert main(args + ["--out", str(tmp_path / "forced.npy"), "--strip-rows", "50"]) == 0
     assert "in 8 strips of 50 rows" in capsys.readouterr().out
+
+
+def test_predict_at_half_scale_answers_at_the_input_size(trained, tmp_path, capsys):
+    left, right = _pair(tmp_path, 48, 72)
+    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
+    assert main(args + ["--out", str(tmp_path / "half.npy"), "--scale", "0.5"]) == 0
+    assert "run at 36x24 (scale 0.5)" in capsys.readouterr().out
+    half, _ = formats.read_npy_disparity(tmp_path / "half.npy")
+    assert half.shape == (48, 72) and np.isfinite(half).all()
+    with pytest.raises(SystemExit) as refused:
+        main(args + ["--out", str(tmp_path / "x.npy"), "--scale", "0"])
+    assert refused.value.code == 2
+    assert "--scale: more than 0 expected" in capsys.readouterr().err and not (tmp_path / "x.npy").exists()
+
+
+def test_evaluate_at_a_scale_names_it(trained, capsys):
+    assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--scale", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "run at scale 0.5" in out and "EPE" in out

@@ -27,7 +27,14 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "what this machine's memory cannot hold even in strips)")
     p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
                    "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
+    scale_option(p)
     camera_options(p)
+
+
+def scale_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scale", type=number(above=0), default=1.0, help="run the network on the pair resized by this "
+                   "factor and answer at the input size (0.5: half size, so disparities up to twice the network's "
+                   "maxdisp; --max-pixels and --strip-rows then count the resized pair)")
 
 
 def camera_options(p: argparse.ArgumentParser) -> None:
@@ -71,7 +78,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data import formats
-    from ragstereo.models import STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, shipped_base_model
+    from ragstereo.models import (STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, rescaled,
+                                  shipped_base_model)
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
@@ -95,18 +103,22 @@ def cmd_predict(args: argparse.Namespace) -> int:
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    rows = plan_strips(model.config, *left.shape[:2], args.max_pixels, args.strip_rows)
+    height, width = (max(1, round(n * args.scale)) for n in left.shape[:2])  # what the network runs on
+    rows = plan_strips(model.config, height, width, args.max_pixels, args.strip_rows)
     if args.scene:
         model.select(args.scene)
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
+    run = model if rows is None else (lambda l, r: forward_in_strips(model, l, r, rows))
     start = time.perf_counter()
     with torch.inference_mode(), precision(device, args.bf16):
         pair = to_t(left), to_t(right)
-        disp = (model(*pair) if rows is None else forward_in_strips(model, *pair, rows))[0].float().cpu().numpy()
+        disp = rescaled(run, args.scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
     seconds = time.perf_counter() - start
     note = _path_note(model)
+    if args.scale != 1:
+        note += f"; run at {width}x{height} (scale {args.scale:g})"
     if rows is not None:
-        note += f"; in {-(-left.shape[0] // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
+        note += f"; in {-(-height // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
     disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)  # a depth model's metres: the PNG code of KITTI depth is the same
     if depth_task:
@@ -114,11 +126,23 @@ def cmd_predict(args: argparse.Namespace) -> int:
         print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, depth {disp.min():.2f}..{disp.max():.2f} m, "
               f"{seconds * 1000:.0f} ms on {device}{note})")
         return 0
-    formats.write_color_disparity(colour, disp, max_disp=manifest["model"]["config"]["maxdisp"])
+    reach = manifest["model"]["config"]["maxdisp"] / args.scale  # the largest disparity it can answer
+    formats.write_color_disparity(colour, disp, max_disp=reach)
     depth = write_depth(out, disp, left, camera, args.edge_threshold) if camera is not None else ""
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
           f"{seconds * 1000:.0f} ms on {device}{note}){depth}")
+    print(saturation_hint(disp, reach, args.scale), end="")
     return 0
+
+
+def saturation_hint(disp, reach: float, scale: float, share: float = 0.02) -> str:
+    """A line for people when over ``share`` of the pixels answer near the largest disparity ``reach``
+    (the pair likely holds larger ones), else empty."""
+    near = float((disp >= 0.9 * reach).mean())
+    if near <= share:
+        return ""
+    return (f"note: {100 * near:.1f} % of the pixels are within 10 % of the largest disparity this run can answer "
+            f"({reach:g} px); if the pair holds larger ones, try --scale {scale / 2:g}\n")
 
 
 def _path_note(model) -> str:
@@ -231,13 +255,14 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights)")
+    scale_option(p)
 
 
 @command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
-    from ragstereo.models import load_model, model_scenes
+    from ragstereo.models import load_model, model_scenes, rescaled
     from ragstereo.training import evaluate
 
     device = resolve_device(args.device)
@@ -249,9 +274,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         for scene in stream:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
-            rows[scene.name] = evaluate(model, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
+            predict = rescaled(model, args.scale, disparity=model.config.task != "depth")
+            rows[scene.name] = evaluate(predict, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
                                         bf16=args.bf16, net=model.config)
-    print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split")
+    scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
+    print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():
         if model.config.task == "depth":
             print(f"{name:14s} RMSE {r['rmse']:7.3f} m   REL {r['rel']:.3f}   log10 {r['log10']:.3f}   "
