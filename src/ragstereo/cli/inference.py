@@ -27,14 +27,14 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "what this machine's memory cannot hold even in strips)")
     p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
                    "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
-    scale_option(p)
+    scale_option(p, "; --max-pixels and --strip-rows then count the resized pair")
     camera_options(p)
 
 
-def scale_option(p: argparse.ArgumentParser) -> None:
+def scale_option(p: argparse.ArgumentParser, more: str = "") -> None:
     p.add_argument("--scale", type=number(above=0), default=1.0, help="run the network on the pair resized by this "
                    "factor and answer at the input size (0.5: half size, so disparities up to twice the network's "
-                   "maxdisp; --max-pixels and --strip-rows then count the resized pair)")
+                   f"maxdisp{more})")
 
 
 def camera_options(p: argparse.ArgumentParser) -> None:
