@@ -333,6 +333,10 @@ def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Te
     return out
 
 
+def scaled_size(height: int, width: int, scale: float) -> tuple[int, int]:
+    """The size :func:`rescaled` runs a ``height`` x ``width`` pair at (at least 1 x 1)."""
+    return max(1, round(height * scale)), max(1, round(width * scale))
+
 
 def rescaled(predict, scale: float, disparity: bool = True):
     """A predictor that runs ``predict`` on the pair resized by ``scale`` (bilinear, antialiased when
@@ -347,7 +351,7 @@ def rescaled(predict, scale: float, disparity: bool = True):
 
     def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         height, width = left.shape[-2:]
-        size = (max(1, round(height * scale)), max(1, round(width * scale)))
+        size = scaled_size(height, width, scale)
         small = [F.interpolate(x.float(), size=size, mode="bilinear", align_corners=False, antialias=scale < 1)
                  for x in (left, right)]
         answer = predict(*small).float()

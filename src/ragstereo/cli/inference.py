@@ -79,7 +79,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     from ragstereo.data import formats
     from ragstereo.models import (STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, rescaled,
-                                  shipped_base_model)
+                                  scaled_size, shipped_base_model)
     from ragstereo.training import precision
 
     device = resolve_device(args.device)
@@ -103,7 +103,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    height, width = (max(1, round(n * args.scale)) for n in left.shape[:2])  # what the network runs on
+    height, width = scaled_size(*left.shape[:2], args.scale)  # what the network runs on
     rows = plan_strips(model.config, height, width, args.max_pixels, args.strip_rows)
     if args.scene:
         model.select(args.scene)
@@ -270,11 +270,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     rows = {}
+    predict = rescaled(model, args.scale, disparity=model.config.task != "depth")
     with torch.inference_mode():
         for scene in stream:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
-            predict = rescaled(model, args.scale, disparity=model.config.task != "depth")
             rows[scene.name] = evaluate(predict, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
                                         bf16=args.bf16, net=model.config)
     scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
