@@ -21,32 +21,18 @@ import torch
 import torch.nn.functional as F
 
 from ragstereo.cli.common import size_type
+from ragstereo.data.retexture import random_texture
 from ragstereo.models import load_model, shipped_base_model
 
 TEXTURES = (0.0, 1.0, 2.0)  # Gaussian sigma of the noise, px (0: per-pixel noise)
 MARGIN = 10
 
 
-def noise(height: int, width: int, sigma: float, generator: torch.Generator) -> torch.Tensor:
-    """(3, H, W) noise in [0, 1], blurred by a Gaussian of ``sigma`` px and stretched back to [0, 1]."""
-    image = torch.rand(3, height, width, generator=generator)
-    if sigma > 0:
-        radius = int(3 * sigma)
-        x = torch.arange(-radius, radius + 1, dtype=torch.float32)
-        kernel = torch.exp(-x**2 / (2 * sigma**2))
-        kernel = kernel / kernel.sum()
-        padded = F.pad(image[:, None], (radius,) * 4, mode="reflect")
-        image = F.conv2d(F.conv2d(padded, kernel.view(1, 1, 1, -1)), kernel.view(1, 1, -1, 1))[:, 0]
-        low, high = image.amin((1, 2), keepdim=True), image.amax((1, 2), keepdim=True)
-        image = (image - low) / (high - low)
-    return image
-
-
 def random_dot_pair(height: int, width: int, disparity: float, sigma: float,
                     generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """Left and right (3, H, W) views of a fronto-parallel noise plane at ``disparity`` px."""
     pad = int(np.ceil(disparity)) + 1
-    texture = noise(height, width + pad, sigma, generator)
+    texture = random_texture(height, width + pad, sigma, generator)
     xs = torch.arange(width, dtype=torch.float32)
 
     def view(shift: float) -> torch.Tensor:

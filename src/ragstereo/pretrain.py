@@ -45,7 +45,7 @@ def _uniform_paths(supernet: StereoNet, seed: int):
     return predict
 
 
-def _resume(folder: Path, net: StereoNet, source_name: str) -> tuple[int, list]:
+def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0) -> tuple[int, list]:
     """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none)."""
     if not (folder / "manifest.json").is_file():
         return 0, []
@@ -53,6 +53,9 @@ def _resume(folder: Path, net: StereoNet, source_name: str) -> tuple[int, list]:
     state = manifest.get("pretrain", {})
     if state.get("source", SOURCE) != source_name:
         raise ValueError(f"{folder} holds a pretraining on {state.get('source')}, not {source_name}; choose a new --out")
+    if state.get("retexture", 0.0) != retexture:
+        raise ValueError(f"{folder} holds a pretraining with --retexture {state.get('retexture', 0.0)}, not {retexture}; "
+                         "choose a new --out")
     net.load_state_dict(tensors)
     return int(state.get("steps_done", 0)), list(state.get("curve", []))
 
@@ -65,7 +68,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         raise ValueError(f"pretrain kind must be one of {KINDS}, got {kind!r}")
     net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
     folder = out / kind / "model"
-    done, curve = _resume(folder, net, source_name)
+    done, curve = _resume(folder, net, source_name, preset.train.retexture)
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
     predict = _uniform_paths(net, seed) if kind == "supernet" else net
@@ -83,7 +86,8 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         manifest = {"model": {"type": "stereonet" if kind == "base" else "supernet", "config": net.config.to_dict(),
                               "genotype": None if net.genotype is None else net.genotype.to_dict(),
                               "scenes": ["pretrain"]},
-                    "pretrain": {"kind": kind, "source": source_name, "preset": preset.name, "seed": seed,
+                    "pretrain": {"kind": kind, "source": source_name, "retexture": preset.train.retexture,
+                                 "preset": preset.name, "seed": seed,
                                  "steps": steps, "steps_done": done, "curve": curve, **(meta or {})}}
         save_checkpoint(folder, net.state_dict(), manifest)
     return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
@@ -110,7 +114,7 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
     results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name)
                for kind in (KINDS if supernet else KINDS[:1])}
-    summary = {"source": source_name, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
+    summary = {"source": source_name, "retexture": preset.train.retexture, "pairs": len(source.train), "preset": preset.name, "seed": seed, "runs": results}
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name)
     return summary

@@ -23,6 +23,7 @@ from tqdm import tqdm
 from ragstereo import distributed
 from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
+from ragstereo.data.retexture import retexture
 from ragstereo.data.transforms import color_augment, random_crop
 from ragstereo.losses import self_supervised_loss, silog_loss, supervised_loss
 from ragstereo.metrics import ground_truth, meter_for
@@ -50,6 +51,7 @@ class TrainConfig:
     workers: int = 0
     bf16: bool = False           # bfloat16 autocast (CPU or CUDA) for forward and loss, and for evaluation; fp32 weights
     eval_batch: int = 4          # evaluation pairs per forward pass (pairs of one size only); results do not depend on it
+    retexture: float = 0.0       # share of labelled training pairs whose images become random dots (data.retexture)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -69,6 +71,9 @@ def lr_factor(step: int, config: TrainConfig) -> float:
 
 def make_transform(config: TrainConfig):
     def transform(sample, generator):
+        # no draw when off, so the crops of every run without it stay as they were
+        if config.retexture > 0 and "disparity" in sample and float(torch.rand(1, generator=generator)) < config.retexture:
+            sample = retexture(sample, generator)
         _, h, w = sample["left"].shape
         crop = (min(config.crop[0], h), min(config.crop[1], w))
         sample = random_crop(sample, crop, generator)

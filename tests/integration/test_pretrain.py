@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from ragstereo.cli import main
 from ragstereo.models import load_model
 
@@ -130,3 +132,19 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     assert np.abs(got - want).max() < 1e-5
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
                  "--init", "pretrained:gone"]) == 2
+
+
+def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_another(tmp_path, capsys):
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--retexture", "0.5"]) == 0
+    assert json.loads((out / "pretrain.json").read_text())["retexture"] == 0.5
+    assert load_model(out / "base" / "model")[1]["pretrain"]["retexture"] == 0.5
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet"]) != 0
+    assert "with --retexture 0.5, not 0.0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        main(["pretrain", "--out", str(tmp_path / "other"), "--retexture", "1.5"])
+    assert exit_info.value.code == 2 and "at most 1 expected" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists()

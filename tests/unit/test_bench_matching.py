@@ -31,11 +31,6 @@ def test_half_pixel_disparity_interpolates_between_neighbours(bench):
     torch.testing.assert_close(right[:, :, :27], (left[:, :, 2:29] + left[:, :, 3:30]) / 2, atol=1e-5, rtol=0)
 
 
-def test_noise_fills_the_unit_range(bench):
-    image = bench.noise(30, 30, 1.0, torch.Generator().manual_seed(0))
-    assert float(image.min()) == pytest.approx(0.0, abs=1e-6) and float(image.max()) == pytest.approx(1.0, abs=1e-6)
-
-
 def test_score_ignores_the_border_and_the_unseen_strip(bench):
     disp = np.full((40, 60), 7.0, dtype=np.float32)
     disp[:bench.MARGIN] = 100.0  # the top border

@@ -30,8 +30,9 @@ def size_type(text: str) -> tuple[int, int]:
     return h, w
 
 
-def number(kind=float, at_least: float | None = None, above: float | None = None):
-    """An argparse type: a finite ``kind`` (int or float), at least ``at_least`` / above ``above``."""
+def number(kind=float, at_least: float | None = None, above: float | None = None, at_most: float | None = None):
+    """An argparse type: a finite ``kind`` (int or float), at least ``at_least`` / above ``above`` /
+    at most ``at_most``."""
 
     def parse(text: str):
         try:
@@ -44,6 +45,8 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
             raise argparse.ArgumentTypeError(f"at least {at_least:g} expected, got {text}")
         if above is not None and value <= above:
             raise argparse.ArgumentTypeError(f"more than {above:g} expected, got {text}")
+        if at_most is not None and value > at_most:
+            raise argparse.ArgumentTypeError(f"at most {at_most:g} expected, got {text}")
         return value
 
     parse.__name__ = kind.__name__  # argparse names the type in its messages

@@ -99,6 +99,9 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
     p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
+    p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0, help="share (0-1) of the training pairs whose "
+                   "images are replaced by random dots over the same geometry, so that only matching explains their "
+                   "disparities (default 0)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
@@ -106,11 +109,13 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
 @command("pretrain", "pretrain the base network and the supernet on procedural flying objects")(_pretrain_options)
 def cmd_pretrain(args: argparse.Namespace) -> int:
     import sys
+    from dataclasses import replace
 
     from ragstereo.presets import get_preset
     from ragstereo.pretrain import pretrain
 
     preset = get_preset(args.preset)
+    preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
     with folder_lock(args.out, "pretraining folder"):
