@@ -18,10 +18,9 @@ import argparse
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from ragstereo.cli.common import size_type
-from ragstereo.data.retexture import random_texture
+from ragstereo.data.retexture import random_texture, sample_columns
 from ragstereo.models import load_model, shipped_base_model
 
 TEXTURES = (0.0, 1.0, 2.0)  # Gaussian sigma of the noise, px (0: per-pixel noise)
@@ -33,15 +32,8 @@ def random_dot_pair(height: int, width: int, disparity: float, sigma: float,
     """Left and right (3, H, W) views of a fronto-parallel noise plane at ``disparity`` px."""
     pad = int(np.ceil(disparity)) + 1
     texture = random_texture(height, width + pad, sigma, generator)
-    xs = torch.arange(width, dtype=torch.float32)
-
-    def view(shift: float) -> torch.Tensor:
-        gx = (xs + shift) / (width + pad - 1) * 2 - 1
-        gy = torch.linspace(-1, 1, height)
-        grid = torch.stack(torch.broadcast_tensors(gx[None, :], gy[:, None]), -1)[None]
-        return F.grid_sample(texture[None], grid, mode="bilinear", align_corners=True)[0]
-
-    return view(0.0), view(float(disparity))
+    xs = torch.arange(width, dtype=torch.float32).expand(height, -1)
+    return sample_columns(texture, xs), sample_columns(texture, xs + float(disparity))
 
 
 def scored(disp: np.ndarray, disparity: float) -> float:

@@ -99,9 +99,9 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
     p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
-    p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0, help="share (0-1) of the training pairs whose "
-                   "images are replaced by random dots over the same geometry, so that only matching explains their "
-                   "disparities (default 0)")
+    p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0,
+                   help="share (0-1) of the training pairs whose images are replaced by random dots over the same "
+                   "geometry, so that only matching explains their disparities (default 0)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 

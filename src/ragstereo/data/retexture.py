@@ -34,6 +34,14 @@ def random_texture(height: int, width: int, sigma: float, generator: torch.Gener
     return image
 
 
+def sample_columns(image: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """(C, H, W) ``image`` read at column ``x`` (H, W') of each row (bilinear; 0 outside)."""
+    h, w = image.shape[1:]
+    rows = torch.linspace(-1, 1, h)[:, None]
+    grid = torch.stack(torch.broadcast_tensors(x / (w - 1) * 2 - 1, rows), -1)
+    return F.grid_sample(image[None], grid[None], mode="bilinear", align_corners=True)[0]
+
+
 def right_view_disparity(disparity: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """The right view's disparity (H, W) and where it is known, from the left view's.
 
@@ -77,7 +85,6 @@ def retexture(sample: dict, generator: torch.Generator) -> dict:
     left, elsewhere = draw(), draw()
     disp_right, seen = right_view_disparity(disparity, valid)
     source = torch.arange(w, dtype=torch.float32) + disp_right  # where the left view sees it
-    grid = torch.stack(torch.broadcast_tensors(source / (w - 1) * 2 - 1, torch.linspace(-1, 1, h)[:, None]), -1)
-    right = F.grid_sample(left[None], grid[None], mode="bilinear", align_corners=True)[0]
+    right = sample_columns(left, source)
     right = torch.where((seen & (source <= w - 1))[None], right, elsewhere)
     return {**sample, "left": left, "right": right}
