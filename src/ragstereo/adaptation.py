@@ -1,4 +1,5 @@
-"""Online adaptation during inference (``stream --adapt``), after MADNet (Tonioni et al., CVPR 2019).
+"""Adaptation during inference: online over a stream (``stream --adapt``), after MADNet (Tonioni et
+al., CVPR 2019), and per pair (``predict --refine``, :func:`refined`).
 
 Each incoming frame runs the path chosen for it; the photometric + smoothness loss of that
 prediction (no ground truth) is back-propagated and one Adam step (lr 1e-4 by default) moves:
@@ -19,6 +20,10 @@ running statistics (eval mode); its affine weights adapt with the rest of a bloc
 The model in memory changes; the saved one never does (``save_adapted`` writes a copy elsewhere).
 Units shared by several scenes' paths (RAG's reused units) change for all of them: adaptation in
 place forgets, which is what ``learn`` avoids.
+
+Per pair, :func:`refined` takes a number of Adam steps on every weight with the same loss on the
+one pair it answers, answers with the adapted weights and then restores the model's: each pair
+starts from the model as saved, and nothing is learned across pairs.
 """
 
 from __future__ import annotations
@@ -119,3 +124,51 @@ def save_adapted(source: str | Path, model, out: str | Path, adaptation: dict) -
         raise ValueError(f"the adapted weights do not match the checkpoint's ({missing[0]} is not in it)")
     tensors = {**tensors, **{k: v.detach().cpu().contiguous() for k, v in state.items()}}
     return save_checkpoint(out, tensors, {**manifest, "adapted": {**adaptation, "from": str(Path(source).resolve())}})
+
+
+def refined(predict, module: torch.nn.Module, steps: int, lr: float = 1e-3, smooth_weight: float = 0.1,
+            progress: bool = False):
+    """A predictor that adapts ``module`` to each pair before answering it.
+
+    ``predict(left, right)`` answers with ``module``'s weights; for every call, ``steps`` Adam steps
+    (learning rate ``lr``) of the self-supervised loss of its answer on that pair (photometric +
+    ``smooth_weight`` x edge-aware smoothness, no ground truth) move every weight of ``module``,
+    the adapted network answers, and ``module``'s weights are restored. BatchNorm keeps its running
+    statistics. A batch of pairs is adapted to jointly. ``steps`` 0 returns ``predict`` itself.
+    """
+    if steps < 0 or int(steps) != steps:
+        raise ValueError(f"the refinement steps must be a whole number >= 0, got {steps}")
+    if not (lr > 0 and math.isfinite(lr)):
+        raise ValueError(f"the refinement learning rate must be positive, got {lr}")
+    if steps == 0:
+        return predict
+    from tqdm import tqdm
+
+    def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        with torch.inference_mode(False):  # callers answer under inference mode; this needs gradients
+            saved = {k: v.detach().clone() for k, v in module.state_dict().items()}
+            params = list(module.parameters())
+            flags = [p.requires_grad for p in params]
+            was_training = module.training
+            left, right = left.clone(), right.clone()  # inference tensors cannot be saved for backward
+            try:
+                module.eval()
+                for p in params:
+                    p.requires_grad_(True)
+                optimizer = torch.optim.Adam(params, lr=lr)
+                with torch.enable_grad():
+                    for _ in tqdm(range(steps), desc="refine on the pair", unit="step", leave=False,
+                                  disable=not progress):
+                        loss = self_supervised_loss(predict(left, right).float(), left, right, smooth_weight)
+                        optimizer.zero_grad(set_to_none=True)
+                        loss.backward()
+                        optimizer.step()
+                with torch.no_grad():
+                    return predict(left, right).detach().clone()  # not a view of weights about to be restored
+            finally:
+                module.load_state_dict(saved)
+                for p, flag in zip(params, flags):
+                    p.requires_grad_(flag)
+                module.train(was_training)
+
+    return run

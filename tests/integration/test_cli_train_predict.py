@@ -200,3 +200,26 @@ def test_evaluate_at_a_scale_names_it(trained, capsys):
     assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--scale", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "run at scale 0.5" in out and "EPE" in out
+
+
+def test_predict_and_evaluate_refine_on_each_pair_and_leave_the_model_as_saved(trained, tmp_path, capsys):
+    left, right = _pair(tmp_path, 24, 40)
+    weights = {p.name: p.read_bytes() for p in (trained / "model").iterdir() if p.is_file()}
+    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
+    assert main(args + ["--out", str(tmp_path / "plain.npy")]) == 0
+    assert main(args + ["--out", str(tmp_path / "refined.npy"), "--refine", "2"]) == 0
+    assert "refined on the pair for 2 steps (lr 0.001)" in capsys.readouterr().out
+    plain, _ = formats.read_npy_disparity(tmp_path / "plain.npy")
+    refined, _ = formats.read_npy_disparity(tmp_path / "refined.npy")
+    assert refined.shape == plain.shape and not np.array_equal(refined, plain)
+    assert {p.name: p.read_bytes() for p in (trained / "model").iterdir() if p.is_file()} == weights
+    assert main(args + ["--out", str(tmp_path / "strips.npy"), "--refine", "2", "--strip-rows", "12"]) == 2
+    assert "--refine adapts on the whole pair" in capsys.readouterr().err and not (tmp_path / "strips.npy").exists()
+    with pytest.raises(SystemExit) as refused:
+        main(args + ["--out", str(tmp_path / "x.npy"), "--refine", "-1"])
+    assert refused.value.code == 2 and not (tmp_path / "x.npy").exists()
+    assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--refine", "1",
+                 "--limit", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "refined on each pair for 1 steps (lr 0.001), the first 1 pairs of each scene" in out
+    assert out.count("(1 pairs)") == 4

@@ -48,6 +48,9 @@ def test_a_depth_model_predicts_from_the_left_view_and_evaluates_in_metres(depth
     depth, valid = formats.read_disparity(tmp_path / "d.png", "kitti")
     assert valid.all() and 0 < depth.min() and depth.max() < model.config.max_depth
     assert "m," in capsys.readouterr().out and (tmp_path / "d_color.png").is_file()
+    assert main(["predict", "--model", str(depth_runs / "rag"), "--left", str(record.left),
+                 "--out", str(tmp_path / "r.png"), "--refine", "2"]) == 2
+    assert "a depth model reads the left view only" in capsys.readouterr().err and not (tmp_path / "r.png").exists()
     assert main(["evaluate", "--model", str(depth_runs / "rag"), "--preset", "smoke"]) == 0
     printed = capsys.readouterr().out
     last = RunResults.read(depth_runs / "rag").depth["rmse"][-1]

@@ -28,6 +28,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
                    "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
     scale_option(p, "; --max-pixels and --strip-rows then count the resized pair")
+    refine_options(p)
     camera_options(p)
 
 
@@ -35,6 +36,18 @@ def scale_option(p: argparse.ArgumentParser, more: str = "") -> None:
     p.add_argument("--scale", type=number(above=0), default=1.0, help="run the network on the pair resized by this "
                    "factor and answer at the input size (0.5: half size, so disparities up to twice the network's "
                    f"maxdisp{more})")
+
+
+DEPTH_REFINE = ("--refine adapts a stereo network by rebuilding the left view from the right one; a depth model "
+                "reads the left view only")
+
+
+def refine_options(p: argparse.ArgumentParser, per: str = "the pair") -> None:
+    p.add_argument("--refine", type=number(int, at_least=0), default=0, metavar="STEPS",
+                   help=f"before answering, adapt the network to {per} for this many steps of the self-supervised "
+                   "loss (photometric + smoothness; no ground truth), from the saved weights each time; the saved "
+                   "model does not change (default 0: off; about 1 s a step for 370 x 250 on 2 CPU cores)")
+    p.add_argument("--refine-lr", type=number(above=0), default=1e-3, help="Adam learning rate of --refine")
 
 
 def camera_options(p: argparse.ArgumentParser) -> None:
@@ -78,6 +91,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.data import formats
+    from ragstereo.adaptation import refined
     from ragstereo.models import (STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, rescaled,
                                   scaled_size, shipped_base_model)
     from ragstereo.training import precision
@@ -88,6 +102,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     camera = resolve_camera(args)
     if args.right is None and not depth_task:
         raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")
+    if depth_task and args.refine:
+        raise ValueError(DEPTH_REFINE)
     if depth_task and camera is not None:
         raise ValueError("the camera options turn disparity into depth; a depth model answers in metres already")
     left = formats.read_image(args.left)
@@ -105,10 +121,14 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     height, width = scaled_size(*left.shape[:2], args.scale)  # what the network runs on
     rows = plan_strips(model.config, height, width, args.max_pixels, args.strip_rows)
+    if rows is not None and args.refine:
+        raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
+                         "to fit the memory; shrink it with --scale (or leave --refine out)")
     if args.scene:
         model.select(args.scene)
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
     run = model if rows is None else (lambda l, r: forward_in_strips(model, l, r, rows))
+    run = refined(run, model, args.refine, args.refine_lr, progress=True)
     start = time.perf_counter()
     with torch.inference_mode(), precision(device, args.bf16):
         pair = to_t(left), to_t(right)
@@ -117,6 +137,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     note = _path_note(model)
     if args.scale != 1:
         note += f"; run at {width}x{height} (scale {args.scale:g})"
+    if args.refine:
+        note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
     if rows is not None:
         note += f"; in {-(-height // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
     disp = np.clip(disp, 0.0, None)
@@ -255,29 +277,39 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights)")
+    p.add_argument("--limit", type=number(int, at_least=1), metavar="N", help="the first N pairs of each scene's "
+                   "split only (default: all)")
     scale_option(p)
+    refine_options(p, "each pair")
 
 
 @command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
+    from ragstereo.adaptation import refined
     from ragstereo.models import load_model, model_scenes, rescaled
     from ragstereo.training import evaluate
 
     device = resolve_device(args.device)
     model, manifest = load_model(model_dir(args.model), device)
+    if model.config.task == "depth" and args.refine:
+        raise ValueError(DEPTH_REFINE)
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     rows = {}
-    predict = rescaled(model, args.scale, disparity=model.config.task != "depth")
+    predict = rescaled(refined(model, model, args.refine, args.refine_lr), args.scale,
+                       disparity=model.config.task != "depth")
     with torch.inference_mode():
         for scene in stream:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
-            rows[scene.name] = evaluate(predict, getattr(scene, args.split), device, desc=f"{args.split} {scene.name}",
+            records = list(getattr(scene, args.split))[:args.limit]
+            rows[scene.name] = evaluate(predict, records, device, desc=f"{args.split} {scene.name}",
                                         bf16=args.bf16, net=model.config)
     scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
+    scaled += f", refined on each pair for {args.refine} steps (lr {args.refine_lr:g})" if args.refine else ""
+    scaled += f", the first {args.limit} pairs of each scene" if args.limit else ""
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():
         if model.config.task == "depth":
