@@ -133,13 +133,14 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
 
 def shifted_pair(size: tuple[int, int], disparity: int,
                  generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """A textured left image (1, 3, H, W) and its right view, the left shifted by ``disparity`` pixels:
-    a pair whose answer depends on both images (uniform noise on both sides hardly does)."""
+    """A textured left image (1, 3, H, W) and its right view, where the left pixel x is the right pixel
+    x - ``disparity`` (a constant disparity, as a right camera sees it): a pair whose answer depends on
+    both images (uniform noise on both sides hardly does)."""
     h, w = size
     coarse = torch.rand(1, 3, h // 4 + 1, w // 4 + 1, generator=generator)
     texture = torch.nn.functional.interpolate(coarse, size=(h, w + disparity), mode="bilinear", align_corners=False)
     texture = (0.7 * texture + 0.3 * torch.rand(1, 3, h, w + disparity, generator=generator)).clamp(0, 1)
-    return texture[..., disparity:].contiguous(), texture[..., :w].contiguous()
+    return texture[..., :w].contiguous(), texture[..., disparity:].contiguous()
 
 
 def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tuple[int, int]]) -> dict[str, float]:

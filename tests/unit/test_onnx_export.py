@@ -13,7 +13,7 @@ pytest.importorskip("onnxscript")
 def test_shifted_pair_is_the_left_view_moved_by_the_disparity():
     left, right = shifted_pair((24, 40), 5, torch.Generator().manual_seed(0))
     assert left.shape == right.shape == (1, 3, 24, 40)
-    assert torch.equal(left[..., :35], right[..., 5:])  # the left pixel x is the right pixel x - d
+    assert torch.equal(left[..., 5:], right[..., :35])  # the left pixel x is the right pixel x - d
 
 
 def test_exported_path_uses_the_right_image_as_pytorch_does(tmp_path, sensitive_net):

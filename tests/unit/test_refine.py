@@ -9,10 +9,7 @@ from ragstereo.losses import self_supervised_loss
 
 
 def _pair(disparity=5):
-    """A textured pair whose left view is the right one moved ``disparity`` px to the right (shifted_pair's
-    views swapped: its own pair answers -d)."""
-    right, left = shifted_pair((36, 72), disparity, torch.Generator().manual_seed(3))
-    return left, right
+    return shifted_pair((36, 72), disparity, torch.Generator().manual_seed(3))
 
 
 class ConstantDisparity(torch.nn.Module):
