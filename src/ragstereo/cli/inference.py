@@ -46,7 +46,7 @@ def refine_options(p: argparse.ArgumentParser, per: str = "the pair") -> None:
     p.add_argument("--refine", type=number(int, at_least=0), default=0, metavar="STEPS",
                    help=f"before answering, adapt the network to {per} for this many steps of the self-supervised "
                    "loss (photometric + smoothness; no ground truth), from the saved weights each time; the saved "
-                   "model does not change (default 0: off; about 1 s a step for 370 x 250 on 2 CPU cores)")
+                   "model does not change (default 0: off; about 2 s a step for 370 x 250 on 2 CPU cores)")
     p.add_argument("--refine-lr", type=number(above=0), default=1e-3, help="Adam learning rate of --refine")
 
 
@@ -90,8 +90,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
     import numpy as np
     import torch
 
-    from ragstereo.data import formats
     from ragstereo.adaptation import refined
+    from ragstereo.data import formats
     from ragstereo.models import (STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, rescaled,
                                   scaled_size, shipped_base_model)
     from ragstereo.training import precision
