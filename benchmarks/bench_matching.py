@@ -20,7 +20,8 @@ import numpy as np
 import torch
 
 from ragstereo.cli.common import size_type
-from ragstereo.data.retexture import random_texture, sample_columns
+from ragstereo.data.retexture import random_texture
+from ragstereo.losses import warp_right_to_left
 from ragstereo.models import load_model, shipped_base_model
 
 TEXTURES = (0.0, 1.0, 2.0)  # Gaussian sigma of the noise, px (0: per-pixel noise)
@@ -32,8 +33,8 @@ def random_dot_pair(height: int, width: int, disparity: float, sigma: float,
     """Left and right (3, H, W) views of a fronto-parallel noise plane at ``disparity`` px."""
     pad = int(np.ceil(disparity)) + 1
     texture = random_texture(height, width + pad, sigma, generator)
-    xs = torch.arange(width, dtype=torch.float32).expand(height, -1)
-    return sample_columns(texture, xs), sample_columns(texture, xs + float(disparity))
+    shift = torch.full((1, height, width + pad), -float(disparity))  # the right view reads x + d
+    return texture[:, :, :width], warp_right_to_left(texture[None], shift)[0][0][:, :, :width]
 
 
 def scored(disp: np.ndarray, disparity: float) -> float:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ragstereo.losses import warp_right_to_left
+
 SIGMAS = (0.0, 0.7, 1.5, 3.0)  # Gaussian blur of the noise, px: per-pixel dots to blobs
 SAME_SURFACE = 1.0             # neighbours whose disparities differ less than this (px) lie on one surface
 
@@ -32,14 +34,6 @@ def random_texture(height: int, width: int, sigma: float, generator: torch.Gener
         low, high = image.amin((1, 2), keepdim=True), image.amax((1, 2), keepdim=True)
         image = (image - low) / (high - low).clamp_min(1e-6)
     return image
-
-
-def sample_columns(image: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """(C, H, W) ``image`` read at column ``x`` (H, W') of each row (bilinear; 0 outside)."""
-    h, w = image.shape[1:]
-    rows = torch.linspace(-1, 1, h)[:, None]
-    grid = torch.stack(torch.broadcast_tensors(x / (w - 1) * 2 - 1, rows), -1)
-    return F.grid_sample(image[None], grid[None], mode="bilinear", align_corners=True)[0]
 
 
 def right_view_disparity(disparity: torch.Tensor, valid: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -85,6 +79,6 @@ def retexture(sample: dict, generator: torch.Generator) -> dict:
     left, elsewhere = draw(), draw()
     disp_right, seen = right_view_disparity(disparity, valid)
     source = torch.arange(w, dtype=torch.float32) + disp_right  # where the left view sees it
-    right = sample_columns(left, source)
+    right = warp_right_to_left(left[None], -disp_right[None])[0][0]  # left read at source
     right = torch.where((seen & (source <= w - 1))[None], right, elsewhere)
     return {**sample, "left": left, "right": right}
