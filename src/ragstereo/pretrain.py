@@ -22,7 +22,7 @@ import torch
 from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES, cache_dir, get_benchmark, load_benchmark
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
-from ragstereo.nn.network import StereoNet, count_parameters
+from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
 from ragstereo.presets import Preset
 from ragstereo.search.cells import CHOICES, choice_dict
@@ -55,6 +55,11 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
         raise ValueError(f"{folder} holds a pretraining on {state.get('source')}, not {source_name}; choose a new --out")
     if state.get("retexture", 0.0) != retexture:
         raise ValueError(f"{folder} holds a pretraining with --retexture {state.get('retexture', 0.0)}, not {retexture}; "
+                         "choose a new --out")
+    saved = NetConfig.from_dict(manifest["model"]["config"])
+    if saved != net.config:
+        changed = sorted(k for k, v in saved.to_dict().items() if net.config.to_dict()[k] != v)
+        raise ValueError(f"{folder} holds a pretraining of another network (its {', '.join(changed)} differ); "
                          "choose a new --out")
     net.load_state_dict(tensors)
     return int(state.get("steps_done", 0)), list(state.get("curve", []))

@@ -27,17 +27,18 @@ def test_pretrain_writes_both_networks_and_continues_an_interrupted_run(tmp_path
     assert "base: 8 steps" in capsys.readouterr().out
 
 
-def test_pretrain_on_the_planes_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys):
+@pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots"])
+def test_pretrain_on_another_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys, source):
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
-                 "--device", "cpu", "--no-supernet", "--source", "synthetic-flying-planes"]) == 0
-    assert json.loads((out / "pretrain.json").read_text())["source"] == "synthetic-flying-planes"
+                 "--device", "cpu", "--no-supernet", "--source", source]) == 0
+    assert json.loads((out / "pretrain.json").read_text())["source"] == source
     _, manifest = load_model(out / "base" / "model")
-    assert manifest["pretrain"]["source"] == "synthetic-flying-planes"
+    assert manifest["pretrain"]["source"] == source
     capsys.readouterr()
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
                  "--device", "cpu", "--no-supernet"]) != 0
-    assert "holds a pretraining on synthetic-flying-planes, not synthetic-flying" in capsys.readouterr().err
+    assert f"holds a pretraining on {source}, not synthetic-flying" in capsys.readouterr().err
 
 
 def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, capsys):
@@ -148,3 +149,19 @@ def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_anoth
         main(["pretrain", "--out", str(tmp_path / "other"), "--retexture", "1.5"])
     assert exit_info.value.code == 2 and "at most 1 expected" in capsys.readouterr().err
     assert not (tmp_path / "other").exists()
+
+
+def test_pretrain_with_correlation_groups_keeps_them_and_refuses_to_continue_without(tmp_path, capsys):
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--correlation-groups", "4"]) == 0
+    model, _ = load_model(out / "base" / "model")
+    assert model.config.correlation_groups == 4  # smoke: 3 x 4 feature channels, 4 groups of 3
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet"]) != 0
+    assert "another network (its correlation_groups differ)" in capsys.readouterr().err
+    assert main(["pretrain", "--out", str(tmp_path / "odd"), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--correlation-groups", "5"]) != 0
+    assert "correlation_groups must be 0 or divide the 12 feature channels" in capsys.readouterr().err
+    assert not (tmp_path / "odd").exists()

@@ -93,8 +93,9 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
     p.add_argument("--source", default=PRETRAINING_SOURCES[0], choices=PRETRAINING_SOURCES,
-                   help="what to pretrain on: the flying boxes (the shipped pretraining's), or the boxes with a floor "
-                   "at a random height and slanted planes")
+                   help="what to pretrain on: the flying boxes (the shipped pretraining's), the boxes with a floor "
+                   "at a random height and slanted planes, or random-dot pairs of random planes (only matching "
+                   "explains them)")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
@@ -102,6 +103,9 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0,
                    help="share (0-1) of the training pairs whose images are replaced by random dots over the same "
                    "geometry, so that only matching explains their disparities (default 0)")
+    p.add_argument("--correlation-groups", type=number(int, at_least=0), default=0, metavar="G",
+                   help="add G group-wise correlation channels to the cost volume (0, the default and the shipped "
+                   "base's: concatenation only); G must divide the feature channels (3 x feature width)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
@@ -115,7 +119,8 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from ragstereo.pretrain import pretrain
 
     preset = get_preset(args.preset)
-    preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
+    preset = replace(preset, train=replace(preset.train, retexture=args.retexture),
+                     net=replace(preset.net, correlation_groups=args.correlation_groups))
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
     with folder_lock(args.out, "pretraining folder"):

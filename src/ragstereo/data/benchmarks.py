@@ -86,6 +86,9 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "degrees (disparity gradients the boxes' fronts lack)",
                   (SceneRef("flying-planes", "drivingstereo", "flying-planes"),),
                   (SceneSpec("flying-planes", "any", ("flying-planes",)),)),
+    BenchmarkSpec("synthetic-dots", "random-dot pairs of random planes (a slanted background and 0-8 slanted "
+                  "rectangles, disparities spread over the range): no scene to recognise, only matching explains them",
+                  (SceneRef("dots", "drivingstereo", "dots"),), (SceneSpec("dots", "neutral", ("dots",)),)),
     BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "
                   "rainy-2 (each weather's first visit on open roads and in the city, its second in residential "
                   "streets and on campus: the task-order study's repetition)",
@@ -118,7 +121,7 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 )}
 
 
-PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes")
+PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots")
 """The benchmarks ``ragstereo pretrain`` trains on: the shipped pretraining's first."""
 
 

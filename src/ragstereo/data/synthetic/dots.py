@@ -1,0 +1,75 @@
+"""Random-dot pairs of random planes: a pretraining source that only matching can explain.
+
+Each pair's left-view disparity is piecewise planar: a background plane and 0-8 rectangles in
+front of it, each a plane of its own (disparity ``a + b x + c y``, its level uniform over the
+range, slanted up to :data:`MAX_SLOPE` px per px and within the range over the whole image), painted far to near so that what covers a
+region is (on average over the image) nearer than what it covers. The images are random dots over that geometry
+(:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
+the right view the same noise moved by what the right camera sees), then each view goes through
+its own camera (:mod:`camera`: blur, vignetting, gain, white balance, noise). There is no scene
+to recognise: the disparities are uniform over the range wherever they are in the image.
+
+The range is a share of the image width (:data:`RANGE_OF_WIDTH`), so that it fits each preset's
+``maxdisp`` (``cpu``: 264 px wide, 0-35.6 px against maxdisp 36).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ragstereo.data.retexture import retexture, right_view_disparity
+from ragstereo.data.synthetic.camera import apply_camera, sample_camera
+from ragstereo.data.synthetic.render import Camera
+
+RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
+MAX_SLOPE = 0.08        # px of disparity per px of image, along x and along y
+MAX_RECTANGLES = 8
+
+
+def _plane(rng: np.random.Generator, height: int, width: int, top: float) -> np.ndarray:
+    """A plane whose disparity stays within [0, top] over the whole image (slopes shrunk if need be)."""
+    gx, gy = rng.uniform(-MAX_SLOPE, MAX_SLOPE, 2)
+    margin = abs(gx) * width / 2 + abs(gy) * height / 2
+    if margin > 0.45 * top:
+        gx, gy, margin = gx * 0.45 * top / margin, gy * 0.45 * top / margin, 0.45 * top
+    level = rng.uniform(margin, top - margin)
+    yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
+    return (level + gx * (xx - width / 2) + gy * (yy - height / 2)).astype(np.float32)
+
+
+def planes_disparity(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+    """(H, W) float32 disparity in [0, RANGE_OF_WIDTH x width]: planes sorted far to near (by mean
+    disparity), the farthest the background, each nearer one a rectangle painted over the farther."""
+    top = RANGE_OF_WIDTH * width
+    planes = [_plane(rng, height, width, top) for _ in range(1 + int(rng.integers(0, MAX_RECTANGLES + 1)))]
+    background, *rectangles = sorted(planes, key=lambda p: float(p.mean()))
+    disparity = background.copy()
+    for plane in rectangles:
+        h = int(rng.integers(max(4, height // 12), height + 1))
+        w = int(rng.integers(max(4, width // 12), width + 1))
+        y, x = int(rng.integers(0, height - h + 1)), int(rng.integers(0, width - w + 1))
+        region = (slice(y, y + h), slice(x, x + w))
+        disparity[region] = plane[region]
+    return np.clip(disparity, 0.0, top).astype(np.float32)
+
+
+def dots_pair(cam: Camera, seq: np.random.SeedSequence) -> dict[str, np.ndarray]:
+    """One pair with the keys of :func:`ragstereo.data.synthetic.render_stereo_pair` (``left_clean``
+    and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity)."""
+    geometry_rng, texture_rng, camera_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(5))
+    disp = planes_disparity(geometry_rng, cam.height, cam.width)
+    valid = np.ones_like(disp, dtype=bool)
+    generator = torch.Generator().manual_seed(int(texture_rng.integers(0, 2**62)))
+    sample = {"left": torch.zeros(3, cam.height, cam.width), "right": torch.zeros(3, cam.height, cam.width),
+              "disparity": torch.from_numpy(disp), "valid": torch.from_numpy(valid)}
+    views = retexture(sample, generator)
+    clean = [views[k].permute(1, 2, 0).numpy().astype(np.float64) for k in ("left", "right")]
+    disp_right, valid_right = (t.numpy() for t in right_view_disparity(sample["disparity"], sample["valid"]))
+    camera = sample_camera(camera_rng)
+    styled = [np.clip(apply_camera(img, camera, i, rng), 0.0, 1.0)
+              for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
+    depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
+    return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
+            "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
+            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": "dots"}

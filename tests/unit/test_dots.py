@@ -1,0 +1,49 @@
+"""The random-dot planes source: its range, its determinism, and views its ground truth explains."""
+
+import numpy as np
+import torch
+
+from ragstereo.data.synthetic import DOTS, RENDER_SIZES, SceneSpec, occlusion_mask, render_stereo_pair
+from ragstereo.data.synthetic.dots import RANGE_OF_WIDTH, planes_disparity
+from ragstereo.losses import warp_right_to_left
+
+SPEC = SceneSpec("dots", "neutral", (DOTS,))
+CAM = RENDER_SIZES["cpu"].camera()
+
+
+def test_planes_stay_within_the_range_and_spread_over_it():
+    rng = np.random.default_rng(0)
+    maps = [planes_disparity(rng, 120, 264) for _ in range(40)]
+    values = np.concatenate([m.ravel() for m in maps])
+    assert values.min() >= 0 and values.max() <= RANGE_OF_WIDTH * 264
+    counts, _ = np.histogram(values, bins=6, range=(0, RANGE_OF_WIDTH * 264))
+    assert counts.min() > 0.03 * values.size  # every sixth of the range is well represented
+    assert np.mean([len(np.unique(np.round(m))) > 8 for m in maps]) > 0.9  # slanted: not one value per plane
+
+
+def test_a_dots_pair_is_deterministic_and_has_the_rendered_pairs_keys():
+    a, b = render_stereo_pair(SPEC, CAM, 3, 5), render_stereo_pair(SPEC, CAM, 3, 5)
+    other = render_stereo_pair(SPEC, CAM, 3, 6)
+    assert np.array_equal(a["left"], b["left"]) and np.array_equal(a["disparity"], b["disparity"])
+    assert not np.array_equal(a["disparity"], other["disparity"])
+    assert a["left"].shape == (120, 264, 3) and a["disparity"].shape == (120, 264) and a["valid"].all()
+    assert 0 <= a["left"].min() and a["left"].max() <= 1 and a["road_type"] == DOTS
+    seen = a["disparity"] > 0.25
+    assert np.allclose(a["depth"][seen] * a["disparity"][seen], CAM.focal * CAM.baseline, rtol=1e-4)
+
+
+def test_the_right_view_warped_by_the_ground_truth_rebuilds_the_left_where_both_see():
+    for index in range(4):
+        pair = render_stereo_pair(SPEC, CAM, 0, index)
+        left, right = (torch.from_numpy(pair[k]).permute(2, 0, 1).float()[None] for k in ("left_clean", "right_clean"))
+        disparity = torch.from_numpy(pair["disparity"])[None]
+        both = ~occlusion_mask(pair["disparity"], pair["valid"], pair["disparity_right"])
+        both[:, :36] = False  # the left border: the right view never saw it
+        assert both.mean() > 0.5
+
+        def error(offset: float) -> float:
+            rebuilt = warp_right_to_left(right, disparity + offset)[0][0]
+            return float(np.median((rebuilt - left[0]).abs().mean(0).numpy()[both]))
+
+        # dots resampled twice (bilinear) do not come back exactly, but one pixel off they do not line up
+        assert error(0) < 0.5 * error(1) and error(0) < 0.5 * error(-1)
