@@ -151,17 +151,19 @@ def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_anoth
     assert not (tmp_path / "other").exists()
 
 
-def test_pretrain_with_correlation_groups_keeps_them_and_refuses_to_continue_without(tmp_path, capsys):
+
+def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
+    from dataclasses import replace
+
+    from ragstereo.nn.network import StereoNet
+    from ragstereo.presets import get_preset
+    from ragstereo.pretrain import _resume
+
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
-                 "--device", "cpu", "--no-supernet", "--correlation-groups", "4"]) == 0
-    model, _ = load_model(out / "base" / "model")
-    assert model.config.correlation_groups == 4  # smoke: 3 x 4 feature channels, 4 groups of 3
-    capsys.readouterr()
-    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
-                 "--device", "cpu", "--no-supernet"]) != 0
-    assert "another network (its correlation_groups differ)" in capsys.readouterr().err
-    assert main(["pretrain", "--out", str(tmp_path / "odd"), "--preset", "smoke", "--steps", "2", "--pairs", "4",
-                 "--device", "cpu", "--no-supernet", "--correlation-groups", "5"]) != 0
-    assert "correlation_groups must be 0 or divide the 12 feature channels" in capsys.readouterr().err
-    assert not (tmp_path / "odd").exists()
+                 "--device", "cpu", "--no-supernet"]) == 0
+    config = get_preset("smoke").net
+    assert _resume(out / "base" / "model", StereoNet(config), "synthetic-flying")[0] == 2
+    wider = StereoNet(replace(config, feature_width=config.feature_width * 2))
+    with pytest.raises(ValueError, match=r"another network \(its feature_width differ"):
+        _resume(out / "base" / "model", wider, "synthetic-flying")

@@ -90,39 +90,6 @@ def test_cost_volume_known_entries():
     assert vol[0, 1, 0, 0].tolist() == [10, 20, 30, 40, 50]
 
 
-def test_group_wise_correlation_entries_are_mean_products_of_each_group():
-    torch.manual_seed(0)
-    left, right = torch.randn(1, 4, 2, 6), torch.randn(1, 4, 2, 6)
-    vol = cost_volume(left, right, levels=3, layout="dhw", groups=2)  # (1, 2 * 4 + 2, D=3, H=2, W=6)
-    assert vol.shape == (1, 10, 3, 2, 6)
-    assert torch.equal(vol[:, :8], cost_volume(left, right, levels=3, layout="dhw"))
-    for d in range(3):
-        for g, channels in enumerate((slice(0, 2), slice(2, 4))):
-            expected = (left[0, channels, :, d:] * right[0, channels, :, : 6 - d]).mean(0)
-            assert torch.allclose(vol[0, 8 + g, d, :, d:], expected, atol=1e-6)
-            assert torch.all(vol[0, 8 + g, d, :, :d] == 0)  # no right column to compare with
-
-
-def test_correlation_groups_widen_only_the_first_matching_layer():
-    plain, corr = NetConfig(maxdisp=24), NetConfig(maxdisp=24, correlation_groups=6)
-    a, b = StereoNet(plain), StereoNet(corr)
-    extra = {n: p.numel() for n, p in b.named_parameters()}
-    diff = {n: extra[n] - p.numel() for n, p in a.named_parameters() if extra[n] != p.numel()}
-    assert list(diff) == ["units.matching_stem0.conv.0.weight"]
-    assert diff["units.matching_stem0.conv.0.weight"] == 6 * 27 * 3 * plain.matching_width
-    left, right = torch.rand(1, 3, 24, 48), torch.rand(1, 3, 24, 48)
-    assert b(left, right).shape == (1, 24, 48)
-    assert NetConfig.from_dict(corr.to_dict()) == corr
-
-
-@pytest.mark.parametrize("groups", [-1, 5, 7])
-def test_correlation_groups_must_divide_the_feature_channels(groups):
-    with pytest.raises(ValueError, match="correlation_groups"):
-        NetConfig(maxdisp=24, correlation_groups=groups)  # 3 x 8 = 24 channels
-    with pytest.raises(ValueError, match="stereo task"):
-        NetConfig(maxdisp=24, correlation_groups=6, task="depth")
-
-
 def test_layouts_round_trip():
     vol = torch.randn(1, 2, 3, 4, 5)
     for layout in LAYOUTS:

@@ -103,9 +103,6 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0,
                    help="share (0-1) of the training pairs whose images are replaced by random dots over the same "
                    "geometry, so that only matching explains their disparities (default 0)")
-    p.add_argument("--correlation-groups", type=number(int, at_least=0), default=0, metavar="G",
-                   help="add G group-wise correlation channels to the cost volume (0, the default and the shipped "
-                   "base's: concatenation only); G must divide the feature channels (3 x feature width)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
@@ -119,8 +116,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from ragstereo.pretrain import pretrain
 
     preset = get_preset(args.preset)
-    preset = replace(preset, train=replace(preset.train, retexture=args.retexture),
-                     net=replace(preset.net, correlation_groups=args.correlation_groups))
+    preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
     with folder_lock(args.out, "pretraining folder"):

@@ -46,7 +46,6 @@ class NetConfig:
     volume_layout: str = "whd"
     task: str = "stereo"        # stereo | depth: monocular depth from the same cells (paper section 7.1)
     max_depth: float = 80.0     # depth: the head's range, metres (max_depth * sigmoid, as NewCRFs)
-    correlation_groups: int = 0  # stereo: group-wise correlation channels added to the concatenation volume (0: none)
 
     def __post_init__(self):
         if self.maxdisp % 12 or self.maxdisp <= 0:
@@ -64,12 +63,6 @@ class NetConfig:
             raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
         if not self.max_depth > 0:
             raise ValueError(f"max_depth must be positive, got {self.max_depth}")
-        channels = STEPS * self.feature_width
-        if self.correlation_groups < 0 or (self.correlation_groups and channels % self.correlation_groups):
-            raise ValueError(f"correlation_groups must be 0 or divide the {channels} feature channels, "
-                             f"got {self.correlation_groups}")
-        if self.correlation_groups and self.task != "stereo":
-            raise ValueError("correlation_groups needs the stereo task (a depth network has no cost volume)")
 
     @property
     def matching_dims(self) -> int:
@@ -149,9 +142,8 @@ def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, 
     """The unit for ``layer``: stems and head are fixed; cells follow the genotype (or are supernet cells)."""
     cf, cm, md = config.feature_width, config.matching_width, config.matching_dims
     views = 2 if config.task == "stereo" else 1  # the cost volume concatenates both views' features
-    volume_channels = views * STEPS * cf + config.correlation_groups
     stems = {"feature_stem0": (3, 2 * cf, 2, 1), "feature_stem1": (2 * cf, 4 * cf, 2, 3),
-             "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (volume_channels, STEPS * cm, md, 1),
+             "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (views * STEPS * cf, STEPS * cm, md, 1),
              "matching_stem1": (STEPS * cm, STEPS * cm, md, 1)}
     if layer in stems:
         c_in, c_out, dims, stride = stems[layer]
@@ -167,15 +159,11 @@ def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, 
     return Cell(part, genotype.part(part), c_pp, c_p, width, scale, dims)
 
 
-def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: str = "dhw",
-                groups: int = 0) -> torch.Tensor:
+def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: str = "dhw") -> torch.Tensor:
     """Concatenation cost volume, built with views (no loop over shifts).
 
-    ``left``, ``right``: (B, C, H, W). Returns (B, 2C + groups, *axes) with the axes of (D, H, W) in
-    the order of ``layout``; entry d at column w holds left[w] and right[w - d], zero where w < d,
-    and with ``groups`` > 0 the group-wise correlation of the two (GwcNet's: the mean product over
-    each of ``groups`` equal channel groups), an explicit matching score the 3D convolutions need
-    not learn to form.
+    ``left``, ``right``: (B, C, H, W). Returns (B, 2C, *axes) with the axes of (D, H, W) in the
+    order of ``layout``; entry d at column w holds left[w] and right[w - d], zero where w < d.
     """
     b, c, h, w = left.shape
     if torch.compiler.is_compiling():  # export: one slice per shift (the exporters lower unfold with fixed sizes)
@@ -184,10 +172,7 @@ def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: st
         shifted = F.pad(right, (levels - 1, 0)).unfold(3, w, 1).flip(3)  # (B, C, H, D, W): right[w - d]
     mask = (torch.arange(w, device=left.device)[None, :] >= torch.arange(levels, device=left.device)[:, None])
     left_vol = left[:, :, :, None, :] * mask.to(left.dtype)   # (B, C, H, D, W)
-    parts = [left_vol, shifted]
-    if groups:
-        parts.append((left_vol * shifted).view(b, groups, c // groups, h, levels, w).mean(2))
-    vol = torch.cat(parts, dim=1).permute(0, 1, 3, 2, 4)  # (B, 2C [+ groups], D, H, W)
+    vol = torch.cat([left_vol, shifted], dim=1).permute(0, 1, 3, 2, 4)  # (B, 2C, D, H, W)
     return to_layout(vol, layout)
 
 
@@ -293,7 +278,7 @@ def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch
     x = pad_to_stride(torch.cat([left, right], 0), config.stride)
     f = forward_features(units, config, x)
     fl, fr = f.chunk(2, dim=0)
-    vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout, config.correlation_groups)
+    vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout)
     match = layer_names(config)[3 + len(config.feature_path):]
     score = _run_chain(units, match, vol, vol)
     disp = soft_argmin(from_layout(score, config.volume_layout), config.maxdisp, tuple(x.shape[2:]))
@@ -339,6 +324,6 @@ def inference_bytes(config: NetConfig, height: int, width: int, batch: int = 1) 
     if config.task == "depth":  # no volume: the widest 2D states at 1/3 and the full-size output
         return 4 * batch * ((h // 3) * (w // 3) * 2 * STEPS * (config.feature_width + config.matching_width) + 3 * h * w)
     cells = (h // 3) * (w // 3) * (config.maxdisp // 3)
-    volume = cells * (2 * STEPS * config.feature_width + config.correlation_groups + 2 * STEPS * config.matching_width)
+    volume = cells * (2 * STEPS * config.feature_width + 2 * STEPS * config.matching_width)
     scores = 3 * h * w * config.maxdisp
     return 4 * batch * (volume + scores)
