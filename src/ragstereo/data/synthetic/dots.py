@@ -2,9 +2,9 @@
 
 Each pair's left-view disparity is piecewise planar: a background plane and 0-8 rectangles in
 front of it, each a plane of its own (disparity ``a + b x + c y``, its level uniform over the
-range, slanted up to :data:`MAX_SLOPE` px per px and within the range over the whole image), painted far to near so that what covers a
-region is (on average over the image) nearer than what it covers. The images are random dots over that geometry
-(:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
+range, slanted up to :data:`MAX_SLOPE` px per px and within the range over the whole image),
+painted far to near so that what covers a region is (on average over the image) nearer than
+what it covers. The images are random dots over that geometry (:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
 the right view the same noise moved by what the right camera sees), then each view goes through
 its own camera (:mod:`camera`: blur, vignetting, gain, white balance, noise). There is no scene
 to recognise: the disparities are uniform over the range wherever they are in the image.
