@@ -1,13 +1,15 @@
 """Random-dot pairs of random planes: a pretraining source that only matching can explain.
 
-Each pair's left-view disparity is piecewise planar: a background plane and 0-8 rectangles in
-front of it, each a plane of its own (disparity ``a + b x + c y``, its level uniform over the
-range, slanted up to :data:`MAX_SLOPE` px per px and within the range over the whole image),
-painted far to near so that what covers a region is (on average over the image) nearer than
-what it covers. The images are random dots over that geometry (:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
-the right view the same noise moved by what the right camera sees), then each view goes through
-its own camera (:mod:`camera`: blur, vignetting, gain, white balance, noise). There is no scene
-to recognise: the disparities are uniform over the range wherever they are in the image.
+Each pair's left-view disparity is piecewise planar: a background plane and 0-4 rectangles in
+front of it, each a plane of its own (disparity ``a + b x + c y``: its level at the image centre
+uniform over the range, slanted up to :data:`MAX_SLOPE` px per px, clamped to the range), painted
+far to near so that what covers a region is (on average over the image) nearer than what it
+covers. Clamping puts a share of the pixels at exactly 0 and at the top of the range, so that the
+range's ends are learnt as well as its middle. The images are random dots over that geometry
+(:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
+the right view the same noise moved by what the right camera sees); with :data:`CAMERA_STAGE`,
+each view then goes through its own camera (:mod:`camera`: blur, vignetting, gain, noise). There
+is no scene to recognise: the disparities are uniform over the range wherever they are in the image.
 
 The range is a share of the image width (:data:`RANGE_OF_WIDTH`), so that it fits each preset's
 ``maxdisp`` (``cpu``: 264 px wide, 0-35.6 px against maxdisp 36).
@@ -23,17 +25,16 @@ from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.render import Camera
 
 RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
-MAX_SLOPE = 0.08        # px of disparity per px of image, along x and along y
-MAX_RECTANGLES = 8
+MAX_SLOPE = 0.15        # px of disparity per px of image, along x and along y
+MAX_RECTANGLES = 4
+CAMERA_STAGE = False  # each view through its own camera (blur, vignetting, gain, noise)
 
 
 def _plane(rng: np.random.Generator, height: int, width: int, top: float) -> np.ndarray:
-    """A plane whose disparity stays within [0, top] over the whole image (slopes shrunk if need be)."""
+    """A plane of level uniform over [0, top] at the image centre, slanted up to MAX_SLOPE along x and y
+    (it may leave the range towards the borders: :func:`planes_disparity` clamps)."""
     gx, gy = rng.uniform(-MAX_SLOPE, MAX_SLOPE, 2)
-    margin = abs(gx) * width / 2 + abs(gy) * height / 2
-    if margin > 0.45 * top:
-        gx, gy, margin = gx * 0.45 * top / margin, gy * 0.45 * top / margin, 0.45 * top
-    level = rng.uniform(margin, top - margin)
+    level = rng.uniform(0.0, top)
     yy, xx = np.mgrid[0:height, 0:width].astype(np.float32)
     return (level + gx * (xx - width / 2) + gy * (yy - height / 2)).astype(np.float32)
 
@@ -66,9 +67,9 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence) -> dict[str, np.ndarray]
     views = retexture(sample, generator)
     clean = [views[k].permute(1, 2, 0).numpy().astype(np.float64) for k in ("left", "right")]
     disp_right, valid_right = (t.numpy() for t in right_view_disparity(sample["disparity"], sample["valid"]))
-    camera = sample_camera(camera_rng)
-    styled = [np.clip(apply_camera(img, camera, i, rng), 0.0, 1.0)
-              for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
+    styled = clean if not CAMERA_STAGE else [
+        np.clip(apply_camera(img, sample_camera(camera_rng), i, rng), 0.0, 1.0)
+        for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
     depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
     return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
             "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
