@@ -1,7 +1,8 @@
-"""Pretraining on the procedural flying-objects source (``ragstereo pretrain``; issue: a base that generalises).
+"""Pretraining on a procedural source (``ragstereo pretrain``; issue: a base that generalises).
 
-Trains, on ``synthetic-flying`` (SceneFlow FlyingThings3D's role; ``pairs`` renders a larger copy
-than the preset's), the base network (the base genotype) and, with ``supernet``, the
+Trains, on ``synthetic-flying`` (SceneFlow FlyingThings3D's role) or another of
+``PRETRAINING_SOURCES`` (``pairs`` renders a larger copy than the preset's), from scratch or from
+an earlier pretraining (``init``: a curriculum), the base network (the base genotype) and, with ``supernet``, the
 weight-sharing supernet with a uniformly sampled path per step, so that any searched genotype can
 inherit pretrained weights. Each runs in chunks of ``config.val_every`` steps (at least a twelfth of
 the steps); after every chunk
@@ -22,6 +23,7 @@ import torch
 from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES, cache_dir, get_benchmark, load_benchmark
 from ragstereo.data.synthetic import GENERATOR_VERSION, RENDER_SIZES, is_complete, write_scenes
+from ragstereo.models import Initialisation
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
 from ragstereo.presets import Preset
@@ -45,12 +47,16 @@ def _uniform_paths(supernet: StereoNet, seed: int):
     return predict
 
 
-def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0) -> tuple[int, list]:
+def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0,
+            start: dict | None = None) -> tuple[int, list]:
     """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none)."""
     if not (folder / "manifest.json").is_file():
         return 0, []
     manifest, tensors = load_checkpoint(folder)
     state = manifest.get("pretrain", {})
+    if state.get("init") != start:
+        raise ValueError(f"{folder} holds a pretraining that started from {state.get('init') or 'scratch'}, not "
+                         f"{start or 'scratch'}; choose a new --out")
     if state.get("source", SOURCE) != source_name:
         raise ValueError(f"{folder} holds a pretraining on {state.get('source')}, not {source_name}; choose a new --out")
     if state.get("retexture", 0.0) != retexture:
@@ -65,15 +71,26 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
     return int(state.get("steps_done", 0)), list(state.get("curve", []))
 
 
+def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, dict | None]:
+    """The network a ``kind`` pretraining starts from and how its manifest names it (None, None: from scratch;
+    the supernet starts from scratch where ``init`` has none)."""
+    start = None if init is None else init.base if kind == "base" else init.supernet
+    return start, None if start is None else {"folder": init.describe()["folder"], "steps": init.steps[kind]}
+
+
 def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed: int, device: torch.device,
-                 progress: bool = True, meta: dict | None = None, source_name: str = SOURCE) -> dict:
+                 progress: bool = True, meta: dict | None = None, source_name: str = SOURCE,
+                 init: Initialisation | None = None) -> dict:
     """Pretrain the ``base`` network or the ``supernet`` for ``steps`` steps on the scene ``source``
-    (of the benchmark ``source_name``), resuming in ``out/<kind>``."""
+    (of the benchmark ``source_name``), from ``init``'s weights (None: from scratch), resuming in ``out/<kind>``."""
     if kind not in KINDS:
         raise ValueError(f"pretrain kind must be one of {KINDS}, got {kind!r}")
     net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
     folder = out / kind / "model"
-    done, curve = _resume(folder, net, source_name, preset.train.retexture)
+    start_net, start = _start(kind, init)
+    done, curve = _resume(folder, net, source_name, preset.train.retexture, start)
+    if done == 0 and start_net is not None:
+        net.load_state_dict(start_net.state_dict())
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
     predict = _uniform_paths(net, seed) if kind == "supernet" else net
@@ -93,17 +110,19 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
                               "scenes": ["pretrain"]},
                     "pretrain": {"kind": kind, "source": source_name, "retexture": preset.train.retexture,
                                  "preset": preset.name, "seed": seed,
-                                 "steps": steps, "steps_done": done, "curve": curve, **(meta or {})}}
+                                 "steps": steps, "steps_done": done, "init": start, "curve": curve,
+                                 **(meta or {})}}
         save_checkpoint(folder, net.state_dict(), manifest)
     return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
 
 
 def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bool = True, seed: int = 0,
              device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
-             meta: dict | None = None, supernet_steps: int | None = None, source_name: str = SOURCE) -> dict:
+             meta: dict | None = None, supernet_steps: int | None = None, source_name: str = SOURCE,
+             init: Initialisation | None = None) -> dict:
     """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) on the
-    procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``; returns and
-    writes ``out/pretrain.json``."""
+    procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``, from scratch or
+    from ``init`` (an earlier pretraining: a curriculum); returns and writes ``out/pretrain.json``."""
     if source_name not in PRETRAINING_SOURCES:
         raise ValueError(f"pretraining source must be one of {PRETRAINING_SOURCES}, got {source_name!r}")
     out = Path(out)
@@ -117,9 +136,9 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
             write_scenes(root, specs, size, seed, progress=progress)
     source = load_benchmark(source_name, root, preset.name, seed, progress=progress)[0]
     budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
-    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name)
-               for kind in (KINDS if supernet else KINDS[:1])}
-    summary = {"source": source_name, "retexture": preset.train.retexture, "pairs": len(source.train),
+    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name,
+                                  init) for kind in (KINDS if supernet else KINDS[:1])}
+    summary = {"source": source_name, "init": None if init is None else init.describe(), "retexture": preset.train.retexture, "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name)

@@ -167,3 +167,38 @@ def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
     wider = StereoNet(replace(config, feature_width=config.feature_width * 2))
     with pytest.raises(ValueError, match=r"another network \(its feature_width differ"):
         _resume(out / "base" / "model", wider, "synthetic-flying")
+
+
+def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
+    import torch
+
+    from ragstereo.checkpoint import load_checkpoint
+    from ragstereo.models import Initialisation
+    from ragstereo.presets import get_preset
+    from ragstereo.pretrain import pretrain_one
+
+    first, second = tmp_path / "dots", tmp_path / "flying"
+    assert main(["pretrain", "--out", str(first), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--source", "synthetic-dots"]) == 0
+    assert main(["pretrain", "--out", str(second), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--init", str(first)]) == 0
+    init = load_model(second / "base" / "model")[1]["pretrain"]["init"]
+    assert init == {"folder": str(first.resolve()), "steps": 2}
+    capsys.readouterr()
+    # continued from another start (here: scratch) it is refused, not mixed
+    assert main(["pretrain", "--out", str(second), "--preset", "smoke", "--steps", "4", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet"]) != 0
+    assert "started from" in capsys.readouterr().err
+    # with a learning rate of 0 the weights (not the batch-norm statistics) stay those it started from
+    from dataclasses import replace
+
+    from ragstereo.data.benchmarks import load_benchmark
+
+    preset = get_preset("smoke")
+    preset = replace(preset, train=replace(preset.train, lr=0.0))
+    source = load_benchmark("synthetic-flying", None, "smoke", 0, progress=False)[0]
+    start = Initialisation(first, preset.net)
+    pretrain_one("base", tmp_path / "frozen", preset, source, 1, 0, torch.device("cpu"), progress=False, init=start)
+    _, after = load_checkpoint(tmp_path / "frozen" / "base" / "model")
+    assert after.keys() == start.base.state_dict().keys()
+    assert all(torch.equal(after[k], v) for k, v in start.base.named_parameters())

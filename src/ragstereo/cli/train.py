@@ -103,6 +103,10 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0,
                    help="share (0-1) of the training pairs whose images are replaced by random dots over the same "
                    "geometry, so that only matching explains their disparities (default 0)")
+    p.add_argument("--init", default="scratch", help="where the networks start: scratch (default), pretrained (the "
+                   "weights shipped for the preset's network) or an earlier ragstereo pretrain folder (a "
+                   "curriculum: e.g. random dots first, then the flying boxes); the supernet starts from scratch "
+                   "where that folder has none")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
@@ -112,17 +116,19 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     import sys
     from dataclasses import replace
 
+    from ragstereo.models import resolve_initialisation
     from ragstereo.presets import get_preset
     from ragstereo.pretrain import pretrain
 
     preset = get_preset(args.preset)
     preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
+    init = resolve_initialisation(args.init, preset.net)
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
     with folder_lock(args.out, "pretraining folder"):
         summary = pretrain(args.out, preset, steps, supernet=not args.no_supernet, seed=args.seed,
                            device=resolve_device(args.device), pairs=args.pairs, supernet_steps=args.supernet_steps,
-                           source_name=args.source, meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
+                           source_name=args.source, init=init, meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
