@@ -62,9 +62,8 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
     if state.get("retexture", 0.0) != retexture:
         raise ValueError(f"{folder} holds a pretraining with --retexture {state.get('retexture', 0.0)}, not {retexture}; "
                          "choose a new --out")
-    saved = NetConfig.from_dict(manifest["model"]["config"])
-    if saved != net.config:
-        changed = sorted(k for k, v in saved.to_dict().items() if net.config.to_dict()[k] != v)
+    changed = NetConfig.from_dict(manifest["model"]["config"]).differences(net.config)
+    if changed:
         raise ValueError(f"{folder} holds a pretraining of another network (its {', '.join(changed)} differ); "
                          "choose a new --out")
     net.load_state_dict(tensors)

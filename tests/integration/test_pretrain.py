@@ -155,6 +155,8 @@ def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_anoth
 def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
     from dataclasses import replace
 
+    from ragstereo.checkpoint import CheckpointError
+    from ragstereo.models import Initialisation
     from ragstereo.nn.network import StereoNet
     from ragstereo.presets import get_preset
     from ragstereo.pretrain import _resume
@@ -167,6 +169,8 @@ def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
     wider = StereoNet(replace(config, feature_width=config.feature_width * 2))
     with pytest.raises(ValueError, match=r"another network \(its feature_width differ"):
         _resume(out / "base" / "model", wider, "synthetic-flying")
+    with pytest.raises(CheckpointError, match=r"another network \(its feature_width differ"):  # nor started from
+        Initialisation(out, wider.config)
 
 
 def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):

@@ -155,6 +155,13 @@ def test_config_validation():
         NetConfig(matching_path=(0, 2, 2, 2, 1, 1, 0, 0))
 
 
+def test_config_differences_name_the_fields_that_differ():
+    config = NetConfig()
+    assert config.differences(NetConfig()) == []
+    other = NetConfig(maxdisp=config.maxdisp + 12, feature_width=config.feature_width + 1)
+    assert config.differences(other) == other.differences(config) == ["feature_width", "maxdisp"]
+
+
 def _soft_argmin_reference(score, maxdisp, size):
     up = torch.nn.functional.interpolate(score, size=(maxdisp, *size), mode="trilinear", align_corners=False)[:, 0]
     prob = torch.softmax(up, dim=1)

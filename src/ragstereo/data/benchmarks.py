@@ -86,7 +86,7 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "degrees (disparity gradients the boxes' fronts lack)",
                   (SceneRef("flying-planes", "drivingstereo", "flying-planes"),),
                   (SceneSpec("flying-planes", "any", ("flying-planes",)),)),
-    BenchmarkSpec("synthetic-dots", "random-dot pairs of random planes (a slanted background and 0-8 slanted "
+    BenchmarkSpec("synthetic-dots", "random-dot pairs of random planes (a slanted background and 0-4 slanted "
                   "rectangles, disparities spread over the range): no scene to recognise, only matching explains them",
                   (SceneRef("dots", "drivingstereo", "dots"),), (SceneSpec("dots", "neutral", ("dots",)),)),
     BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "

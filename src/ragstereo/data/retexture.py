@@ -63,10 +63,12 @@ def right_view_disparity(disparity: torch.Tensor, valid: torch.Tensor) -> tuple[
     return torch.where(seen, out, torch.zeros(())), seen
 
 
-def retexture(sample: dict, generator: torch.Generator) -> dict:
+def retexture(sample: dict, generator: torch.Generator,
+              right_view: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
     """``sample`` with ``left``/``right`` replaced by random-dot views of its geometry (the
     disparity and every other key kept); the texture's blur is drawn from :data:`SIGMAS` and its
-    contrast and mean brightness at random."""
+    contrast and mean brightness at random. ``right_view``: the sample's
+    :func:`right_view_disparity`, where the caller has it already."""
     _, h, w = sample["left"].shape
     disparity, valid = sample["disparity"], sample["valid"]
 
@@ -77,7 +79,7 @@ def retexture(sample: dict, generator: torch.Generator) -> dict:
         return (0.2 + 0.6 * mean + (0.2 + 0.8 * contrast) * (texture - 0.5)).clamp(0, 1)
 
     left, elsewhere = draw(), draw()
-    disp_right, seen = right_view_disparity(disparity, valid)
+    disp_right, seen = right_view_disparity(disparity, valid) if right_view is None else right_view
     source = torch.arange(w, dtype=torch.float32) + disp_right  # where the left view sees it
     right = warp_right_to_left(left[None], -disp_right[None])[0][0]  # left read at source
     right = torch.where((seen & (source <= w - 1))[None], right, elsewhere)

@@ -77,6 +77,11 @@ class NetConfig:
     def to_dict(self) -> dict:
         return asdict(self)
 
+    def differences(self, other: "NetConfig") -> list[str]:
+        """The names of the fields whose values differ from ``other``'s, sorted (empty: the same network)."""
+        mine, theirs = self.to_dict(), other.to_dict()
+        return sorted(k for k in mine if mine[k] != theirs[k])
+
     @classmethod
     def from_dict(cls, data: dict) -> "NetConfig":
         data = dict(data)

@@ -24,14 +24,13 @@ from tqdm import tqdm
 from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
-from ragstereo.data.synthetic.dots import dots_pair
+from ragstereo.data.synthetic.dots import DOTS, dots_pair
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world
 
 log = logging.getLogger(__name__)
 
-DOTS = "dots"  # the road type of a scene of random-dot planes (data.synthetic.dots), not a rendered world
 GENERATOR_VERSION = 4  # 3: the left view's depth map beside the disparity (images and disparities as in 2);
                        # 4: synthetic-dots planes over the whole range, steeper, no camera stage (others as in 3)
 LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"

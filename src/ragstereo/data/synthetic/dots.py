@@ -24,6 +24,7 @@ from ragstereo.data.retexture import retexture, right_view_disparity
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.render import Camera
 
+DOTS = "dots"  # the road type of a scene of random-dot planes, not a rendered world
 RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
 MAX_SLOPE = 0.15        # px of disparity per px of image, along x and along y
 MAX_RECTANGLES = 4
@@ -64,13 +65,14 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence) -> dict[str, np.ndarray]
     generator = torch.Generator().manual_seed(int(texture_rng.integers(0, 2**62)))
     sample = {"left": torch.zeros(3, cam.height, cam.width), "right": torch.zeros(3, cam.height, cam.width),
               "disparity": torch.from_numpy(disp), "valid": torch.from_numpy(valid)}
-    views = retexture(sample, generator)
+    right_view = right_view_disparity(sample["disparity"], sample["valid"])
+    views = retexture(sample, generator, right_view)
     clean = [views[k].permute(1, 2, 0).numpy().astype(np.float64) for k in ("left", "right")]
-    disp_right, valid_right = (t.numpy() for t in right_view_disparity(sample["disparity"], sample["valid"]))
+    disp_right, valid_right = (t.numpy() for t in right_view)
     styled = clean if not CAMERA_STAGE else [
         np.clip(apply_camera(img, sample_camera(camera_rng), i, rng), 0.0, 1.0)
         for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
     depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
     return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
             "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
-            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": "dots"}
+            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": DOTS}
