@@ -13,7 +13,7 @@ CAM = RENDER_SIZES["cpu"].camera()
 
 def test_planes_stay_within_the_range_and_spread_over_it():
     rng = np.random.default_rng(0)
-    maps = [planes_disparity(rng, 120, 264) for _ in range(40)]
+    maps = [planes_disparity(rng, 120, 264)[0] for _ in range(40)]
     values = np.concatenate([m.ravel() for m in maps])
     assert values.min() >= 0 and values.max() <= RANGE_OF_WIDTH * 264
     counts, _ = np.histogram(values, bins=6, range=(0, RANGE_OF_WIDTH * 264))

@@ -63,24 +63,39 @@ def right_view_disparity(disparity: torch.Tensor, valid: torch.Tensor) -> tuple[
     return torch.where(seen, out, torch.zeros(())), seen
 
 
+def dot_texture(height: int, width: int, generator: torch.Generator,
+                style: tuple[float, float, float] | None = None) -> torch.Tensor:
+    """(3, H, W) random dots in [0, 1] of ``style`` (blur sigma, mean brightness, contrast: the noise's
+    amplitude); by default the blur drawn from :data:`SIGMAS`, the mean uniform over 0.2-0.8 and the
+    contrast over 0.2-1."""
+    if style is None:
+        sigma = SIGMAS[int(torch.randint(len(SIGMAS), (1,), generator=generator))]
+        contrast, mean = (float(v) for v in torch.rand(2, generator=generator))
+        style = (sigma, 0.2 + 0.6 * mean, 0.2 + 0.8 * contrast)
+    sigma, mean, contrast = style
+    return (mean + contrast * (random_texture(height, width, sigma, generator) - 0.5)).clamp(0, 1)
+
+
+def right_from_left(left: torch.Tensor, elsewhere: torch.Tensor,
+                    right_view: tuple[torch.Tensor, torch.Tensor]) -> torch.Tensor:
+    """The right view of the (3, H, W) ``left`` image's surfaces: ``left`` read where the right camera
+    sees them (``right_view``: :func:`right_view_disparity`), ``elsewhere`` where it sees what the left
+    view does not."""
+    disp_right, seen = right_view
+    w = left.shape[-1]
+    source = torch.arange(w, dtype=torch.float32) + disp_right  # where the left view sees it
+    right = warp_right_to_left(left[None], -disp_right[None])[0][0]  # left read at source
+    return torch.where((seen & (source <= w - 1))[None], right, elsewhere)
+
+
 def retexture(sample: dict, generator: torch.Generator,
               right_view: tuple[torch.Tensor, torch.Tensor] | None = None) -> dict:
     """``sample`` with ``left``/``right`` replaced by random-dot views of its geometry (the
-    disparity and every other key kept); the texture's blur is drawn from :data:`SIGMAS` and its
-    contrast and mean brightness at random. ``right_view``: the sample's
-    :func:`right_view_disparity`, where the caller has it already."""
+    disparity and every other key kept): :func:`dot_texture` on the left, what the right camera sees
+    of it on the right. ``right_view``: the sample's :func:`right_view_disparity`, where the caller
+    has it already."""
     _, h, w = sample["left"].shape
-    disparity, valid = sample["disparity"], sample["valid"]
-
-    def draw() -> torch.Tensor:
-        sigma = SIGMAS[int(torch.randint(len(SIGMAS), (1,), generator=generator))]
-        contrast, mean = (float(v) for v in torch.rand(2, generator=generator))
-        texture = random_texture(h, w, sigma, generator)
-        return (0.2 + 0.6 * mean + (0.2 + 0.8 * contrast) * (texture - 0.5)).clamp(0, 1)
-
-    left, elsewhere = draw(), draw()
-    disp_right, seen = right_view_disparity(disparity, valid) if right_view is None else right_view
-    source = torch.arange(w, dtype=torch.float32) + disp_right  # where the left view sees it
-    right = warp_right_to_left(left[None], -disp_right[None])[0][0]  # left read at source
-    right = torch.where((seen & (source <= w - 1))[None], right, elsewhere)
-    return {**sample, "left": left, "right": right}
+    left, elsewhere = dot_texture(h, w, generator), dot_texture(h, w, generator)
+    if right_view is None:
+        right_view = right_view_disparity(sample["disparity"], sample["valid"])
+    return {**sample, "left": left, "right": right_from_left(left, elsewhere, right_view)}

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from ragstereo.data.retexture import retexture, right_view_disparity
+from ragstereo.data.retexture import SIGMAS, dot_texture, right_from_left, right_view_disparity
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.render import Camera
 
@@ -28,7 +28,8 @@ DOTS = "dots"  # the road type of a scene of random-dot planes, not a rendered w
 RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
 MAX_SLOPE = 0.15        # px of disparity per px of image, along x and along y
 MAX_RECTANGLES = 4
-CAMERA_STAGE = False  # each view through its own camera (blur, vignetting, gain, noise)
+MIN_CONTRAST = 0.03  # the faintest plane's dots (amplitude of the noise, images in 0-1)
+CAMERA_STAGE = True  # each view through its own camera (blur, vignetting, gain, noise)
 
 
 def _plane(rng: np.random.Generator, height: int, width: int, top: float) -> np.ndarray:
@@ -40,38 +41,51 @@ def _plane(rng: np.random.Generator, height: int, width: int, top: float) -> np.
     return (level + gx * (xx - width / 2) + gy * (yy - height / 2)).astype(np.float32)
 
 
-def planes_disparity(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
-    """(H, W) float32 disparity in [0, RANGE_OF_WIDTH x width]: planes sorted far to near (by mean
-    disparity), the farthest the background, each nearer one a rectangle painted over the farther."""
+def planes_disparity(rng: np.random.Generator, height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) float32 disparity in [0, RANGE_OF_WIDTH x width] and (H, W) int labels of the plane each
+    pixel shows: planes sorted far to near (by mean disparity), the farthest (label 0) the
+    background, each nearer one a rectangle painted over the farther."""
     top = RANGE_OF_WIDTH * width
     planes = [_plane(rng, height, width, top) for _ in range(1 + int(rng.integers(0, MAX_RECTANGLES + 1)))]
     background, *rectangles = sorted(planes, key=lambda p: float(p.mean()))
-    disparity = background.copy()
-    for plane in rectangles:
+    disparity, labels = background.copy(), np.zeros((height, width), dtype=np.int64)
+    for label, plane in enumerate(rectangles, start=1):
         h = int(rng.integers(max(4, height // 12), height + 1))
         w = int(rng.integers(max(4, width // 12), width + 1))
         y, x = int(rng.integers(0, height - h + 1)), int(rng.integers(0, width - w + 1))
         region = (slice(y, y + h), slice(x, x + w))
-        disparity[region] = plane[region]
-    return np.clip(disparity, 0.0, top).astype(np.float32)
+        disparity[region], labels[region] = plane[region], label
+    return np.clip(disparity, 0.0, top).astype(np.float32), labels
+
+
+def _style(rng: np.random.Generator) -> tuple[float, float, float]:
+    """A plane's dots (:func:`dot_texture`'s style): blur from SIGMAS, mean brightness uniform over 0.2-0.8,
+    contrast log-uniform over MIN_CONTRAST-1 (as many faint textures as strong ones)."""
+    return (float(rng.choice(SIGMAS)), float(rng.uniform(0.2, 0.8)), float(np.exp(rng.uniform(np.log(MIN_CONTRAST), 0.0))))
 
 
 def dots_pair(cam: Camera, seq: np.random.SeedSequence) -> dict[str, np.ndarray]:
     """One pair with the keys of :func:`ragstereo.data.synthetic.render_stereo_pair` (``left_clean``
-    and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity)."""
+    and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity).
+    Each plane has dots of its own blur, brightness and contrast."""
     geometry_rng, texture_rng, camera_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(5))
-    disp = planes_disparity(geometry_rng, cam.height, cam.width)
+    disp, labels = planes_disparity(geometry_rng, cam.height, cam.width)
     valid = np.ones_like(disp, dtype=bool)
     generator = torch.Generator().manual_seed(int(texture_rng.integers(0, 2**62)))
-    sample = {"left": torch.zeros(3, cam.height, cam.width), "right": torch.zeros(3, cam.height, cam.width),
-              "disparity": torch.from_numpy(disp), "valid": torch.from_numpy(valid)}
-    right_view = right_view_disparity(sample["disparity"], sample["valid"])
-    views = retexture(sample, generator, right_view)
-    clean = [views[k].permute(1, 2, 0).numpy().astype(np.float64) for k in ("left", "right")]
+    styles = [_style(texture_rng) for _ in range(int(labels.max()) + 1)]
+    left = torch.zeros(3, cam.height, cam.width)
+    for label, style in enumerate(styles):
+        left = torch.where(torch.from_numpy(labels == label), dot_texture(cam.height, cam.width, generator, style), left)
+    elsewhere = dot_texture(cam.height, cam.width, generator, styles[0])  # what only the right camera sees: more background
+    right_view = right_view_disparity(torch.from_numpy(disp), torch.from_numpy(valid))
+    right = right_from_left(left, elsewhere, right_view)
+    clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right)]
     disp_right, valid_right = (t.numpy() for t in right_view)
-    styled = clean if not CAMERA_STAGE else [
-        np.clip(apply_camera(img, sample_camera(camera_rng), i, rng), 0.0, 1.0)
-        for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
+    styled = clean
+    if CAMERA_STAGE:
+        camera = sample_camera(camera_rng)
+        styled = [np.clip(apply_camera(img, camera, i, rng), 0.0, 1.0)
+                  for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
     depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
     return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
             "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
