@@ -47,3 +47,19 @@ def test_the_right_view_warped_by_the_ground_truth_rebuilds_the_left_where_both_
 
         # dots resampled twice (bilinear) do not come back exactly, but one pixel off they do not line up
         assert error(0) < 0.5 * error(1) and error(0) < 0.5 * error(-1)
+
+
+def test_each_plane_has_dots_of_its_own_and_faint_ones_occur():
+    from ragstereo.data.synthetic.dots import MIN_CONTRAST, _style
+
+    rng = np.random.default_rng(0)
+    contrasts = np.array([_style(rng)[2] for _ in range(2000)])
+    assert contrasts.min() >= MIN_CONTRAST and contrasts.max() <= 1
+    assert 0.4 < np.mean(contrasts < np.sqrt(MIN_CONTRAST)) < 0.6  # log-uniform: half below the geometric middle
+    ratios = []
+    for index in range(8):
+        left = render_stereo_pair(SPEC, CAM, 1, index)["left_clean"].mean(-1)
+        blocks = left[:120, :264].reshape(15, 8, 33, 8).transpose(0, 2, 1, 3).reshape(15 * 33, 64).std(1)
+        ratios.append(np.percentile(blocks, 90) / max(np.percentile(blocks, 10), 1e-3))
+    # one texture over the whole image keeps the blocks' contrast within a factor of 3 (1.2-2.8 for these pairs)
+    assert np.mean(np.array(ratios) > 3) >= 0.5
