@@ -137,7 +137,8 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
     results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name,
                                   init) for kind in (KINDS if supernet else KINDS[:1])}
-    summary = {"source": source_name, "init": None if init is None else init.describe(), "retexture": preset.train.retexture, "pairs": len(source.train),
+    summary = {"source": source_name, "init": None if init is None else init.describe(),
+               "retexture": preset.train.retexture, "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name)

@@ -27,7 +27,7 @@ def test_pretrain_writes_both_networks_and_continues_an_interrupted_run(tmp_path
     assert "base: 8 steps" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots"])
+@pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces"])
 def test_pretrain_on_another_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys, source):
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",

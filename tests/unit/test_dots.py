@@ -3,11 +3,12 @@
 import numpy as np
 import torch
 
-from ragstereo.data.synthetic import DOTS, RENDER_SIZES, SceneSpec, occlusion_mask, render_stereo_pair
+from ragstereo.data.synthetic import DOTS, DOTS_SURFACES, RENDER_SIZES, SceneSpec, occlusion_mask, render_stereo_pair
 from ragstereo.data.synthetic.dots import RANGE_OF_WIDTH, planes_disparity
 from ragstereo.losses import warp_right_to_left
 
 SPEC = SceneSpec("dots", "neutral", (DOTS,))
+SURFACES = SceneSpec("dots", "neutral", (DOTS_SURFACES,))
 CAM = RENDER_SIZES["cpu"].camera()
 
 
@@ -58,8 +59,13 @@ def test_each_plane_has_dots_of_its_own_and_faint_ones_occur():
     assert 0.4 < np.mean(contrasts < np.sqrt(MIN_CONTRAST)) < 0.6  # log-uniform: half below the geometric middle
     ratios = []
     for index in range(8):
-        left = render_stereo_pair(SPEC, CAM, 1, index)["left_clean"].mean(-1)
+        left = render_stereo_pair(SURFACES, CAM, 1, index)["left_clean"].mean(-1)
         blocks = left[:120, :264].reshape(15, 8, 33, 8).transpose(0, 2, 1, 3).reshape(15 * 33, 64).std(1)
         ratios.append(np.percentile(blocks, 90) / max(np.percentile(blocks, 10), 1e-3))
     # one texture over the whole image keeps the blocks' contrast within a factor of 3 (1.2-2.8 for these pairs)
     assert np.mean(np.array(ratios) > 3) >= 0.5
+    plain, surfaces = render_stereo_pair(SPEC, CAM, 1, 0), render_stereo_pair(SURFACES, CAM, 1, 0)
+    assert np.array_equal(plain["disparity"], surfaces["disparity"])  # the same planes, other dots and a camera
+    assert np.array_equal(plain["left"], plain["left_clean"])
+    assert not np.array_equal(surfaces["left"], surfaces["left_clean"])
+    assert surfaces["road_type"] == DOTS_SURFACES

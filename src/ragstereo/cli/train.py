@@ -94,8 +94,9 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "preset's training steps per scene)")
     p.add_argument("--source", default=PRETRAINING_SOURCES[0], choices=PRETRAINING_SOURCES,
                    help="what to pretrain on: the flying boxes (the shipped pretraining's), the boxes with a floor "
-                   "at a random height and slanted planes, or random-dot pairs of random planes (only matching "
-                   "explains them)")
+                   "at a random height and slanted planes, random-dot pairs of random planes (only matching "
+                   "explains them), or those planes with dots of their own, faint ones too, and a camera (a second "
+                   "stage after synthetic-dots, with --init)")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")

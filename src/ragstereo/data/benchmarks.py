@@ -89,6 +89,9 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
     BenchmarkSpec("synthetic-dots", "random-dot pairs of random planes (a slanted background and 0-4 slanted "
                   "rectangles, disparities spread over the range): no scene to recognise, only matching explains them",
                   (SceneRef("dots", "drivingstereo", "dots"),), (SceneSpec("dots", "neutral", ("dots",)),)),
+    BenchmarkSpec("synthetic-dots-surfaces", "synthetic-dots' planes, each with dots of its own blur, brightness "
+                  "and contrast (faint ones too), each view through its own camera: after synthetic-dots",
+                  (SceneRef("dots", "drivingstereo", "dots"),), (SceneSpec("dots", "neutral", ("dots-surfaces",)),)),
     BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "
                   "rainy-2 (each weather's first visit on open roads and in the city, its second in residential "
                   "streets and on campus: the task-order study's repetition)",
@@ -121,7 +124,7 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 )}
 
 
-PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots")
+PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces")
 """The benchmarks ``ragstereo pretrain`` trains on: the shipped pretraining's first."""
 
 

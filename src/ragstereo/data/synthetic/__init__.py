@@ -24,7 +24,7 @@ from tqdm import tqdm
 from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
-from ragstereo.data.synthetic.dots import DOTS, dots_pair
+from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_pair
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world
@@ -32,7 +32,7 @@ from ragstereo.data.synthetic.worlds import build_world
 log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = 4  # 3: the left view's depth map beside the disparity (images and disparities as in 2);
-                       # 4: synthetic-dots planes over the whole range, steeper, dots per plane (others as in 3)
+                       # 4: synthetic-dots planes over the whole range, steeper, no camera (others as in 3)
 LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
 DEPTH_DIR = "depth-map-half-size"
 
@@ -78,12 +78,12 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> d
     [0, 1]), ``left_clean``/``right_clean`` (as rendered, before weather and camera),
     ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right`` of the right
     view (for occlusion tests), and ``depth`` of the left view. A scene of road type :data:`DOTS`
-    alone has random-dot planes instead of a world (:func:`~ragstereo.data.synthetic.dots.dots_pair`;
-    no weather).
+    or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world
+    (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather).
     """
     seq = _pair_seed(seed, spec.name, index)
-    if spec.road_types == (DOTS,):
-        return dots_pair(cam, seq)
+    if len(spec.road_types) == 1 and spec.road_types[0] in DOT_KINDS:
+        return dots_pair(cam, seq, spec.road_types[0])
     world_rng, style_rng, left_rng, right_rng, camera_rng = (np.random.default_rng(s) for s in seq.spawn(5))
     road = spec.road_types[int(world_rng.integers(len(spec.road_types)))]
     camera_x = float(world_rng.uniform(-1.5, 1.5))

@@ -6,10 +6,15 @@ uniform over the range, slanted up to :data:`MAX_SLOPE` px per px, clamped to th
 far to near so that what covers a region is (on average over the image) nearer than what it
 covers. Clamping puts a share of the pixels at exactly 0 and at the top of the range, so that the
 range's ends are learnt as well as its middle. The images are random dots over that geometry
-(:func:`ragstereo.data.retexture.retexture`: the left view a blurred noise of random contrast,
-the right view the same noise moved by what the right camera sees); with :data:`CAMERA_STAGE`,
-each view then goes through its own camera (:mod:`camera`: blur, vignetting, gain, noise). There
-is no scene to recognise: the disparities are uniform over the range wherever they are in the image.
+(:mod:`ragstereo.data.retexture`: the left view a blurred noise, the right view the same noise
+moved by what the right camera sees). Two kinds: :data:`DOTS` (``synthetic-dots``), one texture
+of strong dots over the whole pair and nothing else, which a network from random weights learns
+to match; :data:`DOTS_SURFACES` (``synthetic-dots-surfaces``), each plane dots of its own blur,
+brightness and contrast (log-uniform down to :data:`MIN_CONTRAST`: faint surfaces, whose
+disparity comes from their edges), then each view through its own camera (:mod:`camera`: blur,
+vignetting, gain, noise); from random weights a network stays on the mean-disparity plateau
+longer there, so it is a second stage (``ragstereo pretrain --init``). There is no scene to
+recognise: the disparities are uniform over the range wherever they are in the image.
 
 The range is a share of the image width (:data:`RANGE_OF_WIDTH`), so that it fits each preset's
 ``maxdisp`` (``cpu``: 264 px wide, 0-35.6 px against maxdisp 36).
@@ -24,12 +29,13 @@ from ragstereo.data.retexture import SIGMAS, dot_texture, right_from_left, right
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.render import Camera
 
-DOTS = "dots"  # the road type of a scene of random-dot planes, not a rendered world
+DOTS = "dots"  # road types of scenes of random-dot planes (not rendered worlds): one strong texture per pair,
+DOTS_SURFACES = "dots-surfaces"  # or each plane its own dots, faint ones too, and the camera stage
+DOT_KINDS = (DOTS, DOTS_SURFACES)
 RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
 MAX_SLOPE = 0.15        # px of disparity per px of image, along x and along y
 MAX_RECTANGLES = 4
-MIN_CONTRAST = 0.03  # the faintest plane's dots (amplitude of the noise, images in 0-1)
-CAMERA_STAGE = True  # each view through its own camera (blur, vignetting, gain, noise)
+MIN_CONTRAST = 0.03  # the faintest plane's dots in DOTS_SURFACES (amplitude of the noise, images in 0-1)
 
 
 def _plane(rng: np.random.Generator, height: int, width: int, top: float) -> np.ndarray:
@@ -61,32 +67,40 @@ def planes_disparity(rng: np.random.Generator, height: int, width: int) -> tuple
 def _style(rng: np.random.Generator) -> tuple[float, float, float]:
     """A plane's dots (:func:`dot_texture`'s style): blur from SIGMAS, mean brightness uniform over 0.2-0.8,
     contrast log-uniform over MIN_CONTRAST-1 (as many faint textures as strong ones)."""
-    return (float(rng.choice(SIGMAS)), float(rng.uniform(0.2, 0.8)), float(np.exp(rng.uniform(np.log(MIN_CONTRAST), 0.0))))
+    sigma, mean = float(rng.choice(SIGMAS)), float(rng.uniform(0.2, 0.8))
+    return sigma, mean, float(np.exp(rng.uniform(np.log(MIN_CONTRAST), 0.0)))
 
 
-def dots_pair(cam: Camera, seq: np.random.SeedSequence) -> dict[str, np.ndarray]:
+def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dict[str, np.ndarray]:
     """One pair with the keys of :func:`ragstereo.data.synthetic.render_stereo_pair` (``left_clean``
     and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity).
-    Each plane has dots of its own blur, brightness and contrast."""
+    ``kind`` :data:`DOTS`: one texture of strong dots over the whole pair, no camera; :data:`DOTS_SURFACES`:
+    each plane dots of its own blur, brightness and contrast, then each view through its camera."""
+    if kind not in DOT_KINDS:
+        raise ValueError(f"dots kind must be one of {DOT_KINDS}, got {kind!r}")
     geometry_rng, texture_rng, camera_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(5))
     disp, labels = planes_disparity(geometry_rng, cam.height, cam.width)
     valid = np.ones_like(disp, dtype=bool)
     generator = torch.Generator().manual_seed(int(texture_rng.integers(0, 2**62)))
-    styles = [_style(texture_rng) for _ in range(int(labels.max()) + 1)]
-    left = torch.zeros(3, cam.height, cam.width)
-    for label, style in enumerate(styles):
-        left = torch.where(torch.from_numpy(labels == label), dot_texture(cam.height, cam.width, generator, style), left)
-    elsewhere = dot_texture(cam.height, cam.width, generator, styles[0])  # what only the right camera sees: more background
     right_view = right_view_disparity(torch.from_numpy(disp), torch.from_numpy(valid))
-    right = right_from_left(left, elsewhere, right_view)
-    clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right)]
+    if kind == DOTS:
+        left, elsewhere = dot_texture(cam.height, cam.width, generator), dot_texture(cam.height, cam.width, generator)
+    else:
+        styles = [_style(texture_rng) for _ in range(int(labels.max()) + 1)]
+        left = torch.zeros(3, cam.height, cam.width)
+        for label, style in enumerate(styles):
+            left = torch.where(torch.from_numpy(labels == label), dot_texture(cam.height, cam.width, generator, style),
+                               left)
+        elsewhere = dot_texture(cam.height, cam.width, generator, styles[0])  # only the right camera sees: background
+    clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right_from_left(left, elsewhere,
+                                                                                                   right_view))]
     disp_right, valid_right = (t.numpy() for t in right_view)
     styled = clean
-    if CAMERA_STAGE:
+    if kind == DOTS_SURFACES:
         camera = sample_camera(camera_rng)
         styled = [np.clip(apply_camera(img, camera, i, rng), 0.0, 1.0)
                   for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
     depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
     return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
             "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
-            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": DOTS}
+            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": kind}
