@@ -32,7 +32,7 @@ from ragstereo.data.synthetic.worlds import build_world
 log = logging.getLogger(__name__)
 
 GENERATOR_VERSION = 4  # 3: the left view's depth map beside the disparity (images and disparities as in 2);
-                       # 4: synthetic-dots planes over the whole range, steeper, no camera (others as in 3)
+                       # 4: synthetic-dots planes over the whole range, steeper, no camera; new synthetic-dots-surfaces
 LEFT_DIR, RIGHT_DIR, DISP_DIR = "left-image-half-size", "right-image-half-size", "disparity-map-half-size"
 DEPTH_DIR = "depth-map-half-size"
 
