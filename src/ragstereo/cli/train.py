@@ -106,13 +106,14 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "geometry, so that only matching explains their disparities (default 0)")
     p.add_argument("--init", default="scratch", help="where the networks start: scratch (default), pretrained (the "
                    "weights shipped for the preset's network) or an earlier ragstereo pretrain folder (a "
-                   "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); the supernet starts from scratch "
-                   "where that folder has none")
+                   "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); the supernet starts from "
+                   "scratch where that folder has none")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
-@command("pretrain", "pretrain the base network and the supernet on a procedural source (flying objects by default)")(_pretrain_options)
+@command("pretrain", "pretrain the base network and the supernet on a procedural source (default: flying objects)")(
+    _pretrain_options)
 def cmd_pretrain(args: argparse.Namespace) -> int:
     import sys
     from dataclasses import replace
