@@ -381,9 +381,10 @@ class Initialisation:
     def _load(self, kind: str, config: NetConfig, supernet: bool) -> StereoNet:
         manifest, tensors = load_checkpoint(self.folder / kind / "model")
         saved = NetConfig.from_dict(manifest["model"]["config"])
-        if saved.differences(config):
-            raise CheckpointError(f"{self.folder / kind}: pretrained for another network (its "
-                                  f"{', '.join(saved.differences(config))} differ: {saved}); this run's is {config}")
+        changed = saved.differences(config)
+        if changed:
+            raise CheckpointError(f"{self.folder / kind}: pretrained for another network (its {', '.join(changed)} "
+                                  f"differ: {saved}); this run's is {config}")
         net = StereoNet(config, supernet=supernet)
         net.load_state_dict(tensors)
         self.steps[kind] = manifest.get("pretrain", {}).get("steps_done")

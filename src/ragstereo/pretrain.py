@@ -21,8 +21,8 @@ from pathlib import Path
 import torch
 
 from ragstereo.checkpoint import load_checkpoint, save_checkpoint
-from ragstereo.data.benchmarks import PRETRAINING_SOURCES, cache_dir, get_benchmark, load_benchmark
-from ragstereo.data.synthetic import GENERATOR_VERSION, RENDER_SIZES, is_complete, write_scenes
+from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_benchmark, synthetic_root
+from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.models import Initialisation
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
@@ -129,7 +129,7 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     root = None
     if pairs is not None:  # a larger copy than the preset's, rendered once into the cache
         size = replace(RENDER_SIZES[preset.name], train=pairs)
-        root = cache_dir() / "synthetic" / f"{source_name}-{preset.name}-{pairs}pairs-seed{seed}-v{GENERATOR_VERSION}"
+        root = synthetic_root(source_name, preset.name, seed, pairs)
         specs = get_benchmark(source_name).synthetic
         if not is_complete(root, specs, size, seed):
             write_scenes(root, specs, size, seed, progress=progress)

@@ -139,8 +139,10 @@ def cache_dir() -> Path:
     return Path(os.environ.get("RAGSTEREO_CACHE", Path.home() / ".cache" / "ragstereo"))
 
 
-def synthetic_root(name: str, preset: str, seed: int) -> Path:
-    return cache_dir() / "synthetic" / f"{name}-{preset}-seed{seed}-v{GENERATOR_VERSION}"
+def synthetic_root(name: str, preset: str, seed: int, pairs: int | None = None) -> Path:
+    """Where the cache keeps a procedural benchmark (``pairs``: a copy with that many training pairs)."""
+    size = "" if pairs is None else f"{pairs}pairs-"
+    return cache_dir() / "synthetic" / f"{name}-{preset}-{size}seed{seed}-v{GENERATOR_VERSION}"
 
 
 def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,

@@ -92,8 +92,8 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
             left = torch.where(torch.from_numpy(labels == label), dot_texture(cam.height, cam.width, generator, style),
                                left)
         elsewhere = dot_texture(cam.height, cam.width, generator, styles[0])  # only the right camera sees: background
-    clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right_from_left(left, elsewhere,
-                                                                                                   right_view))]
+    right = right_from_left(left, elsewhere, right_view)
+    clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right)]
     disp_right, valid_right = (t.numpy() for t in right_view)
     styled = clean
     if kind == DOTS_SURFACES:
