@@ -24,6 +24,7 @@ from ragstereo.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_benchmark, synthetic_root
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.models import Initialisation
+from ragstereo.nn.cell import inherit_into_supernet
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
 from ragstereo.presets import Preset
@@ -71,10 +72,20 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
 
 
 def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, dict | None]:
-    """The network a ``kind`` pretraining starts from and how its manifest names it (None, None: from scratch;
-    the supernet starts from scratch where ``init`` has none)."""
-    start = None if init is None else init.base if kind == "base" else init.supernet
-    return start, None if start is None else {"folder": init.describe()["folder"], "steps": init.steps[kind]}
+    """The network a ``kind`` pretraining starts from and how its manifest names it (None, None: from
+    scratch). Where ``init`` has no supernet, the supernet starts from its base network: every op of the
+    base genotype on its edge (and the stems and head) from there, the other ops from scratch."""
+    if init is None:
+        return None, None
+    folder = init.describe()["folder"]
+    if kind == "base":
+        return init.base, {"folder": folder, "steps": init.steps["base"]}
+    if init.supernet is not None:
+        return init.supernet, {"folder": folder, "steps": init.steps["supernet"]}
+    supernet = StereoNet(init.base.config, supernet=True)
+    for name, unit in supernet.units.items():
+        inherit_into_supernet(unit, init.base.units[name])
+    return supernet, {"folder": folder, "steps": init.steps["base"], "from": "base"}
 
 
 def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed: int, device: torch.device,

@@ -206,3 +206,16 @@ def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     _, after = load_checkpoint(tmp_path / "frozen" / "base" / "model")
     assert after.keys() == start.base.state_dict().keys()
     assert all(torch.equal(after[k], v) for k, v in start.base.named_parameters())
+    # the first has no supernet: the supernet starts from its base network's ops, and says so
+    pretrain_one("supernet", tmp_path / "frozen", preset, source, 1, 0, torch.device("cpu"), progress=False,
+                 init=start)
+    manifest, tensors = load_checkpoint(tmp_path / "frozen" / "supernet" / "model")
+    assert manifest["pretrain"]["init"] == {"folder": str(first.resolve()), "steps": 2, "from": "base"}
+    from ragstereo.nn.cell import inherit_weights
+    from ragstereo.nn.network import StereoNet
+
+    supernet, back = StereoNet(preset.net, supernet=True), StereoNet(preset.net)
+    supernet.load_state_dict(tensors)
+    for name, unit in back.units.items():
+        inherit_weights(unit, supernet.units[name])
+    assert all(torch.equal(back.state_dict()[k], v) for k, v in start.base.named_parameters())

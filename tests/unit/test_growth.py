@@ -144,6 +144,34 @@ def test_new_units_inherit_the_supernet_weights_of_their_ops():
         inherit_weights(net.units["feature_cell0"], supernet.units["matching_cell0"])
 
 
+def test_a_network_passes_its_ops_to_the_supernet_and_back_and_leaves_the_other_ops():
+    from ragstereo.nn.cell import inherit_into_supernet, inherit_weights
+    from ragstereo.nn.genotype import Genotype
+    from ragstereo.nn.network import StereoNet
+
+    torch.manual_seed(0)
+    mixed = Genotype(feature=(((0, "conv"), (1, "skip")), ((1, "conv"), (2, "conv")), ((0, "skip"), (3, "conv"))),
+                     matching=(((0, "conv"), (1, "conv")), ((0, "conv"), (2, "skip")), ((2, "conv"), (3, "conv"))))
+    net, supernet = StereoNet(TINY, mixed), StereoNet(TINY, supernet=True)
+    before = {k: v.clone() for k, v in supernet.state_dict().items()}
+    for name, unit in supernet.units.items():
+        inherit_into_supernet(unit, net.units[name])
+    back = StereoNet(TINY, mixed)
+    for name, unit in back.units.items():
+        inherit_weights(unit, supernet.units[name])
+    assert all(torch.equal(v, net.state_dict()[k]) for k, v in back.state_dict().items())
+    after = supernet.state_dict()
+    # feature node 0 has a skip on state 1: that edge's conv keeps the supernet's own weights
+    assert torch.equal(after["units.feature_cell0.edges.0_1.conv.0.weight"],
+                       before["units.feature_cell0.edges.0_1.conv.0.weight"])
+    assert torch.equal(after["units.feature_cell0.edges.0_0.conv.0.weight"],
+                       net.state_dict()["units.feature_cell0.edges.0_0.0.weight"])
+    changed = {k for k in after if not torch.equal(after[k], before[k])}
+    assert changed and len(changed) <= len(net.state_dict())
+    with pytest.raises(ValueError):
+        inherit_into_supernet(supernet.units["matching_cell0"], net.units["feature_cell0"])
+
+
 def test_recalibrate_batchnorm_rebuilds_only_the_given_units_and_restores_modes():
     from ragstereo.nn.network import StereoNet
     from ragstereo.training import recalibrate_batchnorm

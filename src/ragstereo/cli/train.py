@@ -106,8 +106,8 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "geometry, so that only matching explains their disparities (default 0)")
     p.add_argument("--init", default="scratch", help="where the networks start: scratch (default), pretrained (the "
                    "weights shipped for the preset's network) or an earlier ragstereo pretrain folder (a "
-                   "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); the supernet starts from "
-                   "scratch where that folder has none")
+                   "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); where that folder has no "
+                   "supernet, the supernet starts from its base network (the base genotype's op on each edge)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 

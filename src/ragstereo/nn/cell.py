@@ -145,6 +145,26 @@ def inherit_weights(unit: nn.Module, source: nn.Module) -> None:
     unit.load_state_dict(state)
 
 
+def inherit_into_supernet(supernet_unit: nn.Module, unit: nn.Module) -> None:
+    """Copy ``unit``'s weights (and BatchNorm statistics) into the supernet unit of its layer: the
+    reverse of :func:`inherit_weights`. Each edge's op of ``unit``'s genotype takes that edge's weights;
+    the other ops keep theirs. A stem or the head is the same module in both and is copied whole.
+    """
+    if not isinstance(supernet_unit, SuperCell):
+        supernet_unit.load_state_dict(unit.state_dict())
+        return
+    if not isinstance(unit, Cell) or unit.part != supernet_unit.part:
+        raise ValueError("a cell passes its weights to a supernet cell of the same part only")
+    ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
+    state = supernet_unit.state_dict()
+    for key, value in unit.state_dict().items():
+        if key.startswith("edges."):
+            _, edge, rest = key.split(".", 2)
+            key = f"edges.{edge}.{ops[edge]}.{rest}"
+        state[key] = value
+    supernet_unit.load_state_dict(state)
+
+
 def inherit_shared(unit: nn.Module, source: nn.Module) -> list[str]:
     """Copy into ``unit`` every tensor that ``source`` (a unit of the same layer) has under the same
     name and shape; return their names.
