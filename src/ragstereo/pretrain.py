@@ -32,7 +32,7 @@ from ragstereo.search.cells import CHOICES, choice_dict
 from ragstereo.seeds import derive_seed
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
-SOURCE = PRETRAINING_SOURCES[0]  # the shipped pretraining's
+SOURCE = PRETRAINING_SOURCES[0]  # the default, and the source of manifests older than the field
 KINDS = ("base", "supernet")
 
 

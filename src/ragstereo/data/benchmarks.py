@@ -125,7 +125,8 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 
 
 PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces")
-"""The benchmarks ``ragstereo pretrain`` trains on: the shipped pretraining's first."""
+"""The benchmarks ``ragstereo pretrain`` trains on, the default first (the shipped pretraining is
+``synthetic-dots``, then ``synthetic-dots-surfaces`` twice: README, "The pretrained base")."""
 
 
 def get_benchmark(name: str) -> BenchmarkSpec:
