@@ -122,27 +122,33 @@ class SuperCell(_CellBase):
         return [self.pre0, self.pre1] + [self.edges[key][op] for key, op in self.choice.items()]
 
 
+def _supernet_keys(unit: nn.Module, supernet_unit: nn.Module) -> dict[str, str]:
+    """Each of ``unit``'s state keys -> the key of the supernet unit of its layer that holds the same
+    tensor: an edge's weights sit under the op ``unit``'s genotype chose there; a stem or the head is
+    the same module in both."""
+    if not isinstance(supernet_unit, SuperCell):
+        return {key: key for key in unit.state_dict()}
+    if not isinstance(unit, Cell) or unit.part != supernet_unit.part:
+        raise ValueError("a supernet cell shares its weights with a cell of the same part only")
+    ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
+    keys = {}
+    for key in unit.state_dict():
+        if key.startswith("edges."):
+            _, edge, rest = key.split(".", 2)
+            keys[key] = f"edges.{edge}.{ops[edge]}.{rest}"
+        else:
+            keys[key] = key
+    return keys
+
+
 def inherit_weights(unit: nn.Module, source: nn.Module) -> None:
     """Copy a supernet unit's weights (and BatchNorm statistics) into ``unit`` of the same layer.
 
     For a :class:`Cell` each edge takes the weights of the op its genotype chose on that edge; a
     stem or the head is the same module in both and is copied whole.
     """
-    if not isinstance(source, SuperCell):
-        unit.load_state_dict(source.state_dict())
-        return
-    if not isinstance(unit, Cell) or unit.part != source.part:
-        raise ValueError("a supernet cell passes its weights to a cell of the same part only")
-    ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
     have = source.state_dict()
-    state = {}
-    for key in unit.state_dict():
-        if key.startswith("edges."):
-            _, edge, rest = key.split(".", 2)
-            state[key] = have[f"edges.{edge}.{ops[edge]}.{rest}"]
-        else:
-            state[key] = have[key]
-    unit.load_state_dict(state)
+    unit.load_state_dict({key: have[there] for key, there in _supernet_keys(unit, source).items()})
 
 
 def inherit_into_supernet(supernet_unit: nn.Module, unit: nn.Module) -> None:
@@ -150,18 +156,9 @@ def inherit_into_supernet(supernet_unit: nn.Module, unit: nn.Module) -> None:
     reverse of :func:`inherit_weights`. Each edge's op of ``unit``'s genotype takes that edge's weights;
     the other ops keep theirs. A stem or the head is the same module in both and is copied whole.
     """
-    if not isinstance(supernet_unit, SuperCell):
-        supernet_unit.load_state_dict(unit.state_dict())
-        return
-    if not isinstance(unit, Cell) or unit.part != supernet_unit.part:
-        raise ValueError("a cell passes its weights to a supernet cell of the same part only")
-    ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
+    mine = unit.state_dict()
     state = supernet_unit.state_dict()
-    for key, value in unit.state_dict().items():
-        if key.startswith("edges."):
-            _, edge, rest = key.split(".", 2)
-            key = f"edges.{edge}.{ops[edge]}.{rest}"
-        state[key] = value
+    state.update({there: mine[key] for key, there in _supernet_keys(unit, supernet_unit).items()})
     supernet_unit.load_state_dict(state)
 
 
