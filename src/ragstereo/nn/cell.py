@@ -124,10 +124,7 @@ class SuperCell(_CellBase):
 
 def _supernet_keys(unit: nn.Module, supernet_unit: nn.Module) -> dict[str, str]:
     """Each of ``unit``'s state keys -> the key of the supernet unit of its layer that holds the same
-    tensor: an edge's weights sit under the op ``unit``'s genotype chose there; a stem or the head is
-    the same module in both."""
-    if not isinstance(supernet_unit, SuperCell):
-        return {key: key for key in unit.state_dict()}
+    tensor: an edge's weights sit under the op ``unit``'s genotype chose there."""
     if not isinstance(unit, Cell) or unit.part != supernet_unit.part:
         raise ValueError("a supernet cell shares its weights with a cell of the same part only")
     ops = {edge_key(j, s): op for j, node in enumerate(unit.nodes) for s, op in node}
@@ -147,6 +144,9 @@ def inherit_weights(unit: nn.Module, source: nn.Module) -> None:
     For a :class:`Cell` each edge takes the weights of the op its genotype chose on that edge; a
     stem or the head is the same module in both and is copied whole.
     """
+    if not isinstance(source, SuperCell):  # a stem or the head: the same module in both
+        unit.load_state_dict(source.state_dict())
+        return
     have = source.state_dict()
     unit.load_state_dict({key: have[there] for key, there in _supernet_keys(unit, source).items()})
 
@@ -156,6 +156,9 @@ def inherit_into_supernet(supernet_unit: nn.Module, unit: nn.Module) -> None:
     reverse of :func:`inherit_weights`. Each edge's op of ``unit``'s genotype takes that edge's weights;
     the other ops keep theirs. A stem or the head is the same module in both and is copied whole.
     """
+    if not isinstance(supernet_unit, SuperCell):  # a stem or the head: the same module in both
+        supernet_unit.load_state_dict(unit.state_dict())
+        return
     mine = unit.state_dict()
     state = supernet_unit.state_dict()
     state.update({there: mine[key] for key, there in _supernet_keys(unit, supernet_unit).items()})
