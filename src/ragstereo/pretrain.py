@@ -9,13 +9,18 @@ the steps); after every chunk
 the weights, the steps done and the validation curve are saved (``OUT/<kind>/model``), so an
 interrupted run continues from its last chunk with the same learning-rate schedule (Adam's
 moments restart at a resume). ``OUT/pretrain.png`` plots the validation EPE against the steps.
+
+A named curriculum (``CURRICULA``, ``ragstereo pretrain --curriculum dots``) runs its stages in
+order, each from the one before, the earlier ones into ``OUT/stages/<k>-<source>`` and the last
+into ``OUT``, so ``OUT`` is a pretraining folder like any other; it is the same as the stages'
+commands run one after another, so a stage's interrupted run continues too.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
@@ -29,11 +34,27 @@ from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 from ragstereo.nn.ops import op_names
 from ragstereo.presets import Preset
 from ragstereo.search.cells import CHOICES, choice_dict
-from ragstereo.seeds import derive_seed
+from ragstereo.seeds import derive_seed, seed_everything
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
 SOURCE = PRETRAINING_SOURCES[0]  # the default, and the source of manifests older than the field
 KINDS = ("base", "supernet")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a curriculum: its source, whether it trains the supernet too, and its seed's offset
+    from the run's (another offset renders other pairs of the same source)."""
+
+    source: str
+    supernet: bool = False
+    seed_offset: int = 0
+
+
+# the shipped cpu base (2026-12-17): random dots over random planes (only matching explains them), then
+# those planes with dots of their own and a camera, then a fresh rendering of that with the supernet
+CURRICULA = {"dots": (Stage("synthetic-dots"), Stage("synthetic-dots-surfaces"),
+                      Stage("synthetic-dots-surfaces", supernet=True, seed_offset=1))}
 
 
 def _uniform_paths(supernet: StereoNet, seed: int):
@@ -154,6 +175,57 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name)
     return summary
+
+
+def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name: str, *, supernet: bool = True,
+                        seed: int = 0, init: Initialisation | None = None, meta: dict | None = None,
+                        **options) -> dict:
+    """Run the curriculum ``name`` (of ``CURRICULA``) into ``out``: each stage a :func:`pretrain` of
+    ``steps`` steps (``options``: its ``device``, ``pairs``, ``progress``, ``supernet_steps``) from the
+    stage before (the first from ``init``), seeded as its own command would be; ``supernet`` False
+    leaves the last stage's supernet out. Returns the last stage's summary with ``curriculum`` added."""
+    if name not in CURRICULA:
+        raise ValueError(f"curriculum must be one of {tuple(CURRICULA)}, got {name!r}")
+    out = Path(out)
+    stages, done = CURRICULA[name], []
+    for k, stage in enumerate(stages, 1):
+        folder = out if k == len(stages) else out / "stages" / f"{k}-{stage.source}"
+        stage_seed = seed + stage.seed_offset
+        seed_everything(stage_seed)  # as the stage's own command seeds before it builds a network
+        summary = pretrain(folder, preset, steps, supernet=supernet and stage.supernet, seed=stage_seed,
+                           source_name=stage.source, init=init,
+                           meta={**(meta or {}), "curriculum": {"name": name, "stage": k, "stages": len(stages)}},
+                           **options)
+        done.append({"stage": k, "folder": str(folder), "summary": summary})
+        if k < len(stages):
+            init = Initialisation(folder, preset.net)
+    summary["curriculum"] = {"name": name, "stages": [
+        {"stage": d["stage"], "folder": d["folder"], "source": d["summary"]["source"], "seed": d["summary"]["seed"],
+         "networks": list(d["summary"]["runs"]), "steps": steps} for d in done]}
+    (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
+    plot_curriculum(done, out / "pretrain.png")
+    return summary
+
+
+def plot_curriculum(stages: list[dict], path: Path) -> None:
+    """The validation EPE of every stage's networks against the base network's steps so far (each
+    stage's own source's held-out pairs: the curves of two sources are not one scale)."""
+    from ragstereo.report import pyplot, save_figure
+
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    offset = 0
+    for stage in stages:
+        summary = stage["summary"]
+        for kind, r in summary["runs"].items():
+            ax.plot([offset + c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3,
+                    label=f"{stage['stage']}: {kind} on {summary['source']}")
+        offset += summary["runs"]["base"]["steps"]
+    ax.set_xlabel("pretraining step of the curriculum")
+    ax.set_ylabel("validation EPE on the stage's source (px)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
 
 
 def plot_curves(results: dict, path: Path, source_name: str = SOURCE) -> None:

@@ -37,6 +37,18 @@ def derive_seed(*keys: int | str) -> int:
     return int.from_bytes(digest, "little") >> 1
 
 
+def seed_everything(seed: int) -> None:
+    """Seed the global generators (Python's, NumPy's, torch's) that network construction draws from."""
+    import random
+
+    import numpy as np
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
 def parse_seeds(text: str) -> list[int]:
     """``"0,1,2"`` -> ``[0, 1, 2]``; duplicates and negative seeds are refused."""
     try:

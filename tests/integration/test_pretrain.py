@@ -219,3 +219,46 @@ def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     for name, unit in back.units.items():
         inherit_weights(unit, supernet.units[name])
     assert all(torch.equal(back.state_dict()[k], v) for k, v in start.base.named_parameters())
+
+
+def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_path, capsys):
+    import torch
+
+    from ragstereo.checkpoint import load_checkpoint
+
+    common = ["--preset", "smoke", "--steps", "2", "--pairs", "4", "--device", "cpu"]
+    one, two, three = tmp_path / "one", tmp_path / "two", tmp_path / "three"
+    assert main(["pretrain", "--out", str(one), "--source", "synthetic-dots", "--no-supernet", *common]) == 0
+    assert main(["pretrain", "--out", str(two), "--source", "synthetic-dots-surfaces", "--no-supernet",
+                 "--init", str(one), *common]) == 0
+    assert main(["pretrain", "--out", str(three), "--source", "synthetic-dots-surfaces", "--init", str(two),
+                 "--seed", "1", *common]) == 0
+    out = tmp_path / "curriculum"
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
+    printed = capsys.readouterr().out
+    assert "stage 1: synthetic-dots, seed 0" in printed and "stage 2: synthetic-dots-surfaces, seed 0" in printed
+    for kind in ("base", "supernet"):
+        manifest, tensors = load_checkpoint(out / kind / "model")
+        _, expected = load_checkpoint(three / kind / "model")
+        assert tensors.keys() == expected.keys()
+        assert all(torch.equal(tensors[k], v) for k, v in expected.items()), kind
+        assert manifest["pretrain"]["curriculum"] == {"name": "dots", "stage": 3, "stages": 3}
+        assert manifest["pretrain"]["source"] == "synthetic-dots-surfaces" and manifest["pretrain"]["seed"] == 1
+    stage_two = out / "stages" / "2-synthetic-dots-surfaces"
+    assert load_model(out / "base" / "model")[1]["pretrain"]["init"]["folder"] == str(stage_two.resolve())
+    assert not (stage_two / "supernet").exists()
+    summary = json.loads((out / "pretrain.json").read_text())
+    assert [(s["source"], s["seed"], s["networks"]) for s in summary["curriculum"]["stages"]] == [
+        ("synthetic-dots", 0, ["base"]), ("synthetic-dots-surfaces", 0, ["base"]),
+        ("synthetic-dots-surfaces", 1, ["base", "supernet"])]
+    assert (out / "pretrain.png").stat().st_size > 1000
+    # run again, every stage is found complete and the weights stay
+    assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
+    _, again = load_checkpoint(out / "base" / "model")
+    assert all(torch.equal(again[k], v) for k, v in load_checkpoint(three / "base" / "model")[1].items())
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(tmp_path / "x"), "--curriculum", "dots", "--source", "synthetic-dots",
+                 *common]) != 0
+    assert "leave out --source" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()

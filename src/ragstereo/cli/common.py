@@ -70,17 +70,6 @@ def resolve_device(name: str):
     return torch.device(name)
 
 
-def seed_everything(seed: int) -> None:
-    import random
-
-    import numpy as np
-    import torch
-
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
 def scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--benchmark", default="synthetic-weather")
     p.add_argument("--scene", help="scene name (default: the benchmark's first)")

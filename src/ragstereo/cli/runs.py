@@ -7,8 +7,9 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, number, resolve_device, seed_everything
+from ragstereo.cli.common import command, load_stream, number, resolve_device
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
+from ragstereo.seeds import seed_everything
 
 
 def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:

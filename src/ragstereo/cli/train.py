@@ -8,9 +8,11 @@ import json
 import os
 from pathlib import Path
 
-from ragstereo.cli.common import command, number, pick_scene, resolve_device, scene_options, seed_everything
+from ragstereo.cli.common import command, number, pick_scene, resolve_device, scene_options
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES
 from ragstereo.locks import folder_lock
+from ragstereo.pretrain import CURRICULA
+from ragstereo.seeds import seed_everything
 
 
 def _train_options(p: argparse.ArgumentParser) -> None:
@@ -92,8 +94,12 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
     p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
-    p.add_argument("--source", default=PRETRAINING_SOURCES[0], choices=PRETRAINING_SOURCES,
-                   help="what to pretrain on: the flying boxes (the shipped pretraining's), the boxes with a floor "
+    p.add_argument("--curriculum", choices=tuple(CURRICULA), help="pretrain in stages, each from the one before, as "
+                   "the shipped cpu base was: dots = synthetic-dots (base network), synthetic-dots-surfaces (base "
+                   "network), synthetic-dots-surfaces again with seed + 1 (base network and supernet); the stages "
+                   "before the last go to OUT/stages, --steps and --pairs hold for each (not with --source)")
+    p.add_argument("--source", choices=PRETRAINING_SOURCES,
+                   help="what to pretrain on (default synthetic-flying): the flying boxes, the boxes with a floor "
                    "at a random height and slanted planes, random-dot pairs of random planes (only matching "
                    "explains them), or those planes with dots of their own, faint ones too, and a camera (a second "
                    "stage after synthetic-dots, with --init)")
@@ -120,17 +126,25 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
 
     from ragstereo.models import resolve_initialisation
     from ragstereo.presets import get_preset
-    from ragstereo.pretrain import pretrain
+    from ragstereo.pretrain import pretrain, pretrain_curriculum
 
     preset = get_preset(args.preset)
     preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
+    if args.curriculum and args.source:
+        raise ValueError("--curriculum sets each stage's source; leave out --source")
     init = resolve_initialisation(args.init, preset.net)
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
+    options = dict(supernet=not args.no_supernet, seed=args.seed, device=resolve_device(args.device),
+                   pairs=args.pairs, supernet_steps=args.supernet_steps, init=init,
+                   meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
     with folder_lock(args.out, "pretraining folder"):
-        summary = pretrain(args.out, preset, steps, supernet=not args.no_supernet, seed=args.seed,
-                           device=resolve_device(args.device), pairs=args.pairs, supernet_steps=args.supernet_steps,
-                           source_name=args.source, init=init, meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
+        if args.curriculum:
+            summary = pretrain_curriculum(args.out, preset, steps, args.curriculum, **options)
+            for stage in summary["curriculum"]["stages"][:-1]:
+                print(f"stage {stage['stage']}: {stage['source']}, seed {stage['seed']} -> {stage['folder']}")
+        else:
+            summary = pretrain(args.out, preset, steps, source_name=args.source or PRETRAINING_SOURCES[0], **options)
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
