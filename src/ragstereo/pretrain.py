@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -190,9 +191,12 @@ def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name
     stages, done = CURRICULA[name], []
     for k, stage in enumerate(stages, 1):
         folder = out if k == len(stages) else out / "stages" / f"{k}-{stage.source}"
-        stage_seed = seed + stage.seed_offset
+        stage_seed, with_supernet = seed + stage.seed_offset, supernet and stage.supernet
+        if options.get("progress", True):
+            print(f"curriculum {name}, stage {k}/{len(stages)}: {stage.source}, seed {stage_seed}, "
+                  f"{'base network and supernet' if with_supernet else 'base network'} -> {folder}", file=sys.stderr)
         seed_everything(stage_seed)  # as the stage's own command seeds before it builds a network
-        summary = pretrain(folder, preset, steps, supernet=supernet and stage.supernet, seed=stage_seed,
+        summary = pretrain(folder, preset, steps, supernet=with_supernet, seed=stage_seed,
                            source_name=stage.source, init=init,
                            meta={**(meta or {}), "curriculum": {"name": name, "stage": k, "stages": len(stages)}},
                            **options)

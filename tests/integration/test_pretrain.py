@@ -236,8 +236,10 @@ def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_pat
     out = tmp_path / "curriculum"
     capsys.readouterr()
     assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
-    printed = capsys.readouterr().out
-    assert "stage 1: synthetic-dots, seed 0" in printed and "stage 2: synthetic-dots-surfaces, seed 0" in printed
+    printed = capsys.readouterr()
+    assert "stage 1: synthetic-dots, seed 0" in printed.out
+    assert "stage 2: synthetic-dots-surfaces, seed 0" in printed.out
+    assert "curriculum dots, stage 3/3: synthetic-dots-surfaces, seed 1, base network and supernet" in printed.err
     for kind in ("base", "supernet"):
         manifest, tensors = load_checkpoint(out / kind / "model")
         _, expected = load_checkpoint(three / kind / "model")
