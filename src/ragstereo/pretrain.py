@@ -19,8 +19,8 @@ commands run one after another, so a stage's interrupted run continues too.
 from __future__ import annotations
 
 import json
+import logging
 import os
-import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -38,6 +38,7 @@ from ragstereo.search.cells import CHOICES, choice_dict
 from ragstereo.seeds import derive_seed, seed_everything
 from ragstereo.training import JsonlLog, Trainer, TrainTarget
 
+log = logging.getLogger(__name__)
 SOURCE = PRETRAINING_SOURCES[0]  # the default, and the source of manifests older than the field
 KINDS = ("base", "supernet")
 
@@ -192,9 +193,8 @@ def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name
     for k, stage in enumerate(stages, 1):
         folder = out if k == len(stages) else out / "stages" / f"{k}-{stage.source}"
         stage_seed, with_supernet = seed + stage.seed_offset, supernet and stage.supernet
-        if options.get("progress", True):
-            print(f"curriculum {name}, stage {k}/{len(stages)}: {stage.source}, seed {stage_seed}, "
-                  f"{'base network and supernet' if with_supernet else 'base network'} -> {folder}", file=sys.stderr)
+        log.info("curriculum %s, stage %d/%d: %s, seed %d, %s -> %s", name, k, len(stages), stage.source, stage_seed,
+                 "base network and supernet" if with_supernet else "base network", folder)
         seed_everything(stage_seed)  # as the stage's own command seeds before it builds a network
         summary = pretrain(folder, preset, steps, supernet=with_supernet, seed=stage_seed,
                            source_name=stage.source, init=init,

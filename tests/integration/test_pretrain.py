@@ -221,7 +221,9 @@ def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     assert all(torch.equal(back.state_dict()[k], v) for k, v in start.base.named_parameters())
 
 
-def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_path, capsys):
+def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_path, capsys, caplog):
+    import logging
+
     import torch
 
     from ragstereo.checkpoint import load_checkpoint
@@ -235,11 +237,12 @@ def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_pat
                  "--seed", "1", *common]) == 0
     out = tmp_path / "curriculum"
     capsys.readouterr()
+    caplog.set_level(logging.INFO, logger="ragstereo.pretrain")
     assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
     printed = capsys.readouterr()
     assert "stage 1: synthetic-dots, seed 0" in printed.out
     assert "stage 2: synthetic-dots-surfaces, seed 0" in printed.out
-    assert "curriculum dots, stage 3/3: synthetic-dots-surfaces, seed 1, base network and supernet" in printed.err
+    assert "curriculum dots, stage 3/3: synthetic-dots-surfaces, seed 1, base network and supernet" in caplog.text
     for kind in ("base", "supernet"):
         manifest, tensors = load_checkpoint(out / kind / "model")
         _, expected = load_checkpoint(three / kind / "model")
