@@ -31,31 +31,12 @@ import torch
 from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.models import resolve_initialisation
 from ragstereo.nn.cell import inherit_shared, inherit_weights
-from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype, edges_of_node
+from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype, skip_count
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.nn.ops import PARTS, op_names
 from ragstereo.presets import get_preset
 from ragstereo.search.cells import search_cells
 from ragstereo.training import TrainTarget, evaluate, fit
-
-
-def random_genotype(rng: random.Random, max_skip: int | None = None) -> Genotype:
-    """Two random inputs per node, a random op on each; with ``max_skip``, at most that many skip
-    edges per cell (the cap the derived genotype has): random skips beyond it become convs."""
-    parts = {}
-    for part in PARTS:
-        edges = [(j, i, rng.choice(op_names(part))) for j in range(STEPS)
-                 for i in sorted(rng.sample(list(edges_of_node(j)), 2))]
-        skipped = [k for k, (_, _, op) in enumerate(edges) if op == "skip"]
-        for k in (rng.sample(skipped, len(skipped) - max_skip) if max_skip is not None and len(skipped) > max_skip
-                  else []):
-            edges[k] = (edges[k][0], edges[k][1], "conv")
-        parts[part] = tuple(tuple((i, op) for jj, i, op in edges if jj == j) for j in range(STEPS))
-    return Genotype(**parts)
-
-
-def skips(genotype: Genotype) -> int:
-    return sum(op == "skip" for part in PARTS for node in genotype.part(part) for _, op in node)
 
 
 def main() -> None:
@@ -96,7 +77,7 @@ def main() -> None:
         fit(TrainTarget(net), scene.train, [], train, device=device, seed=args.seed, progress=False)
         val = evaluate(net, scene.val, device, progress=False, module=net)
         test = evaluate(net, scene.test, device, progress=False, module=net)
-        rows.append((name, skips(genotype), count_parameters(net), val["epe"], test["epe"], test["d1"],
+        rows.append((name, sum(skip_count(genotype, part) for part in PARTS), count_parameters(net), val["epe"], test["epe"], test["d1"],
                      time.perf_counter() - t0))
         print(f"  {name}: val EPE {val['epe']:.3f}, test EPE {test['epe']:.3f} ({rows[-1][-1]:.0f} s)", flush=True)
     ranked = sorted(rows[: len(candidates)], key=lambda r: r[3])

@@ -374,6 +374,7 @@ class Initialisation:
         self.folder = Path(folder)
         self.name = name  # the shipped weights' name (``pretrained:cpu``), recorded instead of the folder
         self.steps: dict[str, int | None] = {}
+        self.pool = False
         self.base = self._load("base", config, supernet=False)
         self.supernet = self._load("supernet", config, supernet=True) if (
             self.folder / "supernet" / "model" / "manifest.json").is_file() else None
@@ -388,6 +389,8 @@ class Initialisation:
         net = StereoNet(config, supernet=supernet)
         net.load_state_dict(tensors)
         self.steps[kind] = manifest.get("pretrain", {}).get("steps_done")
+        if supernet:  # a weight pool runs genotypes; an older supernet summed every edge of a node
+            self.pool = manifest["model"].get("paths") == "genotype"
         return net
 
     def describe(self) -> dict:

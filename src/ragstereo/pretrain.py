@@ -2,9 +2,11 @@
 
 Trains, on ``synthetic-flying`` (SceneFlow FlyingThings3D's role) or another of
 ``PRETRAINING_SOURCES`` (``pairs`` renders a larger copy than the preset's), from scratch or from
-an earlier pretraining (``init``: a curriculum), the base network (the base genotype) and, with ``supernet``, the
-weight-sharing supernet with a uniformly sampled path per step, so that any searched genotype can
-inherit pretrained weights. Each runs in chunks of ``config.val_every`` steps (at least a twelfth of
+an earlier pretraining (``init``: a curriculum), the base network (the base genotype) or, with ``supernet``, the
+weight pool: the supernet trained by the sandwich rule, every step on the base genotype's path and
+on a random genotype's (at most the search's skip cap per cell), so that every searched genotype
+inherits pretrained weights and the base network is the pool's base path (``OUT/base`` is written
+from it: one source for every method). Each runs in chunks of ``config.val_every`` steps (at least a twelfth of
 the steps); after every chunk
 the weights, the steps done and the validation curve are saved (``OUT/<kind>/model``), so an
 interrupted run continues from its last chunk with the same learning-rate schedule (Adam's
@@ -21,6 +23,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import random
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -31,16 +34,16 @@ from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_b
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.models import Initialisation
 from ragstereo.nn.cell import inherit_into_supernet
+from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
-from ragstereo.nn.ops import op_names
 from ragstereo.presets import Preset
-from ragstereo.search.cells import CHOICES, choice_dict
 from ragstereo.seeds import derive_seed, seed_everything
-from ragstereo.training import JsonlLog, Trainer, TrainTarget
+from ragstereo.training import JsonlLog, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 log = logging.getLogger(__name__)
 SOURCE = PRETRAINING_SOURCES[0]  # the default, and the source of manifests older than the field
 KINDS = ("base", "supernet")
+POOL_PATHS = "genotype"  # a supernet manifest's ``model.paths``: its paths are genotypes (the weight pool)
 
 
 @dataclass(frozen=True)
@@ -53,22 +56,24 @@ class Stage:
     seed_offset: int = 0
 
 
-# the shipped cpu base (2026-12-17): random dots over random planes (only matching explains them), then
-# those planes with dots of their own and a camera, then a fresh rendering of that with the supernet
+# the shipped cpu base: random dots over random planes (only matching explains them), then those planes
+# with dots of their own and a camera, then a fresh rendering of that, then the weight pool on it from there
 CURRICULA = {"dots": (Stage("synthetic-dots"), Stage("synthetic-dots-surfaces"),
+                      Stage("synthetic-dots-surfaces", seed_offset=1),
                       Stage("synthetic-dots-surfaces", supernet=True, seed_offset=1))}
+CALIBRATION_BATCHES = 25  # training batches that rebuild the base path's BatchNorm statistics at each save
 
 
-def _uniform_paths(supernet: StereoNet, seed: int):
-    """A predictor that runs a uniformly drawn path of the supernet at every call."""
-    generator = torch.Generator().manual_seed(derive_seed(seed, "pretrain", "paths"))
+def _sandwich(supernet: StereoNet, seed: int, max_skip: int | None):
+    """The paths of each pretraining step: a random genotype's (at most ``max_skip`` skips per cell),
+    then the base genotype's, so the pool runs its base path between steps."""
+    rng = random.Random(derive_seed(seed, "pretrain", "paths"))
 
-    def predict(left, right):
-        sample = [int(torch.randint(len(op_names(part)), (1,), generator=generator)) for part, _ in CHOICES]
-        supernet.sample(choice_dict(sample))
-        return supernet(left, right)
+    def paths():
+        genotype = random_genotype(rng, max_skip)
+        return [lambda: supernet.sample(genotype), lambda: supernet.sample(BASE_GENOTYPE)]
 
-    return predict
+    return paths
 
 
 def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0,
@@ -96,14 +101,15 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
 
 def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, dict | None]:
     """The network a ``kind`` pretraining starts from and how its manifest names it (None, None: from
-    scratch). Where ``init`` has no supernet, the supernet starts from its base network: every op of the
-    base genotype on its edge (and the stems and head) from there, the other ops from scratch."""
+    scratch). Where ``init`` has no weight pool (none, or a supernet of the older kind whose paths were
+    not genotypes), the pool starts from its base network: every op of the base genotype on its edge
+    (and the stems and head) from there, the other ops from scratch."""
     if init is None:
         return None, None
     folder = init.describe()["folder"]
     if kind == "base":
         return init.base, {"folder": folder, "steps": init.steps["base"]}
-    if init.supernet is not None:
+    if init.supernet is not None and init.pool:
         return init.supernet, {"folder": folder, "steps": init.steps["supernet"]}
     supernet = StereoNet(init.base.config, supernet=True)
     for name, unit in supernet.units.items():
@@ -111,41 +117,59 @@ def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, di
     return supernet, {"folder": folder, "steps": init.steps["base"], "from": "base"}
 
 
+def _manifest(net: StereoNet, pretrain_state: dict) -> dict:
+    return {"model": {"type": "supernet" if net.supernet else "stereonet", "config": net.config.to_dict(),
+                      "genotype": None if net.genotype is None else net.genotype.to_dict(), "scenes": ["pretrain"],
+                      **({"paths": POOL_PATHS} if net.supernet else {})},
+            "pretrain": pretrain_state}
+
+
 def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed: int, device: torch.device,
                  progress: bool = True, meta: dict | None = None, source_name: str = SOURCE,
                  init: Initialisation | None = None) -> dict:
-    """Pretrain the ``base`` network or the ``supernet`` for ``steps`` steps on the scene ``source``
-    (of the benchmark ``source_name``), from ``init``'s weights (None: from scratch), resuming in ``out/<kind>``."""
+    """Pretrain the ``base`` network or the ``supernet`` (the weight pool, which writes ``out/base`` from its
+    base path too) for ``steps`` steps on the scene ``source`` (of the benchmark ``source_name``), from
+    ``init``'s weights (None: from scratch), resuming in ``out/<kind>``."""
     if kind not in KINDS:
         raise ValueError(f"pretrain kind must be one of {KINDS}, got {kind!r}")
     net = StereoNet(preset.net, supernet=kind == "supernet").to(device)
     folder = out / kind / "model"
     start_net, start = _start(kind, init)
+    base_folder = out / "base" / "model"
+    if kind == "base" and (base_folder / "manifest.json").is_file() and \
+            load_checkpoint(base_folder)[0].get("pretrain", {}).get("from_pool"):
+        raise ValueError(f"{base_folder} is the base path of the weight pool in {out / 'supernet'}: continue that "
+                         "(leave out --no-supernet) or choose a new --out")
     done, curve = _resume(folder, net, source_name, preset.train.retexture, start)
     if done == 0 and start_net is not None:
         net.load_state_dict(start_net.state_dict())
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
-    predict = _uniform_paths(net, seed) if kind == "supernet" else net
-    trainer = Trainer(TrainTarget(net, predict), source.train, config, device=device,
-                      seed=derive_seed(seed, "pretrain", kind, done),
+    pool = kind == "supernet"
+    trainer = Trainer(TrainTarget(net, paths=_sandwich(net, seed, preset.search.max_skip) if pool else None),
+                      source.train, config, device=device, seed=derive_seed(seed, "pretrain", kind, done),
                       logger=JsonlLog(out / "metrics.jsonl", kind=kind))
+    calibration = batch_stream(source.train, config, derive_seed(seed, "pretrain", "calibrate", done),
+                               with_labels=False, shard=False)
     for _ in range(done):  # the schedule goes on where the interrupted run stopped
         trainer.scheduler.step()
     trainer.step = done
     while done < steps:
         n = min(chunk, steps - done)
-        result = trainer.run(n, f"pretrain {kind} {done + n}/{steps}", progress, source.val)
+        trainer.run(n, f"pretrain {kind} {done + n}/{steps}", progress)
         done += n
-        curve.append({"step": done, "val_epe": result["val"]["epe"], "val_d1": result["val"]["d1"]})
-        manifest = {"model": {"type": "stereonet" if kind == "base" else "supernet", "config": net.config.to_dict(),
-                              "genotype": None if net.genotype is None else net.genotype.to_dict(),
-                              "scenes": ["pretrain"]},
-                    "pretrain": {"kind": kind, "source": source_name, "retexture": preset.train.retexture,
-                                 "preset": preset.name, "seed": seed,
-                                 "steps": steps, "steps_done": done, "init": start, "curve": curve,
-                                 **(meta or {})}}
-        save_checkpoint(folder, net.state_dict(), manifest)
+        if pool:  # the shared modules' statistics mix both paths: rebuild them for the base path
+            net.sample(BASE_GENOTYPE)
+            recalibrate_batchnorm(net.active_modules(), net, calibration, CALIBRATION_BATCHES, device)
+        val = trainer.validate(source.val, f"pretrain {kind}")
+        curve.append({"step": done, "val_epe": val["epe"], "val_d1": val["d1"]})
+        state = {"kind": kind, "source": source_name, "retexture": preset.train.retexture, "preset": preset.name,
+                 "seed": seed, "steps": steps, "steps_done": done, "init": start, "curve": curve, **(meta or {})}
+        save_checkpoint(folder, net.state_dict(), _manifest(net, state))
+        if pool:  # the base network is the pool's base path
+            base = net.subnet(BASE_GENOTYPE)
+            save_checkpoint(base_folder, base.state_dict(), _manifest(base, {**state, "kind": "base",
+                                                                                       "from_pool": True}))
     return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
 
 
@@ -153,8 +177,8 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
              device: torch.device = torch.device("cpu"), pairs: int | None = None, progress: bool = True,
              meta: dict | None = None, supernet_steps: int | None = None, source_name: str = SOURCE,
              init: Initialisation | None = None) -> dict:
-    """Pretrain the base network (and the supernet, for ``supernet_steps``, default ``steps``) on the
-    procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``, from scratch or
+    """Pretrain the base network, or with ``supernet`` the weight pool (for ``supernet_steps``, default
+    ``steps``; the base network is its base path), on the procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``, from scratch or
     from ``init`` (an earlier pretraining: a curriculum); returns and writes ``out/pretrain.json``."""
     if source_name not in PRETRAINING_SOURCES:
         raise ValueError(f"pretraining source must be one of {PRETRAINING_SOURCES}, got {source_name!r}")
@@ -168,9 +192,9 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
         if not is_complete(root, specs, size, seed):
             write_scenes(root, specs, size, seed, progress=progress)
     source = load_benchmark(source_name, root, preset.name, seed, progress=progress)[0]
-    budget = {"base": steps, "supernet": steps if supernet_steps is None else supernet_steps}
-    results = {kind: pretrain_one(kind, out, preset, source, budget[kind], seed, device, progress, meta, source_name,
-                                  init) for kind in (KINDS if supernet else KINDS[:1])}
+    kind = "supernet" if supernet else "base"
+    budget = steps if supernet_steps is None or not supernet else supernet_steps
+    results = {kind: pretrain_one(kind, out, preset, source, budget, seed, device, progress, meta, source_name, init)}
     summary = {"source": source_name, "init": None if init is None else init.describe(),
                "retexture": preset.train.retexture, "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
@@ -194,7 +218,7 @@ def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name
         folder = out if k == len(stages) else out / "stages" / f"{k}-{stage.source}"
         stage_seed, with_supernet = seed + stage.seed_offset, supernet and stage.supernet
         log.info("curriculum %s, stage %d/%d: %s, seed %d, %s -> %s", name, k, len(stages), stage.source, stage_seed,
-                 "base network and supernet" if with_supernet else "base network", folder)
+                 "weight pool (the base network its base path)" if with_supernet else "base network", folder)
         seed_everything(stage_seed)  # as the stage's own command seeds before it builds a network
         summary = pretrain(folder, preset, steps, supernet=with_supernet, seed=stage_seed,
                            source_name=stage.source, init=init,
@@ -224,7 +248,7 @@ def plot_curriculum(stages: list[dict], path: Path) -> None:
         for kind, r in summary["runs"].items():
             ax.plot([offset + c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3,
                     label=f"{stage['stage']}: {kind} on {summary['source']}")
-        offset += summary["runs"]["base"]["steps"]
+        offset += next(iter(summary["runs"].values()))["steps"]
     ax.set_xlabel("pretraining step of the curriculum")
     ax.set_ylabel("validation EPE on the stage's source (px)")
     ax.legend(fontsize=7)

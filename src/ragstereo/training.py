@@ -227,12 +227,15 @@ class TrainTarget:
     """What a trainer trains: the ``params`` of ``model`` (default: all of them) run through
     ``predict(left, right)`` (default: the model itself). ``train_mode`` puts the model in training
     mode (default ``model.train()``; growth uses it to keep frozen units in eval mode). The
-    loss (and its disparity or depth range) is the model's own (``model.config``)."""
+    loss (and its disparity or depth range) is the model's own (``model.config``). ``paths``, where
+    given, is called at every step and returns the calls that switch the model to each path the step
+    trains (a supernet's sandwich rule): the step's gradient is the mean of their losses' gradients."""
 
     model: torch.nn.Module
     predict: Predictor | None = None
     params: Iterable[torch.nn.Parameter] | None = None
     train_mode: Callable[[], None] | None = None
+    paths: Callable[[], Sequence[Callable[[], None]]] | None = None
 
     def __post_init__(self):
         self.predict = self.predict or self.model
@@ -280,17 +283,22 @@ class Trainer:
                    dynamic_ncols=True, leave=False)
         for i in bar:
             batch = to_device(next(self.batches), self.device)
-            with precision(self.device, self.config.bf16):
-                pred = self.phase(batch["left"], batch["right"])
-                loss = stereo_loss(pred.float(), batch, self.config, self.target.net)
-                if self.extra_loss is not None:
-                    loss = loss + self.extra_loss(batch, pred)
+            paths = self.target.paths() if self.target.paths is not None else [None]
             self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            value = 0.0
+            for choose in paths:  # one path unless the target trains several per step (the sandwich rule)
+                if choose is not None:
+                    choose()
+                with precision(self.device, self.config.bf16):
+                    pred = self.phase(batch["left"], batch["right"])
+                    loss = stereo_loss(pred.float(), batch, self.config, self.target.net)
+                    if self.extra_loss is not None:
+                        loss = loss + self.extra_loss(batch, pred)
+                (loss / len(paths)).backward()
+                value += float(loss.detach()) / len(paths)
             grad_norm = torch.nn.utils.clip_grad_norm_(self.params, self.config.grad_clip)
             self.optimizer.step()
             self.scheduler.step()
-            value = float(loss.detach())
             self.running = value if self.running is None else 0.9 * self.running + 0.1 * value
             pairs_per_s = (i + 1) * self.config.batch_size / (time.perf_counter() - start)
             bar.set_postfix(loss=f"{self.running:.3f}", pairs_s=f"{pairs_per_s:.2f}")

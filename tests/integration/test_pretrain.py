@@ -8,21 +8,44 @@ from ragstereo.cli import main
 from ragstereo.models import load_model
 
 
-def test_pretrain_writes_both_networks_and_continues_an_interrupted_run(tmp_path, capsys):
+def test_pretrain_writes_the_pool_and_its_base_path_and_continues_an_interrupted_run(tmp_path, capsys):
+    import torch
+
+    from ragstereo.checkpoint import load_checkpoint
+    from ragstereo.nn.genotype import BASE_GENOTYPE
+    from ragstereo.nn.network import StereoNet
+    from ragstereo.presets import get_preset
+
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "6",
                  "--device", "cpu", "--supernet-steps", "8"]) == 0
     summary = json.loads((out / "pretrain.json").read_text())
-    assert summary["pairs"] == 5 and set(summary["runs"]) == {"base", "supernet"}  # 6 pairs, one held out
-    assert [c["step"] for c in summary["runs"]["base"]["curve"]] == [4]  # smoke: validation every 4 steps
-    assert [c["step"] for c in summary["runs"]["supernet"]["curve"]] == [4, 8]
+    assert summary["pairs"] == 5 and set(summary["runs"]) == {"supernet"}  # 6 pairs, one held out
+    assert [c["step"] for c in summary["runs"]["supernet"]["curve"]] == [4, 8]  # smoke: validation every 4 steps
     base, manifest = load_model(out / "base" / "model")
-    assert manifest["pretrain"]["steps_done"] == 4 and manifest["pretrain"]["source"] == "synthetic-flying"
+    assert manifest["pretrain"]["steps_done"] == 8 and manifest["pretrain"]["source"] == "synthetic-flying"
+    assert manifest["pretrain"]["from_pool"] is True
+    # the base network is the pool's base path, tensor for tensor
+    pool_manifest, tensors = load_checkpoint(out / "supernet" / "model")
+    assert pool_manifest["model"]["paths"] == "genotype"
+    pool = StereoNet(get_preset("smoke").net, supernet=True)
+    pool.load_state_dict(tensors)
+    path, saved = pool.subnet(BASE_GENOTYPE).state_dict(), load_checkpoint(out / "base" / "model")[1]
+    assert path.keys() == saved.keys()
+    assert all(torch.equal(path[k], v) for k, v in saved.items())
     assert (out / "pretrain.png").stat().st_size > 1000
-    # asked for more steps, the same folder continues where it stopped
+    assert "base: the weight pool's base path" in capsys.readouterr().out
+    # the pool's base is not continued as a base network of its own
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "8", "--pairs", "6",
+                 "--device", "cpu", "--no-supernet"]) != 0
+    assert "base path of the weight pool" in capsys.readouterr().err
+    # asked for more steps, the same folder continues where it stopped
+    alone = tmp_path / "alone"
+    assert main(["pretrain", "--out", str(alone), "--preset", "smoke", "--steps", "4", "--pairs", "6",
                  "--device", "cpu", "--no-supernet"]) == 0
-    curve = json.loads((out / "base" / "model" / "manifest.json").read_text())["pretrain"]["curve"]
+    assert main(["pretrain", "--out", str(alone), "--preset", "smoke", "--steps", "8", "--pairs", "6",
+                 "--device", "cpu", "--no-supernet"]) == 0
+    curve = json.loads((alone / "base" / "model" / "manifest.json").read_text())["pretrain"]["curve"]
     assert [c["step"] for c in curve] == [4, 8]
     assert "base: 8 steps" in capsys.readouterr().out
 
@@ -78,14 +101,18 @@ def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, cap
     assert yaml.safe_load((run / "config.yaml").read_text())["init"]["steps"] == 1
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 2
     assert "init" in capsys.readouterr().err
-    # RAG's new units take what they share with the base network from the pretrained base
+    # RAG's new units come from one source: the pretrained base whole where the scene keeps the base genotype
     rag = tmp_path / "rag"
     assert main(["run", "--preset", "smoke", "--method", "rag", "--out", str(rag), "--device", "cpu",
                  "--init", str(out), "--steps", "0", "--order", "0"]) == 0
     log = json.loads(next((rag / "scenes").glob("0-*.json")).read_text())
     whole = {name: len(unit.state_dict()) for name, unit in init.base.units.items()}
-    assert all(log["base_tensors"][name] == whole[name] for name in whole if "cell" not in name)  # stems, head
-    assert all(log["base_tensors"][name] >= 12 for name in whole if "cell" in name)  # pre0 and pre1 at least
+    from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype
+
+    if Genotype.from_dict(log["genotype"]) == BASE_GENOTYPE:
+        assert log["base_tensors"] == whole
+    else:  # a searched genotype takes every tensor from the searched pool
+        assert log["base_tensors"] is None
 
 
 def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_path, monkeypatch, capsys):
@@ -221,7 +248,7 @@ def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     assert all(torch.equal(back.state_dict()[k], v) for k, v in start.base.named_parameters())
 
 
-def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_path, capsys, caplog):
+def test_the_dots_curriculum_is_its_four_commands_run_one_after_another(tmp_path, capsys, caplog):
     import logging
 
     import torch
@@ -229,11 +256,13 @@ def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_pat
     from ragstereo.checkpoint import load_checkpoint
 
     common = ["--preset", "smoke", "--steps", "2", "--pairs", "4", "--device", "cpu"]
-    one, two, three = tmp_path / "one", tmp_path / "two", tmp_path / "three"
+    one, two, three, four = tmp_path / "one", tmp_path / "two", tmp_path / "three", tmp_path / "four"
     assert main(["pretrain", "--out", str(one), "--source", "synthetic-dots", "--no-supernet", *common]) == 0
     assert main(["pretrain", "--out", str(two), "--source", "synthetic-dots-surfaces", "--no-supernet",
                  "--init", str(one), *common]) == 0
     assert main(["pretrain", "--out", str(three), "--source", "synthetic-dots-surfaces", "--init", str(two),
+                 "--seed", "1", "--no-supernet", *common]) == 0
+    assert main(["pretrain", "--out", str(four), "--source", "synthetic-dots-surfaces", "--init", str(three),
                  "--seed", "1", *common]) == 0
     out = tmp_path / "curriculum"
     capsys.readouterr()
@@ -242,26 +271,26 @@ def test_the_dots_curriculum_is_its_three_commands_run_one_after_another(tmp_pat
     printed = capsys.readouterr()
     assert "stage 1: synthetic-dots, seed 0" in printed.out
     assert "stage 2: synthetic-dots-surfaces, seed 0" in printed.out
-    assert "curriculum dots, stage 3/3: synthetic-dots-surfaces, seed 1, base network and supernet" in caplog.text
+    assert "curriculum dots, stage 4/4: synthetic-dots-surfaces, seed 1, weight pool" in caplog.text
     for kind in ("base", "supernet"):
         manifest, tensors = load_checkpoint(out / kind / "model")
-        _, expected = load_checkpoint(three / kind / "model")
+        _, expected = load_checkpoint(four / kind / "model")
         assert tensors.keys() == expected.keys()
         assert all(torch.equal(tensors[k], v) for k, v in expected.items()), kind
-        assert manifest["pretrain"]["curriculum"] == {"name": "dots", "stage": 3, "stages": 3}
+        assert manifest["pretrain"]["curriculum"] == {"name": "dots", "stage": 4, "stages": 4}
         assert manifest["pretrain"]["source"] == "synthetic-dots-surfaces" and manifest["pretrain"]["seed"] == 1
-    stage_two = out / "stages" / "2-synthetic-dots-surfaces"
-    assert load_model(out / "base" / "model")[1]["pretrain"]["init"]["folder"] == str(stage_two.resolve())
-    assert not (stage_two / "supernet").exists()
+    stage_three = out / "stages" / "3-synthetic-dots-surfaces"
+    assert load_model(out / "base" / "model")[1]["pretrain"]["init"]["folder"] == str(stage_three.resolve())
+    assert not (stage_three / "supernet").exists()
     summary = json.loads((out / "pretrain.json").read_text())
     assert [(s["source"], s["seed"], s["networks"]) for s in summary["curriculum"]["stages"]] == [
         ("synthetic-dots", 0, ["base"]), ("synthetic-dots-surfaces", 0, ["base"]),
-        ("synthetic-dots-surfaces", 1, ["base", "supernet"])]
+        ("synthetic-dots-surfaces", 1, ["base"]), ("synthetic-dots-surfaces", 1, ["supernet"])]
     assert (out / "pretrain.png").stat().st_size > 1000
     # run again, every stage is found complete and the weights stay
     assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
     _, again = load_checkpoint(out / "base" / "model")
-    assert all(torch.equal(again[k], v) for k, v in load_checkpoint(three / "base" / "model")[1].items())
+    assert all(torch.equal(again[k], v) for k, v in load_checkpoint(four / "base" / "model")[1].items())
     capsys.readouterr()
     assert main(["pretrain", "--out", str(tmp_path / "x"), "--curriculum", "dots", "--source", "synthetic-dots",
                  *common]) != 0

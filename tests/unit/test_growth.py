@@ -213,3 +213,32 @@ def test_new_units_take_what_they_share_with_the_base_network_from_it():
         base.units["feature_stem0"].state_dict())  # a stem is copied whole
     assert inherit_shared(net.units["matching_cell0"], base.units["matching_cell0"]) == list(
         base.units["matching_cell0"].state_dict())
+
+
+def test_a_search_sample_is_a_genotype_and_updates_only_what_ran():
+    from ragstereo.search.cells import INPUTS, active_choices, input_pairs, num_candidates, sample_genotype
+
+    search = MultinomialSearch(num_candidates(), torch.Generator().manual_seed(0))
+    assert num_candidates()[len(CHOICES):] == [1, 3, 6] * 2  # input pairs of nodes 0, 1, 2 per part
+    for _ in range(5):
+        sampled = search.sample()
+        genotype = sample_genotype(sampled)
+        for (part, j), k in zip(INPUTS, sampled[len(CHOICES):]):
+            assert tuple(s for s, _ in genotype.part(part)[j]) == input_pairs(j)[k]
+        active = active_choices(sampled)
+        assert sum(active[:len(CHOICES)]) == 12 and all(active[len(CHOICES):])
+        before = [p.clone() for p in search.probs]
+        search.update(sampled, 1.0, active)
+        # an edge the sample did not keep records nothing and keeps its probabilities
+        for k, on in enumerate(active):
+            if not on:
+                assert search.visits[k].sum() == 0 or torch.equal(search.probs[k], before[k])
+
+
+def test_derive_genotype_takes_each_nodes_most_probable_input_pair():
+    from ragstereo.search.cells import num_candidates
+
+    search = MultinomialSearch(num_candidates(), torch.Generator())
+    feature_node2 = len(CHOICES) + 2  # INPUTS: feature nodes 0, 1, 2, then matching
+    search.probs[feature_node2] = torch.tensor([0.05, 0.05, 0.05, 0.05, 0.05, 0.75], dtype=torch.float64)
+    assert derive_genotype(search).feature[2] == ((2, "conv"), (3, "conv"))  # pair 5 of (0..3 choose 2)

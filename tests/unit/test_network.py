@@ -1,8 +1,10 @@
+import random
+
 import pytest
 import torch
 
 from ragstereo.nn.cell import Cell, SuperCell, resample
-from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, all_edges
+from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, all_edges, random_genotype
 from ragstereo.nn.network import (LAYOUTS, NetConfig, StereoNet, cost_volume, count_parameters, from_layout,
                                   linear_resize_matrix, soft_argmin, to_layout)
 from ragstereo.nn.ops import Conv3d, ConvBNReLU
@@ -121,24 +123,69 @@ def test_soft_argmin_of_a_sharp_peak():
     assert torch.allclose(disp, torch.full_like(disp, 7.0), atol=0.6)
 
 
-def test_supernet_sampling_switches_ops_without_allocating():
+def test_supernet_sampling_switches_paths_without_allocating():
     torch.manual_seed(0)
     net = StereoNet(TINY, supernet=True).eval()
     ids = {id(p) for p in net.parameters()}
     n = count_parameters(net)
     left = torch.rand(1, 3, 24, 48)
-    conv = {part: {e: "conv" for e in all_edges()} for part in ("feature", "matching")}
-    skip = {part: {e: "skip" for e in all_edges()} for part in ("feature", "matching")}
+    other = random_genotype(random.Random(3), max_skip=2)
+    assert net.path == BASE_GENOTYPE  # a new pool runs its base path
     with torch.no_grad():
-        net.sample(conv)
         a = net(left, left)
-        net.sample(skip)
+        net.sample(other)
         b = net(left, left)
-        net.sample(conv)
+        net.sample(BASE_GENOTYPE)
         c = net(left, left)
     assert {id(p) for p in net.parameters()} == ids and count_parameters(net) == n
     assert not torch.equal(a, b)
     assert torch.equal(a, c)
+
+
+def _trained_like(net):
+    """Random weights and BatchNorm statistics everywhere, so a wrong copy cannot pass by chance."""
+    with torch.no_grad():
+        for key, tensor in net.state_dict().items():
+            if key.endswith("running_var"):
+                tensor.copy_(torch.rand_like(tensor) + 0.5)
+            elif tensor.is_floating_point():
+                tensor.copy_(torch.randn_like(tensor) * 0.3)
+    return net
+
+
+@pytest.mark.parametrize("seed", [None, 1, 7])
+def test_a_sampled_supernet_computes_its_subnet_bit_for_bit(seed):
+    torch.manual_seed(0)
+    genotype = BASE_GENOTYPE if seed is None else random_genotype(random.Random(seed), max_skip=2)
+    pool = _trained_like(StereoNet(TINY, supernet=True)).eval()
+    sub = pool.subnet(genotype).eval()
+    assert not sub.supernet and sub.genotype == genotype
+    left, right = torch.rand(1, 3, 24, 48), torch.rand(1, 3, 24, 48)
+    pool.sample(genotype)
+    with torch.no_grad():
+        assert torch.equal(pool(left, right), sub(left, right))
+    # the subnet holds copies: training it leaves the pool alone
+    before = {k: v.clone() for k, v in pool.state_dict().items()}
+    with torch.no_grad():
+        next(sub.parameters()).add_(1.0)
+    assert all(torch.equal(before[k], v) for k, v in pool.state_dict().items())
+
+
+def test_a_pool_runs_only_the_two_chosen_inputs_of_each_node():
+    pool = _trained_like(StereoNet(TINY, supernet=True)).eval()
+    genotype = random_genotype(random.Random(5), max_skip=2)
+    pool.sample(genotype)
+    kept = {(j, s, op) for j, node in enumerate(genotype.feature) for s, op in node}
+    cell = pool.units["feature_cell0"]
+    active = {id(m) for m in cell.active()}
+    for j, s in all_edges():
+        for op, module in cell.edges[f"{j}_{s}"].items():
+            if not isinstance(module, torch.nn.Identity):
+                assert (id(module) in active) == ((j, s, op) in kept)
+    with pytest.raises(ValueError):
+        cell.sample(((0, "conv"), (0, "skip")) + genotype.feature[1:])  # one input twice is no genotype
+    with pytest.raises(RuntimeError):
+        StereoNet(TINY).subnet(BASE_GENOTYPE)
 
 
 def test_base_parameter_count_matches_the_paper_scale():

@@ -96,7 +96,7 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "preset's training steps per scene)")
     p.add_argument("--curriculum", choices=tuple(CURRICULA), help="pretrain in stages, each from the one before, as "
                    "the shipped cpu base was: dots = synthetic-dots (base network), synthetic-dots-surfaces (base "
-                   "network), synthetic-dots-surfaces again with seed + 1 (base network and supernet); the stages "
+                   "network), synthetic-dots-surfaces again with seed + 1 (base network), then the weight pool on it from there; the stages "
                    "before the last go to OUT/stages, --steps and --pairs hold for each (not with --source)")
     p.add_argument("--source", choices=PRETRAINING_SOURCES,
                    help="what to pretrain on (default synthetic-flying): the flying boxes, the boxes with a floor "
@@ -105,20 +105,21 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "stage after synthetic-dots, with --init)")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "
                    "(default: the preset's pairs per scene)")
-    p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the supernet (default: --steps)")
-    p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only")
+    p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the weight pool (default: --steps)")
+    p.add_argument("--no-supernet", action="store_true", help="pretrain the base network only (default: the weight pool, trained on its base path and a random "
+                   "genotype's each step, whose base path is written as the base network)")
     p.add_argument("--retexture", type=number(float, at_least=0, at_most=1), default=0.0,
                    help="share (0-1) of the training pairs whose images are replaced by random dots over the same "
                    "geometry, so that only matching explains their disparities (default 0)")
     p.add_argument("--init", default="scratch", help="where the networks start: scratch (default), pretrained (the "
                    "weights shipped for the preset's network) or an earlier ragstereo pretrain folder (a "
                    "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); where that folder has no "
-                   "supernet, the supernet starts from its base network (the base genotype's op on each edge)")
+                   "weight pool, the pool starts from its base network (the base genotype's op on each edge)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
-@command("pretrain", "pretrain the base network and the supernet on a procedural source (default: flying objects)")(
+@command("pretrain", "pretrain the weight pool (its base path is the base network) on a procedural source")(
     _pretrain_options)
 def cmd_pretrain(args: argparse.Namespace) -> int:
     import sys
@@ -149,5 +150,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
               f"validation EPE {last.get('val_epe', float('nan')):.3f} px -> {args.out / kind / 'model'}")
+        if kind == "supernet":
+            print(f"base: the weight pool's base path -> {args.out / 'base' / 'model'}")
     print(f"curve: {args.out / 'pretrain.png'}")
     return 0

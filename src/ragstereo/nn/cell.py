@@ -5,6 +5,7 @@ A cell takes the outputs of the two previous layers, ``s0`` (before the previous
 (``scale`` 0.5 down, 2 up), ``s0`` to the size of the resampled ``s1``; a 1x1 conv + BN + ReLU
 maps each to the cell's width. Intermediate node j is the sum of its incoming edges, each an op
 on an earlier state; the output is the concatenation of the three nodes (3 x width channels).
+The supernet cell is the weight pool of every such cell, and runs one of them at a time.
 
 Edges are keyed by ``"<node>_<input>"``, so each op runs on the edge it was chosen for, whatever
 order the genotype lists it in.
@@ -18,8 +19,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ragstereo.nn.genotype import STEPS, Node, all_edges
-from ragstereo.nn.ops import PART_DIMS, ConvBNReLU, make_op, op_names
+from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype, Node, all_edges
+from ragstereo.nn.ops import PART_DIMS, PARTS, ConvBNReLU, make_op, op_names
 
 
 def edge_key(node: int, state: int) -> str:
@@ -46,10 +47,6 @@ class _CellBase(nn.Module):
         self.part, self.width, self.scale, self.dims = part, width, scale, dims
         self.pre0 = ConvBNReLU(c_prev_prev, width, dims, kernel=1)
         self.pre1 = ConvBNReLU(c_prev, width, dims, kernel=1)
-
-    @property
-    def out_channels(self) -> int:
-        return STEPS * self.width
 
     def _inputs(self, s0: torch.Tensor, s1: torch.Tensor) -> list[torch.Tensor]:
         if self.scale != 1:
@@ -90,9 +87,13 @@ class Cell(_CellBase):
 
 
 class SuperCell(_CellBase):
-    """Every edge of the full DAG holds every candidate op; one sampled op per edge runs.
+    """The weight pool of a cell: every edge of the full DAG holds every candidate op, and the cell
+    runs one path, a genotype's part (``nodes``): each node sums its two chosen inputs, each through
+    the op chosen on that edge. Sampled with a genotype, it computes exactly what the :class:`Cell` of
+    that genotype computes with the pool's weights for it (:func:`inherit_weights`).
 
-    :meth:`sample` switches the ops in place (weight sharing): nothing is allocated.
+    :meth:`sample` switches the path in place (weight sharing): nothing is allocated. It starts on
+    the base genotype's path.
     """
 
     def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float = 1.0,
@@ -101,25 +102,24 @@ class SuperCell(_CellBase):
         self.edges = nn.ModuleDict({edge_key(j, i): nn.ModuleDict({op: make_op(part, op, width, self.dims)
                                                                    for op in op_names(part)})
                                     for j, i in all_edges()})
-        self.choice = {edge_key(j, i): op_names(part)[0] for j, i in all_edges()}
+        self.nodes: tuple[Node, ...] = BASE_GENOTYPE.part(part)
 
-    def sample(self, choice: Mapping[tuple[int, int], str]) -> None:
-        """Choose the op of every edge: ``{(node, input_state): op}``."""
-        for (j, i), op in choice.items():
-            if op not in op_names(self.part):
-                raise ValueError(f"unknown op {op!r} for the {self.part} net")
-            self.choice[edge_key(j, i)] = op
+    def sample(self, nodes: tuple[Node, ...]) -> None:
+        """Run the path of a genotype's part: per node, its two ``(input_state, op)`` pairs."""
+        Genotype(**{p: nodes if p == self.part else BASE_GENOTYPE.part(p) for p in PARTS})  # validates
+        self.nodes = tuple(tuple(node) for node in nodes)
 
     def _inputs_of(self, node: int) -> list[int]:
-        return list(range(node + 2))
+        return [s for s, _ in self.nodes[node]]
 
     def _edge(self, node, state, x):
-        key = edge_key(node, state)
-        return self.edges[key][self.choice[key]](x)
+        op = dict(self.nodes[node])[state]
+        return self.edges[edge_key(node, state)][op](x)
 
     def active(self) -> list[nn.Module]:
-        """The modules the sampled ops run (the input maps and each edge's chosen op)."""
-        return [self.pre0, self.pre1] + [self.edges[key][op] for key, op in self.choice.items()]
+        """The modules the sampled path runs (the input maps and each kept edge's chosen op)."""
+        return [self.pre0, self.pre1] + [self.edges[edge_key(j, s)][op]
+                                         for j, node in enumerate(self.nodes) for s, op in node]
 
 
 def _supernet_keys(unit: nn.Module, supernet_unit: nn.Module) -> dict[str, str]:

@@ -9,6 +9,7 @@ through one op. A genotype lists, per part (``feature``, ``matching``), per node
 from __future__ import annotations
 
 import json
+import random
 from dataclasses import dataclass
 
 from ragstereo.nn.ops import PARTS, op_names
@@ -75,3 +76,23 @@ def _chain(op: str) -> tuple[Node, ...]:
 
 BASE_GENOTYPE = Genotype(feature=_chain("conv"), matching=_chain("conv"))
 """The base genotype of the baselines: every node a conv over the two most recent states."""
+
+
+def skip_count(genotype: Genotype, part: str) -> int:
+    """How many of the part's six edges are skips."""
+    return sum(op == "skip" for node in genotype.part(part) for _, op in node)
+
+
+def random_genotype(rng: random.Random, max_skip: int | None = None) -> Genotype:
+    """Two inputs per node drawn uniformly, a uniform op on each; with ``max_skip``, at most that many
+    skip edges per cell (the cap a derived genotype has): skips drawn beyond it become convs."""
+    parts = {}
+    for part in PARTS:
+        edges = [[j, i, rng.choice(op_names(part))] for j in range(STEPS)
+                 for i in sorted(rng.sample(list(edges_of_node(j)), 2))]
+        skipped = [edge for edge in edges if edge[2] == "skip"]
+        if max_skip is not None and len(skipped) > max_skip:
+            for edge in rng.sample(skipped, len(skipped) - max_skip):
+                edge[2] = "conv"
+        parts[part] = tuple(tuple((i, op) for jj, i, op in edges if jj == j) for j in range(STEPS))
+    return Genotype(**parts)

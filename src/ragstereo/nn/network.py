@@ -26,7 +26,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from ragstereo.nn.cell import Cell, SuperCell, resample
+from ragstereo.nn.cell import Cell, SuperCell, inherit_weights, resample
 from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype
 from ragstereo.nn.ops import ConvBNReLU
 
@@ -291,7 +291,9 @@ def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch
 
 
 class StereoNet(nn.Module):
-    """One path of units, built from a genotype (or as the weight-sharing supernet)."""
+    """One path of units, built from a genotype, or the weight pool of every genotype (``supernet``):
+    it runs one genotype's path at a time (:meth:`sample`), and :meth:`subnet` builds that path as a
+    standalone network."""
 
     def __init__(self, config: NetConfig = NetConfig(), genotype: Genotype | None = None, supernet: bool = False):
         super().__init__()
@@ -303,13 +305,31 @@ class StereoNet(nn.Module):
     def forward(self, left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         return forward_units(self.units, self.config, left, right)
 
-    def sample(self, choice: Mapping[str, Mapping[tuple[int, int], str]]) -> None:
-        """Supernet only: ``{part: {(node, input_state): op}}`` for every cell of that part."""
+    def sample(self, genotype: Genotype) -> None:
+        """Supernet only: run ``genotype``'s path (every cell of a part takes that part's nodes)."""
         if not self.supernet:
             raise RuntimeError("sample() is for the supernet")
-        for name, unit in self.units.items():
+        for unit in self.units.values():
             if isinstance(unit, SuperCell):
-                unit.sample(choice[unit.part])
+                unit.sample(genotype.part(unit.part))
+
+    @property
+    def path(self) -> Genotype:
+        """The genotype the network runs: its own, or the supernet's sampled path."""
+        if not self.supernet:
+            return self.genotype
+        cells = {u.part: u.nodes for u in self.units.values() if isinstance(u, SuperCell)}
+        return Genotype(**{part: cells.get(part, BASE_GENOTYPE.part(part)) for part in ("feature", "matching")})
+
+    def subnet(self, genotype: Genotype) -> "StereoNet":
+        """Supernet only: the standalone network of ``genotype`` holding the pool's weights (and BatchNorm
+        statistics) for it: in eval mode it computes what this supernet computes sampled with ``genotype``."""
+        if not self.supernet:
+            raise RuntimeError("subnet() is for the supernet")
+        net = StereoNet(self.config, genotype)
+        for name, unit in net.units.items():
+            inherit_weights(unit, self.units[name])
+        return net.to(next(self.parameters()).device)
 
     def active_modules(self) -> list[nn.Module]:
         """The modules that run for the current sample (every unit of a plain network)."""

@@ -1,17 +1,19 @@
 """Cell-level search for a new scene (paper section 4.3.1).
 
 The supernet holds every candidate op on every edge of the Feature Net and Matching Net cells
-(cells of one part share one genotype, so the choice points are the edges of the two cell
-types). Each search epoch samples one op per edge and trains the supernet with it for
+(cells of one part share one genotype, so the choice points are those of the two cell types:
+an op per edge, and an input pair per node). Each search epoch samples a genotype (each node's
+two inputs, an op on each) and trains the supernet's path of it for
 ``steps_per_epoch`` iterations; then samples are scored on held-out training pairs (never test
 pairs, never augmented crops) with 1 - D1, after their BatchNorm statistics were rebuilt for the
-sample (:mod:`ragstereo.search.loop`). The derived genotype keeps, per node, the two incoming
-edges whose non-skip op is most probable (as the LEAStereo and RAG reference decoders rank them)
-and the most probable op on each, optionally with at most ``max_skip`` skip edges per cell.
+sample (:mod:`ragstereo.search.loop`); only the choice points the sample ran are updated. The
+derived genotype keeps, per node, the most probable input pair and the most probable op on each
+of its edges, optionally with at most ``max_skip`` skip edges per cell.
 """
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -34,7 +36,7 @@ class SearchConfig(MdenasConfig):
     edge_ranking: str = "non-skip"  # rank a node's edges by their non-skip op (references) | by their best op
     max_skip: int | None = 2        # at most this many skip edges per cell (P-DARTS, DARTS+: 2); None: no cap
     inherit: bool = True            # the scene's new units start from the supernet's weights of their ops
-    inherit_base: bool = True       # with a pretrained start, what the base network shares with them comes from it
+    inherit_base: bool = True       # with a pretrained start, a scene that keeps the base genotype takes the base
     inherit_related: bool = False   # from the second scene on, what the most related earlier scene's units share
                                     # with them comes from those (Expert Gate's warm start)
     guard_steps: int = 0            # > 0: a derived genotype replaces the base one only if it validates better
@@ -51,20 +53,47 @@ class SearchConfig(MdenasConfig):
 
 
 CHOICES = [(part, edge) for part in PARTS for edge in all_edges()]
+"""The op choice points, one per edge of each part's cell DAG (candidates: the part's ops)."""
+INPUTS = [(part, j) for part in PARTS for j in range(STEPS)]
+"""The input choice points, one per node of each part (candidates: :func:`input_pairs`)."""
 
 
-def choice_dict(sampled: Sequence[int]) -> dict[str, dict[tuple[int, int], str]]:
-    """Candidate indices (one per edge of :data:`CHOICES`) -> ``{part: {edge: op}}``."""
-    out: dict[str, dict] = {part: {} for part in PARTS}
-    for (part, edge), k in zip(CHOICES, sampled):
-        out[part][edge] = op_names(part)[k]
-    return out
+def input_pairs(node: int) -> list[tuple[int, int]]:
+    """The pairs of distinct states node ``node`` may sum, in a fixed order."""
+    return list(itertools.combinations(edges_of_node(node), 2))
+
+
+def num_candidates() -> list[int]:
+    """Candidates per choice point: the ops of every edge (:data:`CHOICES`), then the input pairs of
+    every node (:data:`INPUTS`)."""
+    return [len(op_names(part)) for part, _ in CHOICES] + [len(input_pairs(j)) for _, j in INPUTS]
+
+
+def sample_genotype(sampled: Sequence[int]) -> Genotype:
+    """Candidate indices (one per choice point of :func:`num_candidates`) -> the genotype they name:
+    each node's input pair, and on each of its two edges that edge's op."""
+    ops = {choice: op_names(choice[0])[k] for choice, k in zip(CHOICES, sampled)}
+    pairs = {choice: input_pairs(choice[1])[k] for choice, k in zip(INPUTS, sampled[len(CHOICES):])}
+    return Genotype(**{part: tuple(tuple((i, ops[(part, (j, i))]) for i in pairs[(part, j)]) for j in range(STEPS))
+                       for part in PARTS})
+
+
+def active_choices(sampled: Sequence[int]) -> list[bool]:
+    """Which choice points ran in the sample: every input point, and the op points of the kept edges."""
+    genotype = sample_genotype(sampled)
+    kept = {(part, (j, i)) for part in PARTS for j, node in enumerate(genotype.part(part)) for i, _ in node}
+    return [choice in kept for choice in CHOICES] + [True] * len(INPUTS)
 
 
 def derive_genotype(search: MultinomialSearch, edge_ranking: str = "non-skip",
                     max_skip: int | None = None) -> Genotype:
-    """The genotype of the most probable ops (see the module docstring for the edge ranking)."""
+    """The genotype of the most probable choices: per node the most probable input pair, on each of its
+    edges the most probable op, with at most ``max_skip`` skip edges per cell (the least confident skips
+    become their best other op). A search state without input choice points (logs written before the
+    supernet ran genotypes) ranks a node's edges instead, by their non-skip op (``edge_ranking``
+    "non-skip", as the LEAStereo and RAG reference decoders) or their best op ("max")."""
     probs = {choice: p for choice, p in zip(CHOICES, search.probs)}
+    pair_probs = dict(zip(INPUTS, search.probs[len(CHOICES):]))
     parts = {}
     for part in PARTS:
         names = op_names(part)
@@ -76,8 +105,11 @@ def derive_genotype(search: MultinomialSearch, edge_ranking: str = "non-skip",
 
         chosen = {}
         for j in range(STEPS):
-            ranked = sorted(edges_of_node(j), key=lambda i: (-strength((j, i)), i))
-            for i in ranked[:2]:
+            if (part, j) in pair_probs:
+                inputs = input_pairs(j)[int(torch.argmax(pair_probs[(part, j)]))]
+            else:
+                inputs = sorted(edges_of_node(j), key=lambda i: (-strength((j, i)), i))[:2]
+            for i in inputs:
                 chosen[(j, i)] = names[int(torch.argmax(probs[(part, (j, i))]))]
         skips = sorted((e for e, op in chosen.items() if op == "skip"), key=lambda e: float(probs[(part, e)][
             names.index("skip")]))
@@ -98,7 +130,7 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
     if not val:
         raise ValueError("cell search needs held-out validation pairs")
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
-    search = config.new_search([len(op_names(part)) for part, _ in CHOICES], sampler)
+    search = config.new_search(num_candidates(), sampler)
     supernet = StereoNet(net_config, supernet=True)
     if start is not None:
         supernet.load_state_dict(start.state_dict())
@@ -118,8 +150,10 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
         d1 = trainer.validate(val_pairs, desc)["d1"]
         return 1.0 - d1, {"val_d1": d1}
 
-    history = run_mdenas(search, config, lambda s: supernet.sample(choice_dict(s)), train_epoch, score)
+    history = run_mdenas(search, config, lambda s: supernet.sample(sample_genotype(s)), train_epoch, score,
+                         active_choices)
     genotype = derive_genotype(search, config.edge_ranking, config.max_skip)
     supernet.eval()
-    return genotype, {"config": config.to_dict(), "choices": [[p, list(e)] for p, e in CHOICES], "epochs": history,
+    return genotype, {"config": config.to_dict(), "choices": [[p, list(e)] for p, e in CHOICES],
+            "inputs": [[p, j] for p, j in INPUTS], "epochs": history,
                       "genotype": genotype.to_dict(), "state": search.state_dict()}, supernet

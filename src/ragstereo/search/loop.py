@@ -67,12 +67,14 @@ Sample = list[int]
 
 
 def run_mdenas(search: MultinomialSearch, config: MdenasConfig, apply: Callable[[Sample], None],
-               train: Callable[[Sample, int], None], score: Callable[[Sample], tuple[float, dict]]) -> list[dict]:
+               train: Callable[[Sample, int], None], score: Callable[[Sample], tuple[float, dict]],
+               active: Callable[[Sample], list[bool]] | None = None) -> list[dict]:
     """Run ``config.epochs`` epochs of the loop; returns one log entry per epoch.
 
     ``apply(sample)`` makes the model run ``sample``; ``train(sample, epoch)`` trains it (after
     ``apply``); ``score(sample)`` validates it (after ``apply``) and returns the score (higher is
-    better) and what to log beside it.
+    better) and what to log beside it. ``active(sample)`` names the choice points the sample ran
+    (default: all); only those record its score.
     """
     history = []
     for epoch in range(config.epochs):
@@ -92,7 +94,7 @@ def run_mdenas(search: MultinomialSearch, config: MdenasConfig, apply: Callable[
         values = [value for value, _ in scored]
         centre = sum(values) / len(values) if len(values) > 1 else 0.0
         for sample, value in zip(samples, values):
-            search.update(sample, value - centre)
+            search.update(sample, value - centre, None if active is None else active(sample))
         history.append({"epoch": epoch, "trained": trained,
                         "samples": [{"sample": s, "score": v, **info} for s, (v, info) in zip(samples, scored)],
                         "probs": [p.tolist() for p in search.probs]})

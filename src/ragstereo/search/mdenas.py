@@ -18,8 +18,9 @@ Three readings are switches, so their difference can be measured (README, "Cell 
   gains for every one it beats with fewer iterations), which growth uses so that the prior
   record ``c0`` of old units keeps its meaning.
 - ``rule``: ``"additive"`` (default) keeps probabilities additive, clamped at ``floor`` and
-  renormalised to sum 1, as the MdeNAS and RAG reference implementations do; ``"softmax"`` replaces
-  the vector by ``softmax(p)`` as the paper's equation 7 is written. Applied to probabilities,
+  renormalised to sum 1, as the MdeNAS reference does (and this project); ``"softmax"`` replaces
+  the vector by ``softmax(p)`` after each update, as the paper's equation 7 is written and as the
+  RAG reference code does. Applied to probabilities,
   that softmax pulls every vector back to uniform (two candidates: it roughly halves the gap at
   each update), so with alpha 0.01 no probability leaves 0.5 +- 0.005.
 
@@ -95,11 +96,14 @@ class MultinomialSearch:
         s_j, s_k = scores[:, None], scores[None, :]
         return (((s_j > s_k) & seen).sum(1) - ((s_j < s_k) & seen).sum(1)).to(torch.float64)
 
-    def update(self, sampled: Sequence[int], score: float) -> None:
-        """Record ``score`` for the sampled candidates and move the probabilities."""
-        if len(sampled) != len(self.probs):
+    def update(self, sampled: Sequence[int], score: float, active: Sequence[bool] | None = None) -> None:
+        """Record ``score`` for the sampled candidates and move the probabilities; with ``active``, only
+        at the choice points it marks (the others did not run in the sample)."""
+        if len(sampled) != len(self.probs) or (active is not None and len(active) != len(self.probs)):
             raise ValueError(f"expected one sampled candidate per choice point ({len(self.probs)})")
         for k, j in enumerate(sampled):
+            if active is not None and not active[k]:
+                continue
             p, c, s = self.probs[k], self.counts[k], self.scores[k]
             c[j] += 1
             self.visits[k][j] += 1

@@ -1,10 +1,10 @@
 """RAG: task-specific cell search, reusable network growth, and training of the new units only.
 
 For scene t: search its cells on the supernet (or take the base genotype when the search is off);
-the new units of the derived genotype start from the supernet's weights of their ops
-(``search.inherit``), and from a pretrained start every tensor they share with the base network
-(input maps, stems, head, a conv on an edge the base genotype also has) from the pretrained base,
-which trained longer (``search.inherit_base``), and optionally from the second scene on what they
+the new units of the derived genotype start from the searched supernet's path of it
+(``search.inherit``), or, from a pretrained start where the scene keeps the base genotype, from
+the pretrained base network whole (``search.inherit_base``): every unit's tensors come from one
+network, never a mix of two; and optionally from the second scene on what they
 share with the units of the most related earlier scene (``search.inherit_related``); a derived
 genotype that is not the base one is kept only if it validates better after a short trial beside
 the base genotype (``search.guard``, when ``guard_steps`` > 0); then, from the second scene on, grow
@@ -127,11 +127,14 @@ class RAG(Strategy):
         ctx, preset = self.context, self.context.preset
         units = self.model.new_units(genotype)
         inherited = None
-        if supernet is not None and preset.search.inherit:  # the supernet trained every op on this scene
+        if supernet is not None and preset.search.inherit:  # the supernet trained every path on this scene
+            # one source per unit: the pretrained base whole where the scene keeps the base genotype, else the pool
+            base = ctx.init.base if ctx.init is not None and preset.search.inherit_base and \
+                genotype == BASE_GENOTYPE else None
             for name, unit in units.items():
-                inherit_weights(unit, supernet.units[name])
-            if ctx.init is not None and preset.search.inherit_base:  # the longer-trained base where it matches
-                inherited = {name: len(inherit_shared(unit, ctx.init.base.units[name])) for name, unit in units.items()}
+                inherit_weights(unit, (base or supernet).units[name])
+            if base is not None:
+                inherited = {name: len(unit.state_dict()) for name, unit in units.items()}
         elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
             source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
             if source is not None:
