@@ -33,7 +33,7 @@ from ragstereo.models import resolve_initialisation
 from ragstereo.nn.cell import inherit_shared, inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype, skip_count
 from ragstereo.nn.network import StereoNet, count_parameters
-from ragstereo.nn.ops import PARTS, op_names
+from ragstereo.nn.ops import PARTS
 from ragstereo.presets import get_preset
 from ragstereo.search.cells import search_cells
 from ragstereo.training import TrainTarget, evaluate, fit

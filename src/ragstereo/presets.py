@@ -81,14 +81,14 @@ PRESETS: dict[str, Preset] = {
                   NetConfig(maxdisp=36, feature_width=8, matching_width=8),
                   TrainConfig(steps=300, batch_size=2, crop=(72, 144), lr=1e-3, val_every=100),
                   # several samples scored per epoch on the same weights, each after its BatchNorm statistics
-                  # were rebuilt: 8 single-sample epochs leave the search at chance (README, "Cell search")
+                  # were rebuilt: 8 single-sample epochs leave the search at chance (docs/design.md, "Cell search")
                   SearchConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
                                recalibrate=2, guard_steps=50),
                   GrowthConfig(epochs=8, steps_per_epoch=8, val_pairs=4, samples_per_epoch=4, grace_epochs=1,
                                recalibrate=2),
                   # self-supervised adaptation: at the training's lr on 72 x 144 crops the photometric loss
                   # shrinks near disparities and undoes the proxy pre-training; a tenth of the lr on nearly
-                  # whole images, for about the same pixels per scene, improves on it (README)
+                  # whole images, for about the same pixels per scene, improves on it (docs/results.md, "Cell search")
                   selfsup=SelfSupConfig(adapt_lr=1e-4, adapt_crop=(120, 252), adapt_steps=100)),
     "paper": Preset("paper", RENDER_SIZES["paper"],
                     NetConfig(maxdisp=192, feature_width=8, matching_width=8),

@@ -247,7 +247,7 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     guard = guard_table(run_dir)
     if guard:
         text += ("\n## Base guard\n\nA derived genotype replaces the base one only where it validates better after "
-                 f"the same short training (README, \"Cell search\"):\n\n{relabel(guard, results.task)}\n")
+                 f"the same short training (docs/design.md, \"Cell search\"):\n\n{relabel(guard, results.task)}\n")
     write_text(run_dir / "report.md", text)
     return run_dir / "report.md"
 

@@ -1,6 +1,5 @@
 """The Middlebury 2014 Motorcycle pair that scikit-image ships, as a benchmark."""
 
-import numpy as np
 import pytest
 
 from ragstereo.cli import main

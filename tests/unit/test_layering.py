@@ -9,7 +9,7 @@ ROOT = Path(ragstereo.__file__).parent
 # low to high; see the README's Library section
 LAYERS = [["data", "metrics", "checkpoint", "distributed", "timing", "stats", "seeds", "losses", "locks", "depth",
            "results", "tensorboard"],
-          ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export", "adaptation"],
+          ["nn"], ["router"], ["training", "search"], ["models", "presets", "classical", "streaming", "export", "adaptation"], ["api"],
           ["continual"], ["report", "search_plots", "studies", "pretrain"], ["cli"]]
 RANK = {name: i for i, group in enumerate(LAYERS) for name in group}
 

@@ -3,7 +3,7 @@ import random
 import pytest
 import torch
 
-from ragstereo.nn.cell import Cell, SuperCell, resample
+from ragstereo.nn.cell import Cell, resample
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, all_edges, random_genotype
 from ragstereo.nn.network import (LAYOUTS, NetConfig, StereoNet, cost_volume, count_parameters, from_layout,
                                   linear_resize_matrix, soft_argmin, to_layout)

@@ -1,6 +1,5 @@
 """Random-dot re-texturing: the right view's disparities, and views that only matching explains."""
 
-import pytest
 import torch
 
 from ragstereo.data.retexture import random_texture, retexture, right_view_disparity

@@ -5,7 +5,7 @@ import torch
 
 from ragstereo.export import shifted_pair
 from ragstereo.models import STRIP_OVERLAP, OnePath, forward_in_strips, plan_strips
-from ragstereo.nn.network import NetConfig, StereoNet, inference_bytes
+from ragstereo.nn.network import NetConfig, inference_bytes
 
 
 class PixelNet(torch.nn.Module):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import time
 from pathlib import Path
 
 from ragstereo.cli.common import command, load_stream, model_dir, number, resolve_device, size_type
@@ -22,7 +21,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "chooses; a model without a router runs the last scene's)")
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
-                   "with AVX512-BF16 or AMX; see the README for its accuracy cost")
+                   "with AVX512-BF16 or AMX; see docs/results.md, Speed on CPU, for its accuracy cost")
     p.add_argument("--max-pixels", type=number(int, at_least=1), help="refuse larger pairs (default: refuse only "
                    "what this machine's memory cannot hold even in strips)")
     p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
@@ -88,16 +87,13 @@ def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> s
 @command("predict", "disparity of one stereo pair")(_predict_options)
 def cmd_predict(args: argparse.Namespace) -> int:
     import numpy as np
-    import torch
 
-    from ragstereo.adaptation import refined
+    from ragstereo.api import load_model
     from ragstereo.data import formats
-    from ragstereo.models import (STRIP_OVERLAP, forward_in_strips, load_model, plan_strips, rescaled,
-                                  scaled_size, shipped_base_model)
-    from ragstereo.training import precision
+    from ragstereo.models import STRIP_OVERLAP
 
-    device = resolve_device(args.device)
-    model, manifest = load_model(model_dir(args.model) if args.model else shipped_base_model(), device)
+    api = load_model(model_dir(args.model) if args.model else "pretrained", resolve_device(args.device))
+    model, manifest, device = api.network, api.manifest, api.device
     depth_task = model.config.task == "depth"
     camera = resolve_camera(args)
     if args.right is None and not depth_task:
@@ -119,21 +115,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    height, width = scaled_size(*left.shape[:2], args.scale)  # what the network runs on
-    rows = plan_strips(model.config, height, width, args.max_pixels, args.strip_rows)
-    if rows is not None and args.refine:
-        raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
-                         "to fit the memory; shrink it with --scale (or leave --refine out)")
-    if args.scene:
-        model.select(args.scene)
-    to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None].to(device)
-    run = model if rows is None else (lambda l, r: forward_in_strips(model, l, r, rows))
-    run = refined(run, model, args.refine, args.refine_lr, progress=True)
-    start = time.perf_counter()
-    with torch.inference_mode(), precision(device, args.bf16):
-        pair = to_t(left), to_t(right)
-        disp = rescaled(run, args.scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
-    seconds = time.perf_counter() - start
+    disp = api.predict(left, right, scene=args.scene, scale=args.scale, refine=args.refine, refine_lr=args.refine_lr,
+                       bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels)
+    (height, width), rows, seconds = api.last.size, api.last.strip_rows, api.last.seconds
     note = _path_note(model)
     if args.scale != 1:
         note += f"; run at {width}x{height} (scale {args.scale:g})"
@@ -141,7 +125,6 @@ def cmd_predict(args: argparse.Namespace) -> int:
         note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
     if rows is not None:
         note += f"; in {-(-height // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
-    disp = np.clip(disp, 0.0, None)
     formats.write_disparity(out, disp, fmt=fmt)  # a depth model's metres: the PNG code of KITTI depth is the same
     if depth_task:
         formats.write_color_disparity(colour, 1.0 / np.maximum(disp, 1e-3), max_disp=1.0)  # inverse depth: near is warm

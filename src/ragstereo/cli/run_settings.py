@@ -50,7 +50,7 @@ def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
                    "scene (default: the training one)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights) in training and "
-                   "evaluation, on CPU or CUDA; see the README for its speed and accuracy")
+                   "evaluation, on CPU or CUDA; see docs/results.md, Speed on CPU, for its speed and accuracy")
     p.add_argument("--router-similarity", choices=["inverse", "log"], help="the Scene Router's contrastive "
                    "similarity: inverse MSE (default, the paper's; saturates once an autoencoder fits) or -log MSE")
     p.add_argument("--init", help=INIT_HELP)

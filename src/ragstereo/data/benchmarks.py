@@ -126,7 +126,7 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 
 PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces")
 """The benchmarks ``ragstereo pretrain`` trains on, the default first (the shipped pretraining is
-``synthetic-dots``, then ``synthetic-dots-surfaces`` twice: README, "The pretrained base")."""
+``synthetic-dots``, then ``synthetic-dots-surfaces`` twice: docs/results.md, "The pretrained base")."""
 
 
 def get_benchmark(name: str) -> BenchmarkSpec:

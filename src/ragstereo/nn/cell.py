@@ -13,7 +13,6 @@ order the genotype lists it in.
 
 from __future__ import annotations
 
-from typing import Mapping
 
 import torch
 import torch.nn as nn

@@ -6,7 +6,7 @@ the base one, each candidate (derived and base, their new units initialised as R
 ``steps`` iterations on copies of its units, on the scene's training pairs with the scene's
 training settings (the schedule shortened to ``steps``), and is validated on the held-out pairs; the one with the lower EPE is kept. The
 copies are then dropped, so the kept units start training from the same weights as without the
-guard. This is our addition, not the paper's (README, "Cell search"): from a pretrained start the
+guard. This is our addition, not the paper's (docs/design.md, "Cell search"): from a pretrained start the
 base genotype inherits a whole network trained as one, which a short search rarely beats.
 """
 

@@ -6,7 +6,7 @@ and a validation score. After a sampled candidate set m* was validated with scor
 sampled candidate gets ``count += 1`` and its score is updated; then every candidate (or only
 the sampled one, ``update="sampled"``) moves by ``alpha * delta`` and the vector is renormalised.
 
-Three readings are switches, so their difference can be measured (README, "Cell search"):
+Three readings are switches, so their difference can be measured (docs/design.md, "Cell search"):
 
 - ``estimator``: ``"mean"`` (default) keeps each candidate's running mean score over its
   visits; ``"latest"`` overwrites it with the last one, as the MdeNAS reference does. The latest

@@ -11,8 +11,7 @@ from ragstereo.continual.supervision import Supervision
 from ragstereo.data.benchmarks import Scene
 from ragstereo.presets import Preset
 from ragstereo.seeds import derive_seed
-from ragstereo.data.records import StereoRecord
-from ragstereo.training import JsonlLog, TrainConfig, TrainTarget, fit
+from ragstereo.training import JsonlLog, TrainTarget, fit
 
 
 @dataclass

@@ -84,7 +84,6 @@ class ExpertGate(Strategy):
         return {"val": result["val"], **info}
 
     def _train(self, net: StereoNet, scene: Scene, index: int, teacher: StereoNet | None) -> dict:
-        ctx = self.context
         lwf = None if teacher is None else distillation_loss(teacher, self.settings.distill_weight)
         return self.fit(net, scene.train, self.view.val_records([scene]), f"train {scene.name}", self.seed_of(index, "train"),
                         extra_loss=lwf)

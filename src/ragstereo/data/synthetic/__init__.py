@@ -24,7 +24,7 @@ from tqdm import tqdm
 from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
-from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_pair
+from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_pair  # noqa: F401 (re-exported)
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world

@@ -1,0 +1,107 @@
+"""The Python interface: load a model, predict a pair's disparity, ask the router.
+
+    import ragstereo
+    model = ragstereo.load_model("pretrained")          # or a run folder, or its model/
+    disparity = model.predict(left, right)              # (H, W, 3) images, uint8 or floats in [0, 1]
+    model.scenes, model.route(left)                     # a continual model's scenes, the router's choice
+
+``ragstereo predict`` is this plus reading and writing files; the options are the same.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ragstereo.adaptation import refined
+from ragstereo.models import (ContinualModel, forward_in_strips, load_model as load_checkpointed, plan_strips,
+                              rescaled, scaled_size, shipped_base_model)
+from ragstereo.training import precision
+
+
+@dataclass
+class Prediction:
+    """What one :meth:`Model.predict` ran: the network's input size, the strips (None: whole), seconds."""
+
+    size: tuple[int, int]
+    strip_rows: int | None
+    seconds: float
+
+
+class Model:
+    """A loaded model (a single network or a continual model with its router) ready to answer pairs."""
+
+    def __init__(self, network: ContinualModel, manifest: dict, device: torch.device):
+        self.network, self.manifest, self.device = network, manifest, device
+        self.last: Prediction | None = None
+
+    @property
+    def scenes(self) -> list[str]:
+        """The scenes the model learned, in order (one path each)."""
+        return list(self.network.scenes)
+
+    @property
+    def maxdisp(self) -> int:
+        """The largest disparity the network answers at scale 1 (px)."""
+        return int(self.network.config.maxdisp)
+
+    def _tensor(self, image) -> torch.Tensor:
+        array = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
+        if array.ndim != 3 or array.shape[2] != 3:
+            raise ValueError(f"an image is (H, W, 3), got shape {array.shape}")
+        array = array.astype(np.float32) / 255.0 if array.dtype == np.uint8 else array.astype(np.float32)
+        return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))[None].to(self.device)
+
+    def predict(self, left, right=None, *, scene: str | None = None, scale: float = 1.0, refine: int = 0,
+                refine_lr: float = 1e-3, bf16: bool = False, strip_rows: int | None = None,
+                max_pixels: int | None = None) -> np.ndarray:
+        """The disparity (H, W) in px of the pair (a depth model: the left view's depth in metres; ``right``
+        may then be None). ``scene`` forces that scene's path (default: the router's choice); ``scale`` runs
+        the network on the pair resized (answers up to ``maxdisp / scale`` px); ``refine`` adapts a copy of
+        the weights to the pair for that many self-supervised steps first; ``strip_rows`` runs horizontal
+        strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs."""
+        import time
+
+        depth_task = self.network.config.task == "depth"
+        if right is None and not depth_task:
+            raise ValueError("a stereo model needs both views (only a depth model reads the left alone)")
+        if depth_task and refine:
+            raise ValueError("--refine adapts with the photometric loss of a stereo pair; a depth model has none")
+        pair = self._tensor(left), self._tensor(left if right is None else right)
+        if pair[0].shape != pair[1].shape:
+            raise ValueError(f"left {tuple(pair[0].shape[2:])} and right {tuple(pair[1].shape[2:])} differ in size")
+        height, width = scaled_size(*pair[0].shape[2:], scale)  # what the network runs on
+        rows = plan_strips(self.network.config, height, width, max_pixels, strip_rows)
+        if rows is not None and refine:
+            raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
+                             "to fit the memory; shrink it with --scale (or leave --refine out)")
+        self.network.select(scene)
+        run = self.network if rows is None else (lambda l, r: forward_in_strips(self.network, l, r, rows))
+        run = refined(run, self.network, refine, refine_lr, progress=True)
+        start = time.perf_counter()
+        with torch.inference_mode(), precision(self.device, bf16):
+            disp = rescaled(run, scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
+        self.last = Prediction((height, width), rows, time.perf_counter() - start)
+        return np.clip(disp, 0.0, None)
+
+    def route(self, left) -> str:
+        """The scene the router picks for the left view (a model without a router: its default path)."""
+        if not self.network.routers:
+            return self.scenes[-1]
+        with torch.inference_mode():
+            return self.scenes[int(self.network.route(self._tensor(left)).scene[0])]
+
+
+def load_model(path: str | os.PathLike = "pretrained", device: str | torch.device = "cpu") -> Model:
+    """A model from a folder (a run folder or its ``model/``), or ``"pretrained"``: the base network
+    that ships with ragstereo."""
+    folder = shipped_base_model() if str(path) == "pretrained" else Path(path)
+    if (folder / "model" / "manifest.json").is_file():
+        folder = folder / "model"
+    device = torch.device(device)
+    network, manifest = load_checkpointed(folder, device)
+    return Model(network, manifest, device)

@@ -1,0 +1,23 @@
+"""docs/cli.md is the parser's own reference: regenerated here, it must equal the file."""
+
+from pathlib import Path
+
+from ragstereo.cli import build_parser
+from ragstereo.cli.reference import markdown
+
+PAGE = Path(__file__).resolve().parents[2] / "docs" / "cli.md"
+
+
+def test_the_cli_page_is_current():
+    assert PAGE.read_text() == markdown(), "regenerate: python -m ragstereo.cli.reference > docs/cli.md"
+
+
+def test_the_cli_page_names_every_command_and_option():
+    text = markdown()
+    parser = build_parser()
+    commands = next(a for a in parser._actions if hasattr(a, "choices") and isinstance(a.choices, dict)).choices
+    for name, command in commands.items():
+        assert f"## `ragstereo {name}`" in text
+        for action in command._actions:
+            for flag in action.option_strings if "-h" not in action.option_strings else ():
+                assert f"`{flag}`" in text, (name, flag)
