@@ -62,11 +62,17 @@ def run_options(p: argparse.ArgumentParser) -> None:
 
 def _search_options(p: argparse.ArgumentParser) -> None:
     """The cell search's and the growth's options of ``run``."""
+    p.add_argument("--search", choices=["mdenas", "forward"], dest="search_method", help="cell search: mdenas "
+                   "(default; the paper's multinomial update on the weight pool) or forward (the pool fine-tuned on "
+                   "the scene, then --search-candidates genotypes, the base among them, scored by forward passes "
+                   "only, the best few again on a second split; no guard)")
+    p.add_argument("--search-candidates", type=number(int, at_least=1), help="forward search: genotypes scored "
+                   "(default 24)")
     p.add_argument("--search-epochs", type=number(int, at_least=0), help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=number(int, at_least=0), help="growth epochs per scene")
     p.add_argument("--update-rule", choices=["additive", "softmax"], help="search and growth: keep probabilities "
-                   "additive (default, as the MdeNAS and RAG references) or replace them by their softmax "
-                   "(equation 7 as written; stays near uniform)")
+                   "additive (default, as MdeNAS's reference) or replace them by their softmax after each update "
+                   "(equation 7 as written, as the RAG reference; stays near uniform)")
     p.add_argument("--search-samples", type=number(int, at_least=1), help="search and growth: samples scored per epoch on the same "
                    "weights (1: only the trained one)")
     p.add_argument("--grace-epochs", type=number(int, at_least=0), help="search and growth: epochs of uniform sampling before ranking")
@@ -75,11 +81,12 @@ def _search_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-skip", type=number(int, at_least=0), help="cell search: at most this many skip edges per "
                    "derived cell (default 2, as P-DARTS and DARTS+); the least confident skips become their best "
                    "other op")
-    p.add_argument("--no-skip-cap", action="store_true", help="cell search: no cap on skip edges (wave 1)")
+    p.add_argument("--no-skip-cap", action="store_true", help="cell search: no cap on skip edges")
     p.add_argument("--no-inherit", action="store_true", help="new units start from random weights instead of the "
                    "search supernet's")
-    p.add_argument("--no-inherit-base", action="store_true", help="from a pretrained start, new units take "
-                   "everything from the search supernet, nothing from the pretrained base network")
+    p.add_argument("--no-inherit-base", action="store_true", help="from a pretrained start, a scene that keeps "
+                   "the base genotype takes its units from the searched pool too (default: from the pretrained base "
+                   "network whole; a unit never mixes the two)")
     related = p.add_mutually_exclusive_group()
     related.add_argument("--inherit-related", dest="inherit_related", action="store_const", const=True,
                          help="from the second scene on, new units start from the units of the most related earlier "
@@ -164,7 +171,8 @@ def _search_overrides(args, search):
     from dataclasses import replace
 
     own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"),
-                                            ("inherit_related", "inherit_related"))
+                                            ("inherit_related", "inherit_related"), ("method", "search_method"),
+                                            ("candidates", "search_candidates"))
            if getattr(args, a, None) is not None}
     if getattr(args, "no_inherit", False):
         own["inherit"] = False

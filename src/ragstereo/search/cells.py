@@ -29,6 +29,7 @@ from ragstereo.search.mdenas import MultinomialSearch
 from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 EDGE_RANKINGS = ("non-skip", "max")
+SEARCH_METHODS = ("mdenas", "forward")
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,11 @@ class SearchConfig(MdenasConfig):
                                     # with them comes from those (Expert Gate's warm start)
     guard_steps: int = 0            # > 0: a derived genotype replaces the base one only if it validates better
                                     # after this many training steps, both from their inherited weights (search.guard)
+    method: str = "mdenas"          # mdenas (the paper's multinomial search) | forward (search.forward: the pool
+                                    # fine-tuned on the scene, then candidates scored by forward passes only)
+    candidates: int = 24            # forward: genotypes scored, the base genotype among them
+    rescore: int = 3                # forward: the best this many are scored again on the second half of the val pairs
+    calibration_pairs: int = 4      # forward: full-size training pairs that rebuild each candidate's BatchNorm
 
     def __post_init__(self):
         super().__post_init__()
@@ -50,6 +56,10 @@ class SearchConfig(MdenasConfig):
             raise ValueError("max_skip must be 0 or more")
         if self.guard_steps < 0:
             raise ValueError("guard_steps must be 0 or more")
+        if self.method not in SEARCH_METHODS:
+            raise ValueError(f"search method must be one of {SEARCH_METHODS}, got {self.method!r}")
+        if self.candidates < 1 or self.rescore < 1 or self.calibration_pairs < 1:
+            raise ValueError("candidates, rescore and calibration_pairs must be at least 1")
 
 
 CHOICES = [(part, edge) for part in PARTS for edge in all_edges()]
@@ -126,7 +136,12 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
                  logger: JsonlLog | None = None, progress: bool = True,
                  desc: str = "search", start: StereoNet | None = None) -> tuple[Genotype, dict, StereoNet]:
     """Search the cells for one scene; returns the genotype, the search log and the trained supernet
-    (which starts from ``start``'s weights, a pretrained supernet, when given)."""
+    (which starts from ``start``'s weights, a pretrained supernet, when given). ``config.method``
+    "forward" is :func:`ragstereo.search.forward.search_forward`; the rest of this function is MdeNAS."""
+    if config.method == "forward":
+        from ragstereo.search.forward import search_forward
+
+        return search_forward(train, val, net_config, train_config, config, device, seed, logger, progress, desc, start)
     if not val:
         raise ValueError("cell search needs held-out validation pairs")
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))

@@ -69,7 +69,8 @@ class RAG(Strategy):
         related = self._most_related(features) if preset.search.inherit_related else None
         units, inherited = self._initial_units(genotype, supernet, related)
         guard_log = None
-        if supernet is not None and preset.search.guard_steps > 0 and genotype != BASE_GENOTYPE:
+        if supernet is not None and preset.search.guard_steps > 0 and genotype != BASE_GENOTYPE and \
+                preset.search.method != "forward":  # the forward search scores the base among its candidates
             candidates = {"base": (BASE_GENOTYPE, *self._initial_units(BASE_GENOTYPE, supernet, related)),
                           "derived": (genotype, units, inherited)}  # base first: a tie keeps it
             kept, guard_log = choose({name: c[:2] for name, c in candidates.items()}, preset.net, search_train,

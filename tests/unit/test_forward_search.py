@@ -1,0 +1,45 @@
+"""The forward-only search: the base genotype is always a candidate, candidates share their calibration,
+and the choice is made on the second split."""
+
+import random
+
+import pytest
+import torch
+
+from ragstereo.data.benchmarks import load_benchmark
+from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, skip_count
+from ragstereo.presets import get_preset
+from ragstereo.search.cells import SearchConfig, search_cells
+from ragstereo.search.forward import candidate_genotypes
+
+
+def test_candidates_start_with_the_base_and_are_distinct_under_the_cap():
+    candidates = candidate_genotypes(24, random.Random(0), max_skip=2)
+    assert candidates[0] == BASE_GENOTYPE and len(set(candidates)) == 24
+    assert all(skip_count(g, part) <= 2 for g in candidates for part in ("feature", "matching"))
+
+
+def test_forward_search_scores_the_base_and_chooses_on_the_second_split():
+    preset = get_preset("smoke")
+    scene = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0]
+    config = SearchConfig(method="forward", epochs=1, steps_per_epoch=1, candidates=4, rescore=2, calibration_pairs=1)
+    val = list(scene.val) + list(scene.train[-2:])  # two splits of held-out pairs
+    torch.manual_seed(0)  # the pool's initial weights (the CLI seeds a run the same way)
+    genotype, log, pool = search_cells(scene.train[:-2], val, preset.net, preset.train, config, torch.device("cpu"), 0,
+                                       progress=False)
+    assert log["method"] == "forward" and log["candidates"][0]["base"] and len(log["candidates"]) == 4
+    assert Genotype.from_dict(log["candidates"][0]["genotype"]) == BASE_GENOTYPE
+    rescored = [c for c in log["candidates"] if "rescore_epe" in c]
+    assert len(rescored) == 2
+    best = min(rescored, key=lambda c: c["rescore_epe"])
+    assert Genotype.from_dict(best["genotype"]) == genotype == pool.path
+    # the same seed makes the same search
+    torch.manual_seed(0)
+    again, log2, _ = search_cells(scene.train[:-2], val, preset.net, preset.train, config, torch.device("cpu"), 0,
+                                  progress=False)
+    assert again == genotype and [c["epe"] for c in log2["candidates"]] == [c["epe"] for c in log["candidates"]]
+
+
+def test_an_unknown_search_method_is_refused():
+    with pytest.raises(ValueError, match="search method"):
+        SearchConfig(method="darts")
