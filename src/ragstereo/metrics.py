@@ -73,15 +73,6 @@ def d1_all(pred: Array, target: Array, valid: Array | None = None, reduction: st
     return _reduce(outlier.double(), m, reduction)
 
 
-def stereo_metrics(pred: Array, target: Array, valid: Array | None = None,
-                   reduction: str = "image") -> dict[str, float]:
-    """EPE, D1-all and bad-1/2/3 together, under one reduction."""
-    out = {"epe": epe(pred, target, valid, reduction), "d1": d1_all(pred, target, valid, reduction)}
-    for n in (1, 2, 3):
-        out[f"bad{n}"] = bad_n(pred, target, valid, float(n), reduction)
-    return out
-
-
 def rms(pred: Array, target: Array, valid: Array | None = None, reduction: str = "image") -> float:
     """Root-mean-square disparity error over valid pixels (per image, then averaged; or pooled)."""
     p, t, m = _as_batch(pred, target, valid)

@@ -19,7 +19,7 @@ from ragstereo.training import TrainConfig
 
 @dataclass(frozen=True)
 class BaselineConfig:
-    """Settings of the baselines (ours where the papers leave them open; see METHODS notes)."""
+    """Settings of the baselines (ours where the papers leave them open)."""
 
     ewc_lambda: float = 100.0     # penalty weight; the stereo loss is a mean over pixels
     ewc_mode: str = "separate"    # separate: one Fisher and anchor per scene; online: one running Fisher
@@ -30,11 +30,6 @@ class BaselineConfig:
     relatedness: float = 0.85     # Expert Gate: distil from the related expert above, fine-tune below
     moe_k: int = 2                # mixture of experts: experts per frame
     moe_balance: float = 0.01     # importance and load balancing losses
-
-    def to_dict(self) -> dict:
-        from dataclasses import asdict
-
-        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -49,11 +44,6 @@ class SelfSupConfig:
     adapt_lr: float | None = None   # learning rate of the self-supervised adaptation (None: train.lr)
     adapt_crop: tuple[int, int] | None = None  # crop of the self-supervised adaptation (None: train.crop)
     adapt_steps: int | None = None  # adaptation steps per scene (None: train.steps)
-
-    def to_dict(self) -> dict:
-        from dataclasses import asdict
-
-        return asdict(self)
 
 
 @dataclass(frozen=True)

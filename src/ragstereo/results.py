@@ -1,4 +1,4 @@
-"""``RunResults``: the ``results.json`` of a continual run as a typed document (see DESIGN).
+"""``RunResults``: the ``results.json`` of a continual run as a typed document (docs/design.md).
 
 The runner builds one (:func:`ragstereo.continual.runner.summarise`) and writes it; the report and
 the comparison read it back with :meth:`RunResults.read`, which refuses a file that is not one,
@@ -74,11 +74,6 @@ class RunResults:
     environment: dict | None = None
     task: str = "stereo"           # depth: ``epe`` holds RMSE (m), ``d1`` 1 - delta1 (a share)
     depth: dict | None = None      # depth: a matrix per metric (rmse, rel, log10, delta1, delta2, delta3)
-
-    @property
-    def error_name(self) -> str:
-        """What ``epe`` holds, for tables: EPE (px), or RMSE (m) for the depth task."""
-        return "RMSE (m)" if self.task == "depth" else "EPE (px)"
 
     def replace(self, **changes) -> "RunResults":
         return replace(self, **changes)

@@ -21,3 +21,10 @@ def test_the_cli_page_names_every_command_and_option():
         for action in command._actions:
             for flag in action.option_strings if "-h" not in action.option_strings else ():
                 assert f"`{flag}`" in text, (name, flag)
+
+
+def test_the_parsers_preset_names_are_the_presets():
+    from ragstereo.cli.common import PRESET_NAMES
+    from ragstereo.presets import PRESETS
+
+    assert PRESET_NAMES == tuple(PRESETS)

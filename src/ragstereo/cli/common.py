@@ -53,6 +53,18 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
     return parse
 
 
+PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.presets.PRESETS, named here so that parsing imports no torch
+
+
+def preset_option(p: argparse.ArgumentParser, **options) -> None:
+    """``--preset``, default ``cpu`` unless ``options`` say otherwise."""
+    p.add_argument("--preset", **{"default": "cpu", **options}, choices=list(PRESET_NAMES))
+
+
+def device_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+
+
 def resolve_device(name: str):
     """The device for ``--device``; under ``torchrun`` this joins the process group and gives the
     rank's own device (one process per GPU, or CPU processes with gloo)."""
@@ -73,7 +85,7 @@ def resolve_device(name: str):
 def scene_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--benchmark", default="synthetic-weather")
     p.add_argument("--scene", help="scene name (default: the benchmark's first)")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--data-root", type=Path, help="dataset folder (real benchmarks; synthetic: where to render)")
     p.add_argument("--seed", type=int, default=0)
 

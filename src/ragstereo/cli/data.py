@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, pick_scene, scene_options, size_type
+from ragstereo.cli.common import command, pick_scene, preset_option, scene_options, size_type
 
 
 def _benchmarks_options(p: argparse.ArgumentParser) -> None:
@@ -31,7 +31,7 @@ def cmd_benchmarks(args: argparse.Namespace) -> int:
 def _make_synthetic_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--benchmark", default="synthetic-weather", help="a synthetic benchmark (default synthetic-weather)")
     p.add_argument("--out", required=True, type=Path, help="folder to write (created; must be empty or absent)")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--pairs", type=int, help="pairs per scene (split 80/20 into train/test)")
     p.add_argument("--size", type=size_type, help="image size HxW")
     p.add_argument("--seed", type=int, default=0)

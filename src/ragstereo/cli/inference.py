@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, model_dir, number, resolve_device, size_type
+from ragstereo.cli.common import (command, device_option, load_stream, model_dir, number, preset_option,
+                                   resolve_device, size_type)
 
 
 def _predict_options(p: argparse.ArgumentParser) -> None:
@@ -19,7 +20,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
     p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
                    "chooses; a model without a router runs the last scene's)")
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights): about 2x faster on a CPU "
                    "with AVX512-BF16 or AMX; see docs/results.md, Speed on CPU, for its accuracy cost")
     p.add_argument("--max-pixels", type=number(int, at_least=1), help="refuse larger pairs (default: refuse only "
@@ -189,7 +190,7 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
                    "the whole path; the model in memory changes, the saved one never")
     p.add_argument("--adapt-lr", type=number(above=0), default=1e-4, help="Adam learning rate of --adapt")
     p.add_argument("--save", type=Path, help="with --adapt: write the adapted model to this new folder")
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
 
 
 @command("stream", "continuous inference over a sequence of stereo frames, routed per frame")(_stream_options)
@@ -254,11 +255,11 @@ def cmd_stream(args: argparse.Namespace) -> int:
 def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
     p.add_argument("--benchmark", default="synthetic-weather")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--data-root", type=Path)
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (fp32 weights)")
     p.add_argument("--limit", type=number(int, at_least=1), metavar="N", help="the first N pairs of each scene's "
                    "split only (default: all)")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ragstereo.cli.common import number, size_type
+from ragstereo.cli.common import device_option, number, preset_option, size_type
 
 RUN_DEFAULTS = {"benchmark": "synthetic-weather", "method": "rag", "preset": "cpu", "supervision": "supervised",
                 "seed": 0}
@@ -24,11 +24,11 @@ def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
                    "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
     p.add_argument("--method", help="rag (default), finetune, ewc, icarl, expert-gate, learn-to-grow, joint, moe")
-    p.add_argument("--preset", choices=["smoke", "cpu", "paper"], help="default cpu")
+    preset_option(p, default=None, help="default cpu")
     p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
                    "an interrupted run there is resumed")
     p.add_argument("--data-root", type=Path)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--seed", type=int, help="default 0")
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each its own run (and rendering of a procedural "
                    "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")

@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, load_stream, number, resolve_device
+from ragstereo.cli.common import command, device_option, load_stream, number, preset_option, resolve_device
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
 from ragstereo.seeds import seed_everything
 
@@ -102,11 +102,11 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _compare_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--benchmark", default="synthetic-weather")
     p.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="one run folder per method inside; "
                    "finished runs are reused, interrupted ones resumed")
     p.add_argument("--data-root", type=Path)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each method and seed its own run in "
                    "OUT/<method>/seed<k>/ (each seed renders its own copy of a procedural benchmark); the table "
@@ -220,11 +220,11 @@ def _learn_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--supervision", default="self", choices=["self", "gt"], help="self (default): no ground truth "
                    "read, search and growth on the colour-transferred proxy, photometric adaptation; gt: the "
                    "frames' disparities")
-    p.add_argument("--preset", choices=["smoke", "cpu", "paper"], help="default: the settings the model was run with")
+    preset_option(p, default=None, help="default: the settings the model was run with")
     p.add_argument("--held-out", type=number(above=0), default=0.1, help="share of the frames held out (router "
                    "calibration, evaluation), default 0.1")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
 
 
 @command("learn", "learn a new scene from your own frames into a saved continual model (old scenes untouched)")(

@@ -6,7 +6,7 @@ import argparse
 import shlex
 from pathlib import Path
 
-from ragstereo.cli.common import command, number
+from ragstereo.cli.common import command, device_option, number, preset_option
 
 
 def _study_options(p: argparse.ArgumentParser) -> None:
@@ -15,13 +15,13 @@ def _study_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("name", nargs="?", choices=STUDIES, metavar="NAME", help=", ".join(STUDIES))
     p.add_argument("--list", action="store_true", help="describe every study and exit")
     p.add_argument("--benchmark", default="synthetic-weather")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--seeds", help="e.g. 0,1,2: every variant at each seed (OUT/<variant>/seed<k>/); "
                    "default: seed 0 in OUT/<variant>/")
     p.add_argument("--out", type=Path, help="default runs/study-<name>-<benchmark>-<preset>; finished variants "
                    "are reused, interrupted ones resumed")
     p.add_argument("--data-root", type=Path)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene for every variant")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
     p.add_argument("--run-options", default="", metavar="OPTIONS", help="further options of run for every "

@@ -8,7 +8,8 @@ import json
 import os
 from pathlib import Path
 
-from ragstereo.cli.common import command, number, pick_scene, resolve_device, scene_options
+from ragstereo.cli.common import (command, device_option, number, pick_scene, preset_option, resolve_device,
+                                   scene_options)
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES
 from ragstereo.locks import folder_lock
 from ragstereo.pretrain import CURRICULA
@@ -19,7 +20,7 @@ def _train_options(p: argparse.ArgumentParser) -> None:
     scene_options(p)
     p.add_argument("--out", type=Path, required=True, help="run folder (model/, metrics.jsonl, config.yaml)")
     p.add_argument("--steps", type=number(int, at_least=1), help="training iterations (default: the preset's)")
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
     p.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
     p.add_argument("--init", help="pretrained (default: the base network shipped for the preset's network; "
                    "from scratch where none ships), scratch, or a ragstereo pretrain folder")
@@ -91,7 +92,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
 def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="folder for base/model, supernet/model, metrics.jsonl, "
                    "pretrain.json and pretrain.png; an interrupted pretraining there continues")
-    p.add_argument("--preset", default="cpu", choices=["smoke", "cpu", "paper"])
+    preset_option(p)
     p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
     p.add_argument("--curriculum", choices=tuple(CURRICULA), help="pretrain in stages, each from the one before, as "
@@ -116,7 +117,7 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); where that folder has no "
                    "weight pool, the pool starts from its base network (the base genotype's op on each edge)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
+    device_option(p)
 
 
 @command("pretrain", "pretrain the weight pool (its base path is the base network) on a procedural source")(

@@ -56,7 +56,7 @@ def simulate_seeds(config: MdenasConfig, seeds: range | list[int], supernet: Sim
             "max_p": mean(r["max_p"] for r in runs), "seeds": len(runs)}
 
 
-# the reading of wave 1: equation 7 as written, the reference's latest score and dominance rule
+# the references' reading: equation 7 as written, the latest score and the dominance rule
 REFERENCE_READING = dict(update="sampled", rule="softmax", estimator="latest", ranking="dominance",
                          samples_per_epoch=1, grace_epochs=0)
 
