@@ -20,10 +20,10 @@ import yaml
 from ragstereo.cli.common import size_type
 from ragstereo.continual.strategies.distillation import frozen_teacher
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.metrics import epe
-from ragstereo.models import load_model
+from ragstereo.tasks.metrics import epe
+from ragstereo.inference.model import load_model
 from ragstereo.nn.network import StereoNet
-from ragstereo.training import TrainConfig, batch_stream
+from ragstereo.train.trainer import TrainConfig, batch_stream
 
 
 def main() -> None:

@@ -21,8 +21,9 @@ import torch
 
 from ragstereo.cli.common import size_type
 from ragstereo.data.retexture import random_texture
-from ragstereo.losses import warp_right_to_left
-from ragstereo.models import load_model, shipped_base_model
+from ragstereo.tasks.losses import warp_right_to_left
+from ragstereo.inference.model import load_model
+from ragstereo.inference.pretrained import shipped_base_model
 
 TEXTURES = (0.0, 1.0, 2.0)  # Gaussian sigma of the noise, px (0: per-pixel noise)
 MARGIN = 10
@@ -61,7 +62,7 @@ def main() -> None:
         predictors[path] = model
     maxdisp = max(m.config.maxdisp for m in predictors.values())
     if not args.no_sgbm:
-        from ragstereo.classical import sgbm_disparity
+        from ragstereo.inference.sgbm import sgbm_disparity
 
         predictors["sgbm"] = None
     print(f"random-dot pairs {height} x {width}, seed {args.seed}: mean absolute error (px) per disparity")

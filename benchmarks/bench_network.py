@@ -77,7 +77,7 @@ def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repea
 
     import ragstereo
     from ragstereo.nn.network import StereoNet, count_parameters
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     _count_mkldnn_convolutions()
     torch.manual_seed(0)
@@ -87,7 +87,7 @@ def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repea
     bs = preset.train.batch_size
     net = StereoNet(cfg)
     try:  # the runner's optimizer (fused Adam since this benchmark's revision; plain Adam before)
-        from ragstereo.training import make_optimizer
+        from ragstereo.train.trainer import make_optimizer
         opt = make_optimizer(list(net.parameters()), preset.train)
     except ImportError:
         opt = torch.optim.Adam(net.parameters(), preset.train.lr)

@@ -25,10 +25,10 @@ def main() -> None:
     import onnxruntime as ort
     import torch
 
-    from ragstereo.export import export_path
-    from ragstereo.models import OnePath
+    from ragstereo.inference.export import export_path
+    from ragstereo.inference.model import OnePath
     from ragstereo.nn.network import StereoNet
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     h, w = (int(v) for v in args.size.lower().split("x"))
     torch.manual_seed(0)

@@ -20,7 +20,7 @@ import time
 def grown_model(preset, scenes: int = 4):
     import torch
 
-    from ragstereo.models import ScenePaths
+    from ragstereo.inference.model import ScenePaths
     from ragstereo.nn.genotype import BASE_GENOTYPE
     from ragstereo.nn.growing import GrowingNet
     from ragstereo.nn.network import feature_layers
@@ -50,9 +50,9 @@ def grown_model(preset, scenes: int = 4):
 def main() -> None:
     import torch
 
-    from ragstereo.models import load_model
+    from ragstereo.inference.model import load_model
     from ragstereo.nn.network import StereoNet, count_parameters
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="cpu")

@@ -34,7 +34,7 @@ def frame_features(run: Path, device):
     import yaml
 
     from ragstereo.cli.common import load_stream
-    from ragstereo.models import load_model
+    from ragstereo.inference.model import load_model
     from ragstereo.router.features import record_features, scene_features
 
     config = yaml.safe_load((run / "config.yaml").read_text())
@@ -52,7 +52,7 @@ def frame_features(run: Path, device):
 
 def router_seed(run_seed: int, scene: int, seed: int) -> int:
     """The seed of scene ``scene``'s autoencoder: the run's own for ``seed`` 0 (RAG's ``seed_of``), others beside."""
-    from ragstereo.seeds import derive_seed
+    from ragstereo.core.seeds import derive_seed
 
     return derive_seed(run_seed, scene, "router") if seed == 0 else derive_seed(run_seed, scene, "router", seed)
 

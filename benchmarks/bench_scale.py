@@ -23,11 +23,11 @@ def worker(preset_name: str, steps: int, device_name: str, batch: int | None) ->
 
     import torch
 
-    from ragstereo import distributed
+    from ragstereo.core import distributed
     from ragstereo.cli import load_stream, resolve_device
     from ragstereo.nn.network import StereoNet
-    from ragstereo.presets import get_preset
-    from ragstereo.training import Trainer, TrainTarget
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.train.trainer import Trainer, TrainTarget
 
     device = resolve_device(device_name)
     preset = get_preset(preset_name)

@@ -13,11 +13,18 @@ def _isolated_cache(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def smoke_rag_run(tmp_path_factory):
-    """A finished ``ragstereo run`` (RAG, smoke preset, seed 0) that tests read and never change."""
+    """A finished ``ragstereo run`` (RAG, smoke preset, seed 0) that tests read and never change; what
+    it printed is in ``printed.txt`` beside it. Made once per test session."""
+    import contextlib
+    import io
+
     from ragstereo.cli import main
 
     out = tmp_path_factory.mktemp("smoke-rag") / "run"
-    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
+    (out.parent / "printed.txt").write_text(printed.getvalue())
     return out
 
 
@@ -53,7 +60,7 @@ def sensitive_net():
     network's does), so comparisons of two ways to run it can fail."""
     import torch
 
-    from ragstereo.export import shifted_pair
+    from ragstereo.inference.export import shifted_pair
     from ragstereo.nn.network import NetConfig, StereoNet
 
     torch.manual_seed(0)

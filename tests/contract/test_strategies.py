@@ -9,8 +9,8 @@ import torch
 from ragstereo.continual.runner import run_stream
 from ragstereo.continual.strategies import STRATEGIES, StrategyContext
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.models import load_model
-from ragstereo.presets import get_preset
+from ragstereo.inference.model import load_model
+from ragstereo.continual.presets import get_preset
 
 SMOKE = get_preset("smoke")
 PRESET = replace(SMOKE, search=replace(SMOKE.search, epochs=1), train=replace(SMOKE.train, steps=2))
@@ -21,6 +21,7 @@ def stream():
     return load_benchmark("synthetic-weather", preset="smoke", progress=False)[:2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(STRATEGIES))
 def test_strategy_contract(name, stream, tmp_path):
     make = lambda: STRATEGIES[name](StrategyContext(PRESET, torch.device("cpu"), seed=0, progress=False))

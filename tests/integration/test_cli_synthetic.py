@@ -13,6 +13,7 @@ from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.data.dataset import SceneDataset
 
 
+@pytest.mark.slow
 def test_make_synthetic_writes_scenes_the_loader_reads(tmp_path, capsys):
     out = tmp_path / "sw"
     assert main(["make-synthetic", "--benchmark", "synthetic-weather", "--out", str(out), "--preset", "smoke",
@@ -62,6 +63,7 @@ def test_bad_arguments_exit_non_zero(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_console_script_lists_benchmarks():
     res = subprocess.run([sys.executable, "-m", "ragstereo.cli", "benchmarks", "--json"], capture_output=True,
                          text=True, check=True)
@@ -70,6 +72,7 @@ def test_console_script_lists_benchmarks():
     assert names["cross-dataset"]["synthetic"] is False
 
 
+@pytest.mark.slow
 def test_two_processes_rendering_the_same_benchmark_both_succeed(tmp_path):
     # two runs started together both render the benchmark into the cache: the second to finish
     # keeps the first one's copy instead of failing on the occupied folder

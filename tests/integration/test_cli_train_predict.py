@@ -9,7 +9,7 @@ from PIL import Image
 
 from ragstereo.cli import main
 from ragstereo.data import formats
-from ragstereo.models import load_model
+from ragstereo.inference.model import load_model
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +27,7 @@ def test_train_writes_a_run_folder(trained):
 def test_a_failed_overwrite_leaves_the_previous_run_as_it_was(trained, tmp_path, monkeypatch, capsys):
     import shutil
 
-    import ragstereo.training
+    import ragstereo.train.trainer
 
     out = tmp_path / "copy"
     shutil.copytree(trained, out)
@@ -37,7 +37,7 @@ def test_a_failed_overwrite_leaves_the_previous_run_as_it_was(trained, tmp_path,
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device", str(out / "metrics.jsonl"))
 
-    monkeypatch.setattr(ragstereo.training, "fit", full_disk)
+    monkeypatch.setattr(ragstereo.train.trainer, "fit", full_disk)
     assert main(["train", "--preset", "smoke", "--out", str(out), "--steps", "2", "--overwrite"]) == 2
     assert "No space left on device" in capsys.readouterr().err
     assert files() == before  # no partial config or metrics either
@@ -118,7 +118,7 @@ def test_evaluate_command_covers_every_scene(trained, capsys):
 
 
 def test_predict_with_a_camera_writes_depth_and_a_point_cloud(trained, tmp_path, capsys):
-    from ragstereo.depth import read_ply
+    from ragstereo.inference.geometry import read_ply
 
     left, right = _pair(tmp_path, 24, 40)
     out = tmp_path / "d.npy"
@@ -135,6 +135,7 @@ def test_predict_with_a_camera_writes_depth_and_a_point_cloud(trained, tmp_path,
     assert "go together" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     out = tmp_path / "onnx"
@@ -146,7 +147,7 @@ def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, 
     assert diff < 1e-3, printed
     assert main(["export", "--model", str(trained), "--out", str(out), "--size", "50x96"]) == 2
     assert "multiple of the stride" in capsys.readouterr().err
-    from ragstereo.locks import folder_lock
+    from ragstereo.core.locks import folder_lock
 
     with folder_lock(out):  # another writer in the folder: refused before anything is written
         assert main(["export", "--model", str(trained), "--out", str(out), "--size", "48x96"]) == 2
@@ -154,26 +155,28 @@ def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, 
 
 
 def test_predict_refuses_a_pair_too_large_for_the_memory_or_the_limit(trained, tmp_path, monkeypatch, capsys):
-    from ragstereo import models
+    from ragstereo.inference import tiling
 
     left, right = _pair(tmp_path, 24, 40)
     args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.png")]
     assert main(args + ["--max-pixels", "500"]) == 2
     assert "more than --max-pixels 500" in capsys.readouterr().err
-    monkeypatch.setattr(models, "available_memory", lambda: 1000)
+    monkeypatch.setattr(tiling, "available_memory", lambda: 1000)
     assert main(args) == 2
     assert "needs about" in capsys.readouterr().err and not (tmp_path / "d.png").exists()
 
 
 def test_predict_runs_a_pair_in_strips_when_the_whole_does_not_fit(trained, tmp_path, monkeypatch, capsys):
-    from ragstereo import models
+    from ragstereo.inference import model as models
     from ragstereo.nn.network import inference_bytes
 
     left, right = _pair(tmp_path, 400, 40)
     args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
     assert main(args + ["--out", str(tmp_path / "whole.npy")]) == 0
     config = models.load_model(trained / "model")[0].config
-    monkeypatch.setattr(models, "available_memory", lambda: inference_bytes(config, 400, 40) - 1)
+    from ragstereo.inference import tiling
+
+    monkeypatch.setattr(tiling, "available_memory", lambda: inference_bytes(config, 400, 40) - 1)
     assert main(args + ["--out", str(tmp_path / "strips.npy")]) == 0
     assert " strips of " in capsys.readouterr().out
     whole, _ = formats.read_npy_disparity(tmp_path / "whole.npy")

@@ -1,10 +1,12 @@
 """`ragstereo compare` and `ragstereo report` on the smoke preset."""
 
+import pytest
 import json
 
 from ragstereo.cli import main
 
 
+@pytest.mark.slow
 def test_compare_runs_methods_reuses_them_and_writes_the_table(tmp_path, capsys):
     out = tmp_path / "cmp"
     args = ["compare", "--preset", "smoke", "--methods", "finetune,joint", "--out", str(out), "--steps", "2"]
@@ -36,6 +38,7 @@ def test_compare_and_report_reject_bad_input(tmp_path, capsys):
     assert "no results.json" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_report_compares_finished_runs_and_names_repeated_methods_by_folder(tmp_path, capsys):
     import shutil
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from ragstereo.cli import main
-from ragstereo.metrics import DepthMeter
-from ragstereo.models import load_model
-from ragstereo.results import RunResults
+from ragstereo.tasks.metrics import DepthMeter
+from ragstereo.inference.model import load_model
+from ragstereo.core.results import RunResults
 
 
 @pytest.fixture(scope="module")
@@ -20,6 +20,7 @@ def depth_runs(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_every_supported_method_learns_depth_and_the_architecture_methods_forget_nothing(depth_runs):
     runs = {m: RunResults.read(depth_runs / m) for m in ("rag", "finetune", "expert-gate", "learn-to-grow", "joint")}
     for method, res in runs.items():
@@ -88,6 +89,7 @@ def test_methods_without_depth_and_mixed_tasks_are_refused(depth_runs, tmp_path,
     assert len(config["scores"]) == 4 and set(config["scores"][-1][0]) >= set(DepthMeter.KEYS)
 
 
+@pytest.mark.slow
 def test_a_depth_path_exports_to_onnx_named_and_checked_as_depth(depth_runs, tmp_path, capsys):
     onnx = pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime")

@@ -5,6 +5,7 @@ batch statistics during training, which each rank computes over its own half of 
 (PyTorch's SyncBatchNorm has no CPU kernel; on CUDA it is used). The tolerance covers that.
 """
 
+import pytest
 import json
 import os
 import subprocess
@@ -19,13 +20,15 @@ def _run(args, env):
     return proc
 
 
+@pytest.mark.slow
 def test_two_process_run_matches_one_process(tmp_path):
     env = dict(os.environ, OMP_NUM_THREADS="1")
     # new units from fresh weights (inherited supernet weights carry the search's own BatchNorm difference
     # into every scene and grow it past the tolerance at this size), and one sample scored per epoch (two
-    # near-tied samples of the tiny smoke network reorder under that difference)
+    # near-tied samples of the tiny smoke network reorder under that difference); one search epoch, whose
+    # one score per choice point moves no probability, since the scores of two epochs differ by the same
     common = ["run", "--preset", "smoke", "--device", "cpu", "--steps", "3", "--no-inherit",
-              "--search-samples", "1"]
+              "--search-samples", "1", "--search-epochs", "1"]
     _run([sys.executable, "-m", "ragstereo.cli", *common, "--out", str(tmp_path / "one")], env)
     two = _run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
                 "-m", "ragstereo.cli", *common, "--out", str(tmp_path / "two")], env)

@@ -10,7 +10,7 @@ from ragstereo.continual.strategies import RAG, StrategyContext
 from ragstereo.continual.strategies import rag as rag_module
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype
 from ragstereo.nn.growing import GrowingNet
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 from ragstereo.search import guard
 
 SMOKE = get_preset("smoke")
@@ -103,7 +103,7 @@ def test_guard_steps_option_and_its_preset_default():
 
 
 def test_the_report_lists_the_guard_decisions(tmp_path):
-    from ragstereo.search_plots import guard_table
+    from ragstereo.analysis.search_plots import guard_table
 
     (tmp_path / "scenes").mkdir()
     decision = {"steps": 50, "kept": "base", "val": {"base": {"epe": 1.25, "d1": 0.1}, "derived": {"epe": 1.5, "d1": 0.2}}}

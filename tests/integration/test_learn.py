@@ -7,7 +7,7 @@ import torch
 
 from ragstereo.cli import main
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.models import load_model
+from ragstereo.inference.model import load_model
 
 
 @pytest.fixture(scope="module")
@@ -22,6 +22,7 @@ def _frame_list(tmp_path, records, with_disparity: bool):
     return path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("supervision", ["self", "gt"])
 def test_learn_adds_a_scene_and_leaves_the_old_paths_bit_identical(run_dir, tmp_path, capsys, supervision):
     city = load_benchmark("synthetic-roads", preset="smoke", progress=False)[1]

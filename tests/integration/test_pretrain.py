@@ -5,16 +5,17 @@ import json
 import pytest
 
 from ragstereo.cli import main
-from ragstereo.models import load_model
+from ragstereo.inference.model import load_model
 
 
+@pytest.mark.slow
 def test_pretrain_writes_the_pool_and_its_base_path_and_continues_an_interrupted_run(tmp_path, capsys):
     import torch
 
-    from ragstereo.checkpoint import load_checkpoint
+    from ragstereo.core.checkpoint import load_checkpoint
     from ragstereo.nn.genotype import BASE_GENOTYPE
     from ragstereo.nn.network import StereoNet
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "6",
@@ -50,6 +51,7 @@ def test_pretrain_writes_the_pool_and_its_base_path_and_continues_an_interrupted
     assert "base: 8 steps" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces"])
 def test_pretrain_on_another_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys, source):
     out = tmp_path / "pre"
@@ -64,12 +66,13 @@ def test_pretrain_on_another_source_records_it_and_refuses_to_continue_another_s
     assert f"holds a pretraining on {source}, not synthetic-flying" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, capsys):
     import torch
 
     from ragstereo.continual.strategies import STRATEGIES, StrategyContext
-    from ragstereo.models import Initialisation
-    from ragstereo.presets import get_preset
+    from ragstereo.inference.pretrained import Initialisation
+    from ragstereo.continual.presets import get_preset
 
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "1", "--pairs", "4",
@@ -115,6 +118,7 @@ def test_every_method_starts_from_the_pretrained_weights_with_init(tmp_path, cap
         assert log["base_tensors"] is None
 
 
+@pytest.mark.slow
 def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_path, monkeypatch, capsys):
     import shutil
 
@@ -122,9 +126,9 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     import torch
     import yaml
 
-    from ragstereo import models
     from ragstereo.data import formats
-    from ragstereo.presets import get_preset
+    from ragstereo.inference import pretrained as models
+    from ragstereo.continual.presets import get_preset
 
     monkeypatch.setattr(models, "PRETRAINED", tmp_path / "shipped")
     left, right = tmp_path / "l.png", tmp_path / "r.png"
@@ -152,7 +156,7 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
                  "--init", "scratch"]) == 2
     assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.npy")]) == 0
-    net, _ = models.load_model(tmp_path / "shipped" / "smoke" / "base" / "model")
+    net, _ = load_model(tmp_path / "shipped" / "smoke" / "base" / "model")
     with torch.no_grad():
         to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None]
         want = net(to_t(formats.read_image(left)), to_t(formats.read_image(right)))[0].numpy()
@@ -182,11 +186,11 @@ def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_anoth
 def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
     from dataclasses import replace
 
-    from ragstereo.checkpoint import CheckpointError
-    from ragstereo.models import Initialisation
+    from ragstereo.core.checkpoint import CheckpointError
+    from ragstereo.inference.pretrained import Initialisation
     from ragstereo.nn.network import StereoNet
-    from ragstereo.presets import get_preset
-    from ragstereo.pretrain import _resume
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.continual.pretrain import _resume
 
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
@@ -200,13 +204,14 @@ def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
         Initialisation(out, wider.config)
 
 
+@pytest.mark.slow
 def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     import torch
 
-    from ragstereo.checkpoint import load_checkpoint
-    from ragstereo.models import Initialisation
-    from ragstereo.presets import get_preset
-    from ragstereo.pretrain import pretrain_one
+    from ragstereo.core.checkpoint import load_checkpoint
+    from ragstereo.inference.pretrained import Initialisation
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.continual.pretrain import pretrain_one
 
     first, second = tmp_path / "dots", tmp_path / "flying"
     assert main(["pretrain", "--out", str(first), "--preset", "smoke", "--steps", "2", "--pairs", "4",
@@ -248,12 +253,13 @@ def test_a_pretraining_can_start_from_another_and_records_it(tmp_path, capsys):
     assert all(torch.equal(back.state_dict()[k], v) for k, v in start.base.named_parameters())
 
 
+@pytest.mark.slow
 def test_the_dots_curriculum_is_its_four_commands_run_one_after_another(tmp_path, capsys, caplog):
     import logging
 
     import torch
 
-    from ragstereo.checkpoint import load_checkpoint
+    from ragstereo.core.checkpoint import load_checkpoint
 
     common = ["--preset", "smoke", "--steps", "2", "--pairs", "4", "--device", "cpu"]
     one, two, three, four = tmp_path / "one", tmp_path / "two", tmp_path / "three", tmp_path / "four"
@@ -266,7 +272,7 @@ def test_the_dots_curriculum_is_its_four_commands_run_one_after_another(tmp_path
                  "--seed", "1", *common]) == 0
     out = tmp_path / "curriculum"
     capsys.readouterr()
-    caplog.set_level(logging.INFO, logger="ragstereo.pretrain")
+    caplog.set_level(logging.INFO, logger="ragstereo.continual.pretrain")
     assert main(["pretrain", "--out", str(out), "--curriculum", "dots", *common]) == 0
     printed = capsys.readouterr()
     assert "stage 1: synthetic-dots, seed 0" in printed.out

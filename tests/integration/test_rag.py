@@ -10,7 +10,7 @@ import torch
 from ragstereo.cli import main
 from ragstereo.continual.runner import run_stream
 from ragstereo.continual.strategies import RAG, StrategyContext
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 
 SMOKE = get_preset("smoke")
 
@@ -21,6 +21,7 @@ def stream(weather_stream):
 
 
 
+@pytest.mark.slow
 def test_learning_a_new_scene_never_changes_an_old_one(stream, weight_hashes):
     # growth that mixes reused and new units (checked below), so gradients pass through frozen units
     preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=4, c0=0.0, gamma=1.0, score="error"),
@@ -64,6 +65,7 @@ def test_learning_a_new_scene_never_changes_an_old_one(stream, weight_hashes):
     assert any(added[name] for name in new_layers), "no new unit with weights on the path"
 
 
+@pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run(stream, tmp_path):
     short = stream[:3]
     preset = replace(SMOKE, search=replace(SMOKE.search, epochs=1))
@@ -80,10 +82,10 @@ def test_resume_equals_an_uninterrupted_run(stream, tmp_path):
         run_stream(make(), stream, tmp_path / "cut", "synthetic-weather", "smoke", seed=1, progress=False)
 
 
-def test_cli_run_smoke_end_to_end(tmp_path, capsys):
-    out = tmp_path / "run"
-    assert main(["run", "--preset", "smoke", "--out", str(out), "--device", "cpu"]) == 0
-    printed = capsys.readouterr().out
+@pytest.mark.slow
+def test_cli_run_smoke_end_to_end(smoke_rag_run):
+    out = smoke_rag_run
+    printed = (out.parent / "printed.txt").read_text()
     assert "FAE EPE" in printed and "BWT EPE +0.000" in printed
     res = json.loads((out / "results.json").read_text())
     assert set(res) >= {"benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "bwt", "arr", "params",
@@ -104,6 +106,7 @@ def test_cli_run_smoke_end_to_end(tmp_path, capsys):
     assert (out / "search.png").stat().st_size > 1000 and "![search](search.png)" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, capsys, stream):
     preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
     rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
@@ -134,7 +137,7 @@ def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, cap
 
 
 def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, stream):
-    from ragstereo.models import load_model
+    from ragstereo.inference.model import load_model
 
     preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0))
     rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
@@ -147,7 +150,7 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
         assert len(r.epe) == 2 and math.isnan(r.epe[0][1])
     assert routing.confusion == routing.routers["scene-router"].confusion
     assert routing.routers["scene-router"].epe[0] == res.epe[0]  # one scene: routing is exact
-    from ragstereo.report import write_report
+    from ragstereo.analysis.report import write_report
 
     text = write_report(tmp_path / "run").read_text()
     assert "| scene-router |" in text and "| expert-gate |" in text and "| oracle (true scene) |" in text
@@ -162,6 +165,7 @@ def test_router_is_saved_with_the_model_and_results_hold_routing(tmp_path, strea
     assert torch.equal(model.route(x).scene, rag.routers()["expert-gate"](x))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("part", ["feature", "matching"])
 def test_growth_of_one_part_reuses_the_other_parts_first_units_frozen(stream, part):
     # growth that favours new units (c0 0, gamma 0.05, the error score): the other part never gets any

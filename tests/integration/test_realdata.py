@@ -6,7 +6,7 @@ from ragstereo.cli import main
 from ragstereo.data import formats
 from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.data.dataset import load_record
-from ragstereo.depth import read_calib
+from ragstereo.inference.geometry import read_calib
 
 pytestmark = pytest.mark.realdata
 

@@ -7,7 +7,7 @@ import torch
 
 from ragstereo.continual.strategies import LearnToGrow, StrategyContext
 from ragstereo.nn.genotype import BASE_GENOTYPE
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 from ragstereo.router.features import scene_features
 
 SMOKE = get_preset("smoke")

@@ -29,7 +29,7 @@ def test_seed_zero_rebuilds_the_runs_routers_exactly_and_other_seeds_differ(smok
         assert again["per_scene"] == recorded[name]["per_scene"]
     # the autoencoders themselves: seed 0 gives the saved scene router's weights, seed 1 others
     from ragstereo.router.router import SceneRouter
-    from ragstereo.seeds import derive_seed
+    from ragstereo.core.seeds import derive_seed
 
     def rebuilt(seed):
         router = SceneRouter(rows[0][1].shape[1], base)

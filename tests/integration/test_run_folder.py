@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from ragstereo.cli import main
-from ragstereo.locks import folder_lock
+from ragstereo.core.locks import folder_lock
 
 
 def test_a_second_run_on_a_busy_folder_exits_2_naming_the_holder(tmp_path, capsys):
@@ -23,7 +23,7 @@ def test_a_second_run_on_a_busy_folder_exits_2_naming_the_holder(tmp_path, capsy
 
 def test_the_lock_dies_with_its_process(tmp_path):
     out = tmp_path / "run"
-    code = f"from ragstereo.locks import folder_lock\nwith folder_lock({str(out)!r}):\n    print('held', flush=True)\n" \
+    code = f"from ragstereo.core.locks import folder_lock\nwith folder_lock({str(out)!r}):\n    print('held', flush=True)\n" \
            "    import time; time.sleep(30)"
     holder = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "held"
@@ -92,6 +92,7 @@ def test_report_names_a_garbage_results_file(tmp_path, capsys):
     assert "not a results file (no benchmark" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_run_repeats_from_its_config_file_and_flags_override_it(tmp_path, capsys):
     first = tmp_path / "first"
     assert main(["run", "--method", "finetune", "--preset", "smoke", "--steps", "1", "--seed", "3",
@@ -114,6 +115,7 @@ def test_a_run_repeats_from_its_config_file_and_flags_override_it(tmp_path, caps
     assert "settings.train.stepz" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_tensorboard_mirror_holds_losses_validation_matrix_and_search_probabilities(tmp_path):
     pytest.importorskip("tensorboard")
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator

@@ -1,6 +1,7 @@
 """Several seeds: `compare --seeds` and `run --seeds` fold runs into mean ± std with verdicts;
 the same seed and thread count give the same results."""
 
+import pytest
 import json
 
 import torch
@@ -8,6 +9,7 @@ import torch
 from ragstereo.cli import main
 
 
+@pytest.mark.slow
 def test_compare_over_seeds_writes_spread_and_verdicts(tmp_path, capsys):
     out = tmp_path / "cmp"
     args = ["compare", "--preset", "smoke", "--seeds", "0,1", "--methods", "rag,finetune", "--out", str(out),
@@ -35,6 +37,7 @@ def test_compare_over_seeds_writes_spread_and_verdicts(tmp_path, capsys):
     assert capsys.readouterr().out.count("reusing") == 4
 
 
+@pytest.mark.slow
 def test_same_seed_same_threads_same_results_and_the_environment_is_recorded(tmp_path):
     threads = torch.get_num_threads()
     for name in ("a", "b"):
@@ -45,6 +48,7 @@ def test_same_seed_same_threads_same_results_and_the_environment_is_recorded(tmp
     assert env["threads"] == threads and env["torch"] == torch.__version__ and "commit" in env
 
 
+@pytest.mark.slow
 def test_report_folds_runs_that_differ_only_by_seed(tmp_path):
     out = tmp_path / "r"
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--seeds", "0,1", "--steps", "2",

@@ -11,8 +11,8 @@ from ragstereo.continual.runner import run_stream
 from ragstereo.continual.strategies import STRATEGIES, StrategyContext
 from ragstereo.data import formats
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.losses import self_supervised_loss
-from ragstereo.presets import get_preset
+from ragstereo.tasks.losses import self_supervised_loss
+from ragstereo.continual.presets import get_preset
 
 SMOKE = get_preset("smoke")
 PRESET = replace(SMOKE, search=replace(SMOKE.search, epochs=1), train=replace(SMOKE.train, steps=2))
@@ -77,6 +77,7 @@ def test_photometric_loss_finds_a_known_shift():
     assert abs(float(d.detach()) - shift) < 0.3
 
 
+@pytest.mark.slow
 def test_cli_run_self_supervised_smoke(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["run", "--preset", "smoke", "--method", "rag", "--supervision", "self", "--out", str(out),

@@ -15,7 +15,7 @@ from ragstereo.continual.strategies import RAG, StrategyContext
 from ragstereo.data import formats
 from ragstereo.data.benchmarks import BENCHMARKS, load_benchmark
 from ragstereo.data.synthetic import stream_schedule
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 
 SMOKE = get_preset("smoke")
 
@@ -50,6 +50,7 @@ def model(tmp_path_factory):
     return run
 
 
+@pytest.mark.slow
 def test_make_synthetic_writes_the_switching_stream(synthetic):
     lines = (synthetic / "stream" / "frames.txt").read_text().splitlines()
     assert len(lines) == 6
@@ -63,6 +64,7 @@ def test_make_synthetic_writes_the_switching_stream(synthetic):
     assert (synthetic / "stream" / "stream.json").stat().st_mtime_ns == before  # kept, not rendered again
 
 
+@pytest.mark.slow
 def test_stream_routes_every_frame_and_writes_outputs(synthetic, model, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out),
@@ -81,7 +83,7 @@ def test_stream_routes_every_frame_and_writes_outputs(synthetic, model, tmp_path
     raw = [["cloudy", "foggy"].index(r["routed"]) for r in rows]
     assert [r["scene"] for r in rows] == [["cloudy", "foggy"][majority(raw[:i + 1], 3)] for i in range(6)]
     # the disparity of a frame is the chosen path's prediction
-    from ragstereo.models import load_model
+    from ragstereo.inference.model import load_model
     net, _ = load_model(model / "model")
     first = (synthetic / "stream" / "frames.txt").read_text().split()
     to_t = lambda p: torch.from_numpy(formats.read_image(synthetic / "stream" / p).transpose(2, 0, 1).copy())[None]
@@ -180,7 +182,7 @@ def test_skip_bad_records_the_frame_and_goes_on(synthetic, model, tmp_path, caps
 
 
 def test_stream_with_a_camera_writes_depth_and_points_per_frame(synthetic, model, tmp_path):
-    from ragstereo.depth import read_ply
+    from ragstereo.inference.geometry import read_ply
 
     out = tmp_path / "out"
     assert main(["stream", "--model", str(model), "--frames", str(synthetic / "stream"), "--out", str(out),
@@ -199,6 +201,7 @@ def test_stream_with_a_camera_writes_depth_and_points_per_frame(synthetic, model
     assert error.mode == "RGB" and error.size == Image.open(out / "color" / f"{disparity[0].stem}.png").size
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["mad", "full"])
 def test_stream_adapts_online_without_touching_the_saved_model(synthetic, model, tmp_path, capsys, mode):
     import hashlib
@@ -216,7 +219,7 @@ def test_stream_adapts_online_without_touching_the_saved_model(synthetic, model,
     assert len(rows) == 6 and all(float(r["adapt_loss"]) > 0 for r in rows)
     blocks = {r["adapted"] for r in rows}
     assert blocks == {"0+1+2+3+4"} if mode == "full" else all(b in {"0", "1", "2", "3", "4"} for b in blocks)
-    from ragstereo.models import load_model
+    from ragstereo.inference.model import load_model
 
     original, _ = load_model(model / "model")
     adapted, manifest = load_model(saved)
@@ -229,7 +232,7 @@ def test_stream_adapts_online_without_touching_the_saved_model(synthetic, model,
 
 
 def test_mad_blocks_cover_every_layer_once():
-    from ragstereo.adaptation import mad_blocks
+    from ragstereo.inference.adaptation import mad_blocks
     from ragstereo.nn.network import NetConfig, layer_names
 
     layers = layer_names(NetConfig())
@@ -240,6 +243,7 @@ def test_mad_blocks_cover_every_layer_once():
         mad_blocks(layers + ["extra"])
 
 
+@pytest.mark.slow
 def test_export_of_a_routed_model_includes_the_router_graph(model, tmp_path, capsys):
     pytest.importorskip("onnxruntime")
     out = tmp_path / "onnx"

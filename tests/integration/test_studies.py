@@ -7,9 +7,10 @@ import pytest
 import yaml
 
 from ragstereo.cli import main
-from ragstereo.studies import ABLATION, REUSABILITY, difficulty_orders
+from ragstereo.analysis.studies import ABLATION, REUSABILITY, difficulty_orders
 
 
+@pytest.mark.slow
 def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, capsys):
     out = tmp_path / "ablation"
     assert main(["study", "ablation", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0
@@ -34,6 +35,7 @@ def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, cap
     assert (out / "study.md").read_text() == table
 
 
+@pytest.mark.slow
 def test_study_reusability_has_a_sub_table_per_factor(tmp_path):
     out = tmp_path / "reuse"
     assert main(["study", "reusability", "--preset", "smoke", "--steps", "1", "--out", str(out),
@@ -70,6 +72,7 @@ def test_study_list_and_bad_names(capsys):
     assert main(["study", "ablation", "--seeds", "1,1", "--preset", "smoke"]) == 2
 
 
+@pytest.mark.slow
 def test_study_unseen_compares_routing_online_adaptation_and_learn(tmp_path):
     out = tmp_path / "unseen"
     assert main(["study", "unseen", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0

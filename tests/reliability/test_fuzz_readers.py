@@ -11,12 +11,12 @@ import time
 import numpy as np
 import pytest
 
-from ragstereo.checkpoint import CheckpointError
+from ragstereo.core.checkpoint import CheckpointError
 from ragstereo.data import formats
 from ragstereo.data.records import LayoutError
-from ragstereo.models import load_model, save_stereonet
+from ragstereo.inference.model import load_model, save_stereonet
 from ragstereo.nn.network import NetConfig, StereoNet
-from ragstereo.streaming import read_frames
+from ragstereo.inference.streaming import read_frames
 
 RNG = np.random.default_rng(20261214)
 CASES = 30

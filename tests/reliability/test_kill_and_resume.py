@@ -1,6 +1,7 @@
 """A run killed with SIGKILL at arbitrary points and resumed with the same command ends with the
 results of a run that was never interrupted."""
 
+import pytest
 import json
 import os
 import signal
@@ -28,6 +29,7 @@ def _run(out, env, kill_after=None):
         return False
 
 
+@pytest.mark.slow
 def test_killed_runs_resume_to_the_uninterrupted_result(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     start = time.perf_counter()

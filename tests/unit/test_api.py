@@ -5,7 +5,8 @@ import pytest
 import torch
 
 import ragstereo
-from ragstereo.models import load_model as load_checkpointed, shipped_base_model
+from ragstereo.inference.model import load_model as load_checkpointed
+from ragstereo.inference.pretrained import shipped_base_model
 
 
 def test_predict_with_the_shipped_base_is_its_forward_pass():
@@ -33,3 +34,31 @@ def test_predict_refuses_what_is_not_a_pair():
         model.predict(np.zeros((12, 12)), np.zeros((12, 12)))
     with pytest.raises(ValueError, match="differ"):
         model.predict(np.zeros((12, 12, 3)), np.zeros((12, 24, 3)))
+
+
+def _dots_pair(disparity: int, height: int = 192, width: int = 384, block: int = 4):
+    """Random blocks of dots; the right view is the left shifted by ``disparity`` px (one fronto-parallel plane)."""
+    rng = np.random.default_rng(1)
+    small = rng.random((height // block, (width + disparity) // block + 1, 3))
+    texture = np.repeat(np.repeat(small, block, 0), block, 1)[:height]
+    left = texture[:, :width]
+    right = texture[:, disparity: disparity + width]  # right(x - d) = left(x)
+    return (left * 255).astype(np.uint8), (right * 255).astype(np.uint8)
+
+
+def test_predict_chooses_a_scale_that_holds_disparities_beyond_the_network_range():
+    model = ragstereo.load_model("pretrained")
+    left, right = _dots_pair(60)  # 60 px, beyond the shipped base's 36
+    disparity = model.predict(left, right)
+    assert model.last.chosen and model.last.scale < 0.6 and model.last.estimate > 0.85 * model.maxdisp
+    inner = disparity[20:-20, 80:-20]  # away from the border the left view cannot see
+    assert abs(float(np.median(inner)) - 60) < 6
+    forced = model.predict(left, right, scale=1.0)  # forced, the network answers at most its range
+    assert not model.last.chosen and float(np.median(forced[20:-20, 80:-20])) < 37
+
+
+def test_predict_keeps_scale_1_where_the_range_fits():
+    model = ragstereo.load_model("pretrained")
+    left, right = _dots_pair(12)
+    disparity = model.predict(left, right)
+    assert model.last.chosen and model.last.scale == 1.0 and abs(float(np.median(disparity[20:-20, 40:-20])) - 12) < 2

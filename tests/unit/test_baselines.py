@@ -96,7 +96,7 @@ def test_each_baseline_reads_its_own_settings_and_a_bad_one_fails_at_the_start()
 
     from ragstereo.continual.strategies import STRATEGIES, StrategyContext
     from ragstereo.continual.strategies.ewc import EWCSettings
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     preset = get_preset("smoke")
     preset = replace(preset, baselines=replace(preset.baselines, ewc_lambda=7.0, memory=0.25, moe_k=1,

@@ -3,9 +3,9 @@ import json
 import pytest
 import torch
 
-from ragstereo import checkpoint
-from ragstereo.checkpoint import CheckpointError
-from ragstereo.models import load_model, save_stereonet
+from ragstereo.core import checkpoint
+from ragstereo.core.checkpoint import CheckpointError
+from ragstereo.inference.model import load_model, save_stereonet
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.network import NetConfig, StereoNet
 

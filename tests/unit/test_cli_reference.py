@@ -25,6 +25,6 @@ def test_the_cli_page_names_every_command_and_option():
 
 def test_the_parsers_preset_names_are_the_presets():
     from ragstereo.cli.common import PRESET_NAMES
-    from ragstereo.presets import PRESETS
+    from ragstereo.continual.presets import PRESETS
 
     assert PRESET_NAMES == tuple(PRESETS)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from ragstereo.data.formats import FormatError
-from ragstereo.depth import (StereoCamera, depth_from_disparity, flying_pixels, point_cloud, read_calib, read_ply,
+from ragstereo.inference.geometry import (StereoCamera, depth_from_disparity, flying_pixels, point_cloud, read_calib, read_ply,
                              write_ply)
 
 

@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from ragstereo.data import formats
-from ragstereo.losses import silog_loss
-from ragstereo.metrics import DepthMeter, depth_metrics, ground_truth
+from ragstereo.tasks.losses import silog_loss
+from ragstereo.tasks.metrics import DepthMeter, depth_metrics, ground_truth
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 
 DEPTH = NetConfig(maxdisp=24, feature_width=2, matching_width=2, task="depth", max_depth=50.0)

@@ -5,7 +5,7 @@ import torch
 
 from ragstereo.data.synthetic import DOTS, DOTS_SURFACES, RENDER_SIZES, SceneSpec, occlusion_mask, render_stereo_pair
 from ragstereo.data.synthetic.dots import RANGE_OF_WIDTH, planes_disparity
-from ragstereo.losses import warp_right_to_left
+from ragstereo.tasks.losses import warp_right_to_left
 
 SPEC = SceneSpec("dots", "neutral", (DOTS,))
 SURFACES = SceneSpec("dots", "neutral", (DOTS_SURFACES,))

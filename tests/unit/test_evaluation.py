@@ -4,7 +4,7 @@ import torch
 from ragstereo.data import formats
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.network import NetConfig, StereoNet
-from ragstereo.training import eval_batches, evaluate
+from ragstereo.train.trainer import eval_batches, evaluate
 
 
 def _records(tmp_path, sizes):
@@ -42,7 +42,7 @@ def test_routed_evaluation_runs_each_frame_through_the_path_its_router_chose(tmp
 
     from ragstereo.continual.evaluation import evaluate_seen
     from ragstereo.data.records import SceneSplit
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     records = _records(tmp_path, [(24, 36)] * 5)
     truth = [formats.read_kitti_disparity(r.disparity)[0] for r in records]

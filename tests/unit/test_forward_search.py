@@ -8,7 +8,7 @@ import torch
 
 from ragstereo.data.benchmarks import load_benchmark
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, skip_count
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 from ragstereo.search.cells import SearchConfig, search_cells
 from ragstereo.search.forward import candidate_genotypes
 
@@ -19,6 +19,7 @@ def test_candidates_start_with_the_base_and_are_distinct_under_the_cap():
     assert all(skip_count(g, part) <= 2 for g in candidates for part in ("feature", "matching"))
 
 
+@pytest.mark.slow
 def test_forward_search_scores_the_base_and_chooses_on_the_second_split():
     preset = get_preset("smoke")
     scene = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0]

@@ -174,7 +174,7 @@ def test_a_network_passes_its_ops_to_the_supernet_and_back_and_leaves_the_other_
 
 def test_recalibrate_batchnorm_rebuilds_only_the_given_units_and_restores_modes():
     from ragstereo.nn.network import StereoNet
-    from ragstereo.training import recalibrate_batchnorm
+    from ragstereo.train.trainer import recalibrate_batchnorm
 
     torch.manual_seed(0)
     net = StereoNet(TINY)

@@ -1,6 +1,6 @@
 import torch
 
-from ragstereo.losses import (photometric_error, self_supervised_loss, smoothness_loss, supervised_loss,
+from ragstereo.tasks.losses import (photometric_error, self_supervised_loss, smoothness_loss, supervised_loss,
                               warp_right_to_left)
 
 

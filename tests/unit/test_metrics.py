@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from ragstereo import metrics
+from ragstereo.tasks import metrics
 
 
 def test_epe_and_d1_hand_computed():
@@ -90,7 +90,7 @@ def test_result_matrix_must_be_square():
 
 
 def test_benchmark_metrics_known_answers():
-    from ragstereo.metrics import benchmark_metrics, error_quantile, rms
+    from ragstereo.tasks.metrics import benchmark_metrics, error_quantile, rms
 
     target = torch.tensor([[10.0, 10.0, 10.0, 10.0, 10.0]])
     pred = torch.tensor([[10.0, 10.4, 11.5, 13.0, 20.0]])  # errors 0, 0.4, 1.5, 3, 10

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from ragstereo.models import OnePath, ScenePaths, load_model, save_stereonet
+from ragstereo.inference.model import OnePath, ScenePaths, load_model, save_stereonet
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.network import NetConfig, StereoNet
 

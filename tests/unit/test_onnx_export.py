@@ -3,8 +3,8 @@
 import pytest
 import torch
 
-from ragstereo.export import check_export, export_model, shifted_pair
-from ragstereo.models import OnePath
+from ragstereo.inference.export import check_export, export_model, shifted_pair
+from ragstereo.inference.model import OnePath
 
 pytest.importorskip("onnxruntime")
 pytest.importorskip("onnxscript")
@@ -16,6 +16,7 @@ def test_shifted_pair_is_the_left_view_moved_by_the_disparity():
     assert torch.equal(left[..., 5:], right[..., :35])  # the left pixel x is the right pixel x - d
 
 
+@pytest.mark.slow
 def test_exported_path_uses_the_right_image_as_pytorch_does(tmp_path, sensitive_net):
     model = OnePath(sensitive_net)
     left, right = shifted_pair((48, 96), 6, torch.Generator().manual_seed(2))

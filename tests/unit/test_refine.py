@@ -3,9 +3,9 @@
 import pytest
 import torch
 
-from ragstereo.adaptation import refined
-from ragstereo.export import shifted_pair
-from ragstereo.losses import self_supervised_loss
+from ragstereo.inference.adaptation import refined
+from ragstereo.inference.export import shifted_pair
+from ragstereo.tasks.losses import self_supervised_loss
 
 
 def _pair(disparity=5):

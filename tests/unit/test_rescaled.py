@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from ragstereo.cli.inference import saturation_hint
-from ragstereo.models import rescaled
+from ragstereo.inference.tiling import rescaled
 
 
 def _recording(value: float, seen: list):

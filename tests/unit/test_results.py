@@ -6,7 +6,7 @@ import math
 import pytest
 
 from ragstereo.continual.runner import summarise
-from ragstereo.results import RunResults, format_results
+from ragstereo.core.results import RunResults, format_results
 
 
 def _results(**extra) -> RunResults:

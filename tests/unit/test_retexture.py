@@ -3,7 +3,7 @@
 import torch
 
 from ragstereo.data.retexture import random_texture, retexture, right_view_disparity
-from ragstereo.training import TrainConfig, make_transform
+from ragstereo.train.trainer import TrainConfig, make_transform
 
 
 def two_planes(h=6, w=80):

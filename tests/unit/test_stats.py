@@ -2,8 +2,8 @@ import math
 
 import pytest
 
-from ragstereo.seeds import fold, group, parse_seeds
-from ragstereo.stats import best_and_ties, paired_t, pair_verdicts, summary, t_two_sided_p, verdict
+from ragstereo.core.seeds import fold, group, parse_seeds
+from ragstereo.core.stats import best_and_ties, paired_t, pair_verdicts, summary, t_two_sided_p, verdict
 
 
 def test_t_distribution_against_closed_forms():
@@ -61,7 +61,7 @@ def test_summary_fold_and_seed_parsing():
 
 
 def test_derive_seed_is_fixed_distinct_and_nested_without_collisions():
-    from ragstereo.seeds import derive_seed
+    from ragstereo.core.seeds import derive_seed
 
     # a known answer: the scheme must not drift, or every run's numbers move
     assert derive_seed(0, 0, "train") == derive_seed(0, 0, "train")

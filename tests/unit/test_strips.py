@@ -3,8 +3,9 @@
 import pytest
 import torch
 
-from ragstereo.export import shifted_pair
-from ragstereo.models import STRIP_OVERLAP, OnePath, forward_in_strips, plan_strips
+from ragstereo.inference.export import shifted_pair
+from ragstereo.inference.model import OnePath
+from ragstereo.inference.tiling import STRIP_OVERLAP, forward_in_strips, plan_strips
 from ragstereo.nn.network import NetConfig, inference_bytes
 
 
@@ -34,7 +35,7 @@ def test_plan_runs_whole_what_fits_and_the_tallest_fitting_strips_otherwise():
 
 
 def test_stream_size_check_refuses_what_predict_would_split(monkeypatch):
-    from ragstereo import models
+    from ragstereo.inference import tiling as models
 
     config = NetConfig(maxdisp=24, feature_width=4, matching_width=4)
     h, w = 2400, 400

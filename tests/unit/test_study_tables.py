@@ -5,7 +5,7 @@ import json
 import pytest
 
 from ragstereo.continual.runner import summarise
-from ragstereo.studies import GROWTH_TREND, ROUTER, Variant, static_variants, write_study
+from ragstereo.analysis.studies import GROWTH_TREND, ROUTER, Variant, static_variants, write_study
 
 
 def _results(fae_shift=0.0, seed=0, scenes=("cloudy", "foggy")):
@@ -47,7 +47,7 @@ def test_order_and_growth_tables(tmp_path):
 
 
 def test_repetition_table_gives_each_returning_scenes_reuse(tmp_path):
-    from ragstereo.studies import REPETITION
+    from ragstereo.analysis.studies import REPETITION
 
     assert all(v.flags[:2] == ("--benchmark", "synthetic-repeat") for v in REPETITION)
     results = {v.name: [_results()] for v in REPETITION}

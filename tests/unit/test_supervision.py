@@ -8,7 +8,7 @@ import pytest
 from ragstereo.continual.supervision import Supervision
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.records import StereoRecord
-from ragstereo.presets import get_preset
+from ragstereo.continual.presets import get_preset
 
 SMOKE = get_preset("smoke")
 

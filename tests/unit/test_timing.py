@@ -1,7 +1,7 @@
 import time
 
-from ragstereo.timing import Clock
-from ragstereo.timing import run_totals
+from ragstereo.core.timing import Clock
+from ragstereo.core.timing import run_totals
 
 
 def test_clock_counts_busy_cpu_and_not_sleep():
@@ -25,7 +25,7 @@ def test_totals_weight_steal_by_wall_time_and_skip_incomplete_records():
 
 
 def test_steal_share_is_stolen_over_elapsed_ticks(monkeypatch):
-    from ragstereo import timing
+    from ragstereo.core import timing
 
     ticks = iter([(5, 100), (15, 140), (15, 140), (15, 140)])
     monkeypatch.setattr(timing, "_cpu_jiffies", lambda: next(ticks))

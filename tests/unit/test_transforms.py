@@ -55,8 +55,8 @@ def test_training_batches_keep_the_order_of_a_shuffled_loader():
 
     from ragstereo.data.benchmarks import load_benchmark
     from ragstereo.data.dataset import SceneDataset
-    from ragstereo.presets import get_preset
-    from ragstereo.training import batch_stream, collate, make_transform
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.train.trainer import batch_stream, collate, make_transform
 
     records = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0].train
     config = get_preset("smoke").train

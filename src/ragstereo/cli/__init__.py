@@ -10,7 +10,7 @@ import logging
 import os
 import sys
 
-from ragstereo.checkpoint import CheckpointError
+from ragstereo.core.checkpoint import CheckpointError
 from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, load_stream, resolve_device
 from ragstereo.cli.run_settings import resolve_preset

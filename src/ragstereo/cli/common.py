@@ -53,7 +53,7 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
     return parse
 
 
-PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.presets.PRESETS, named here so that parsing imports no torch
+PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.continual.presets.PRESETS, named here so that parsing imports no torch
 
 
 def preset_option(p: argparse.ArgumentParser, **options) -> None:
@@ -70,7 +70,7 @@ def resolve_device(name: str):
     rank's own device (one process per GPU, or CPU processes with gloo)."""
     import torch
 
-    from ragstereo.distributed import init_from_environment
+    from ragstereo.core.distributed import init_from_environment
 
     device = init_from_environment(name)
     if device is not None:
@@ -103,7 +103,7 @@ def pick_scene(args):
 
 def load_stream(name: str, data_root, preset: str, seed: int):
     """``load_benchmark``, with rank 0 rendering a synthetic benchmark before the others read it."""
-    from ragstereo import distributed
+    from ragstereo.core import distributed
     from ragstereo.data.benchmarks import load_benchmark
 
     if not distributed.is_main():

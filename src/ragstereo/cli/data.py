@@ -46,7 +46,7 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
 
     from ragstereo.data.benchmarks import BENCHMARKS, get_benchmark
     from ragstereo.data.synthetic import write_scenes, write_stream
-    from ragstereo.presets import get_preset
+    from ragstereo.continual.presets import get_preset
 
     bench = get_benchmark(args.benchmark)
     if bench.synthetic is None:
@@ -90,8 +90,8 @@ def _sgbm_options(p: argparse.ArgumentParser) -> None:
 
 @command("sgbm", "evaluate OpenCV StereoSGBM on a scene with the same metrics")(_sgbm_options)
 def cmd_sgbm(args: argparse.Namespace) -> int:
-    from ragstereo.classical import evaluate_sgbm
-    from ragstereo.presets import get_preset
+    from ragstereo.inference.sgbm import evaluate_sgbm
+    from ragstereo.continual.presets import get_preset
 
     scene = pick_scene(args)
     maxdisp = get_preset(args.preset).net.maxdisp

@@ -27,15 +27,17 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "what this machine's memory cannot hold even in strips)")
     p.add_argument("--strip-rows", type=number(int, at_least=1), help="run the pair in horizontal strips of this "
                    "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
-    scale_option(p, "; --max-pixels and --strip-rows then count the resized pair")
+    scale_option(p, "; --max-pixels and --strip-rows then count the resized pair", auto=True)
     refine_options(p)
     camera_options(p)
 
 
-def scale_option(p: argparse.ArgumentParser, more: str = "") -> None:
-    p.add_argument("--scale", type=number(above=0), default=1.0, help="run the network on the pair resized by this "
-                   "factor and answer at the input size (0.5: half size, so disparities up to twice the network's "
-                   f"maxdisp{more})")
+def scale_option(p: argparse.ArgumentParser, more: str = "", auto: bool = False) -> None:
+    chosen = ("; default: chosen per pair from a coarse pass at quarter size, which estimates the pair's largest "
+              "disparity (scale 1 where it fits the network's range), and printed") if auto else ""
+    p.add_argument("--scale", type=number(above=0, at_most=16), default=None if auto else 1.0, help="run the network "
+                   "on the pair resized by this factor and answer at the input size (0.5: half size, so disparities "
+                   f"up to twice the network's maxdisp{more}){chosen}")
 
 
 DEPTH_REFINE = ("--refine adapts a stereo network by rebuilding the left view from the right one; a depth model "
@@ -62,7 +64,7 @@ def camera_options(p: argparse.ArgumentParser) -> None:
 
 def resolve_camera(args):
     """The camera of ``--calib`` or ``--focal``/``--baseline``; None without either."""
-    from ragstereo.depth import StereoCamera, read_calib
+    from ragstereo.inference.geometry import StereoCamera, read_calib
 
     if args.calib is not None:
         if args.focal is not None or args.baseline is not None:
@@ -75,7 +77,7 @@ def resolve_camera(args):
 
 def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> str:
     """``<out>_depth.npy`` (metres, 0 where none) and ``<out>.ply``; returns what was written, for people."""
-    from ragstereo.depth import write_depth_and_points
+    from ragstereo.inference.geometry import write_depth_and_points
 
     depth_path, ply = out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")
     done = write_depth_and_points(depth_path, ply, disparity, image, camera, edge_threshold)
@@ -89,9 +91,9 @@ def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> s
 def cmd_predict(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ragstereo.api import load_model
+    from ragstereo.inference.api import load_model
     from ragstereo.data import formats
-    from ragstereo.models import STRIP_OVERLAP
+    from ragstereo.inference.tiling import STRIP_OVERLAP
 
     api = load_model(model_dir(args.model) if args.model else "pretrained", resolve_device(args.device))
     model, manifest, device = api.network, api.manifest, api.device
@@ -118,10 +120,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     disp = api.predict(left, right, scene=args.scene, scale=args.scale, refine=args.refine, refine_lr=args.refine_lr,
                        bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels)
-    (height, width), rows, seconds = api.last.size, api.last.strip_rows, api.last.seconds
+    (height, width), rows, seconds, scale = api.last.size, api.last.strip_rows, api.last.seconds, api.last.scale
     note = _path_note(model)
-    if args.scale != 1:
-        note += f"; run at {width}x{height} (scale {args.scale:g})"
+    if api.last.chosen and api.last.estimate is not None:
+        note += f"; scale {scale:.2f} chosen (a coarse pass estimates disparities up to {api.last.estimate:.0f} px)"
+    elif scale != 1:
+        note += f"; run at {width}x{height} (scale {scale:g})"
     if args.refine:
         note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
     if rows is not None:
@@ -132,12 +136,12 @@ def cmd_predict(args: argparse.Namespace) -> int:
         print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, depth {disp.min():.2f}..{disp.max():.2f} m, "
               f"{seconds * 1000:.0f} ms on {device}{note})")
         return 0
-    reach = manifest["model"]["config"]["maxdisp"] / args.scale  # the largest disparity it can answer
+    reach = manifest["model"]["config"]["maxdisp"] / scale  # the largest disparity it can answer
     formats.write_color_disparity(colour, disp, max_disp=reach)
     depth = write_depth(out, disp, left, camera, args.edge_threshold) if camera is not None else ""
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
           f"{seconds * 1000:.0f} ms on {device}{note}){depth}")
-    print(saturation_hint(disp, reach, args.scale), end="")
+    print(saturation_hint(disp, reach, scale), end="")
     return 0
 
 
@@ -195,8 +199,8 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
 
 @command("stream", "continuous inference over a sequence of stereo frames, routed per frame")(_stream_options)
 def cmd_stream(args: argparse.Namespace) -> int:
-    from ragstereo.models import load_model
-    from ragstereo.streaming import infer_stream, read_frames
+    from ragstereo.inference.model import load_model
+    from ragstereo.inference.streaming import infer_stream, read_frames
 
     device = resolve_device(args.device)
     frames = read_frames(args.frames)
@@ -216,7 +220,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
     if args.save is not None and (args.save / "manifest.json").is_file():
         raise FileExistsError(f"{args.save} holds a model already; choose a new --save folder")
     if args.adapt != "none":
-        from ragstereo.adaptation import OnlineAdapter
+        from ragstereo.inference.adaptation import OnlineAdapter
 
         adapter = OnlineAdapter(model, args.adapt, args.adapt_lr)
         settings["adapt_lr"] = args.adapt_lr
@@ -227,7 +231,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
         print(f"adapted online ({args.adapt}, lr {args.adapt_lr:g}) on {adapter.steps} frames; MAD block "
               f"probabilities now {adapter.summary()['block_probabilities']}")
         if args.save is not None:
-            from ragstereo.adaptation import save_adapted
+            from ragstereo.inference.adaptation import save_adapted
 
             save_adapted(model_dir(args.model), model, args.save, {**adapter.summary(), "frames": str(args.frames)})
             print(f"adapted model: {args.save}")
@@ -271,9 +275,10 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
-    from ragstereo.adaptation import refined
-    from ragstereo.models import load_model, model_scenes, rescaled
-    from ragstereo.training import evaluate
+    from ragstereo.inference.adaptation import refined
+    from ragstereo.inference.model import load_model, model_scenes
+    from ragstereo.inference.tiling import rescaled
+    from ragstereo.train.trainer import evaluate
 
     device = resolve_device(args.device)
     model, manifest = load_model(model_dir(args.model), device)
@@ -319,9 +324,9 @@ def _export_options(p: argparse.ArgumentParser) -> None:
 
 @command("export", "ONNX graphs of a saved model's paths (extra ragstereo[onnx])")(_export_options)
 def cmd_export(args: argparse.Namespace) -> int:
-    from ragstereo.export import check_export, export_model
-    from ragstereo.locks import folder_lock
-    from ragstereo.models import load_model
+    from ragstereo.inference.export import check_export, export_model
+    from ragstereo.core.locks import folder_lock
+    from ragstereo.inference.model import load_model
 
     model, _ = load_model(model_dir(args.model), "cpu")
     scenes = model.paths if args.all_scenes else args.scene

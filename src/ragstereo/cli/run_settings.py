@@ -134,7 +134,7 @@ def resolve_preset(args):
     or the ``--config`` file's)."""
     from dataclasses import replace
 
-    from ragstereo.presets import get_preset, preset_from_dict
+    from ragstereo.continual.presets import get_preset, preset_from_dict
 
     if hasattr(args, "config") and not hasattr(args, "config_settings"):  # run's options, not filled in yet
         apply_config(args)

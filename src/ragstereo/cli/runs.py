@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ragstereo.cli.common import command, device_option, load_stream, number, preset_option, resolve_device
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
-from ragstereo.seeds import seed_everything
+from ragstereo.core.seeds import seed_everything
 
 
 def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
@@ -18,8 +18,8 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
     from ragstereo.continual.runner import run_stream
     from ragstereo.continual.strategies import StrategyContext, get_strategy
-    from ragstereo.distributed import is_main
-    from ragstereo.training import JsonlLog
+    from ragstereo.core.distributed import is_main
+    from ragstereo.train.trainer import JsonlLog
 
     strategy_cls = get_strategy(method)
     out.mkdir(parents=True, exist_ok=True)
@@ -32,10 +32,10 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
         proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
     mirror = None
     if getattr(args, "tensorboard", False) and is_main():
-        from ragstereo.tensorboard import TensorBoardMirror
+        from ragstereo.core.tensorboard import TensorBoardMirror
 
         mirror = TensorBoardMirror(out / "tensorboard")
-    from ragstereo.models import resolve_initialisation
+    from ragstereo.inference.pretrained import resolve_initialisation
 
     init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
     if init is not None:
@@ -51,7 +51,7 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
         if mirror is not None:
             mirror.close()
     if is_main():
-        from ragstereo.report import write_report
+        from ragstereo.analysis.report import write_report
 
         write_report(out)
     return results
@@ -59,7 +59,7 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
 def _seed_list(args) -> list[tuple[int, Path | None]]:
     """(seed, sub-folder) per run: ``--seeds`` gives each seed ``seed<k>/``; ``--seed`` none (as before)."""
-    from ragstereo.seeds import parse_seeds
+    from ragstereo.core.seeds import parse_seeds
 
     if getattr(args, "seeds", None) is None:
         return [(args.seed, None)]
@@ -70,7 +70,7 @@ def _seed_list(args) -> list[tuple[int, Path | None]]:
 def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import get_strategy
     from ragstereo.data.benchmarks import order_stream
-    from ragstereo.results import format_results
+    from ragstereo.core.results import format_results
 
     apply_config(args)
     get_strategy(args.method)  # an unknown method fails before any data is rendered
@@ -89,8 +89,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"tables and plots: {folder / 'report.md'}, matrix.png, last_row.png")
         folders.append(folder)
     if len(folders) > 1:
-        from ragstereo.distributed import is_main
-        from ragstereo.report import compare_runs
+        from ragstereo.core.distributed import is_main
+        from ragstereo.analysis.report import compare_runs
 
         if is_main():
             path = compare_runs(folders, out)
@@ -122,8 +122,8 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 @command("compare", "run several continual methods on one benchmark and compare them")(_compare_options)
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
-    from ragstereo.distributed import is_main
-    from ragstereo.report import load_results, write_comparison
+    from ragstereo.core.distributed import is_main
+    from ragstereo.analysis.report import load_results, write_comparison
 
     preset = resolve_preset(args)
     task = preset.net.task
@@ -175,7 +175,7 @@ def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
     if importlib.util.find_spec("cv2") is None:
         print("OpenCV is not installed (pip install 'ragstereo[sgbm]'): no SGBM row")
         return None
-    from ragstereo.classical import evaluate_sgbm
+    from ragstereo.inference.sgbm import evaluate_sgbm
 
     start = time.perf_counter()
     rows = [evaluate_sgbm(scene.test, maxdisp) for scene in stream]
@@ -196,7 +196,7 @@ def _report_options(p: argparse.ArgumentParser) -> None:
 
 @command("report", "tables and plots of one finished run, or a comparison of several")(_report_options)
 def cmd_report(args: argparse.Namespace) -> int:
-    from ragstereo.report import compare_runs, write_report
+    from ragstereo.analysis.report import compare_runs, write_report
 
     if len(args.runs) == 1 and args.out is None:
         path = write_report(args.runs[0])
@@ -232,9 +232,9 @@ def _learn_options(p: argparse.ArgumentParser) -> None:
 def cmd_learn(args: argparse.Namespace) -> int:
     from ragstereo.cli.common import model_dir
     from ragstereo.continual.learn import learn_scene
-    from ragstereo.locks import folder_lock
-    from ragstereo.presets import get_preset
-    from ragstereo.streaming import read_frames
+    from ragstereo.core.locks import folder_lock
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.inference.streaming import read_frames
 
     frames = read_frames(args.frames)
     with folder_lock(args.out, "learn folder"):

@@ -10,7 +10,7 @@ from ragstereo.cli.common import command, device_option, number, preset_option
 
 
 def _study_options(p: argparse.ArgumentParser) -> None:
-    from ragstereo.studies import STUDIES
+    from ragstereo.analysis.studies import STUDIES
 
     p.add_argument("name", nargs="?", choices=STUDIES, metavar="NAME", help=", ".join(STUDIES))
     p.add_argument("--list", action="store_true", help="describe every study and exit")
@@ -32,9 +32,9 @@ def _run_variant(variant, args, out: Path) -> list:
     """``ragstereo run`` with the variant's flags into ``OUT/<variant>/``; its results per seed."""
     from ragstereo.cli import build_parser
     from ragstereo.cli.runs import cmd_run
-    from ragstereo.results import RunResults
-    from ragstereo.seeds import parse_seeds
-    from ragstereo.studies import run_folders
+    from ragstereo.core.results import RunResults
+    from ragstereo.core.seeds import parse_seeds
+    from ragstereo.analysis.studies import run_folders
 
     argv = ["run", "--benchmark", args.benchmark, "--preset", args.preset, "--device", args.device,
             "--supervision", args.supervision, "--out", str(out / variant.name),
@@ -60,8 +60,8 @@ def _scores(model_dir: Path, old_stream, unseen, device) -> dict:
     """A model's EPE on the unseen scene's test split (routed) and on each old scene's (own path)."""
     import torch
 
-    from ragstereo.models import load_model
-    from ragstereo.training import evaluate
+    from ragstereo.inference.model import load_model
+    from ragstereo.train.trainer import evaluate
 
     model, _ = load_model(model_dir, device)
     rows = {}
@@ -88,7 +88,7 @@ def _study_unseen(args, out: Path) -> Path:
     from ragstereo.cli.inference import cmd_stream
     from ragstereo.cli import build_parser
     from ragstereo.cli.runs import cmd_learn
-    from ragstereo.studies import Variant, unseen_table
+    from ragstereo.analysis.studies import Variant, unseen_table
 
     device = resolve_device(args.device)
     _run_variant(Variant("rag"), args, out)
@@ -140,8 +140,8 @@ def _study_unseen(args, out: Path) -> Path:
     _study_options)
 def cmd_study(args: argparse.Namespace) -> int:
     from ragstereo.data.benchmarks import get_benchmark
-    from ragstereo.seeds import parse_seeds
-    from ragstereo.studies import DESCRIPTIONS, difficulty_orders, static_variants, write_study
+    from ragstereo.core.seeds import parse_seeds
+    from ragstereo.analysis.studies import DESCRIPTIONS, difficulty_orders, static_variants, write_study
 
     if args.list or args.name is None:
         width = max(map(len, DESCRIPTIONS))

@@ -11,9 +11,9 @@ from pathlib import Path
 from ragstereo.cli.common import (command, device_option, number, pick_scene, preset_option, resolve_device,
                                    scene_options)
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES
-from ragstereo.locks import folder_lock
-from ragstereo.pretrain import CURRICULA
-from ragstereo.seeds import seed_everything
+from ragstereo.core.locks import folder_lock
+from ragstereo.continual.pretrain import CURRICULA
+from ragstereo.core.seeds import seed_everything
 
 
 def _train_options(p: argparse.ArgumentParser) -> None:
@@ -28,7 +28,7 @@ def _train_options(p: argparse.ArgumentParser) -> None:
 
 @command("train", "train one model on one scene of a benchmark")(_train_options)
 def cmd_train(args: argparse.Namespace) -> int:
-    from ragstereo.distributed import is_main
+    from ragstereo.core.distributed import is_main
 
     if (args.out / "model" / "manifest.json").exists() and not args.overwrite:
         raise FileExistsError(f"{args.out / 'model'} holds a model already; pass --overwrite to replace it")
@@ -48,12 +48,13 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
 
     import yaml
 
-    from ragstereo.classical import mean_disparity_baseline
-    from ragstereo.distributed import is_main
-    from ragstereo.models import resolve_initialisation, save_stereonet
+    from ragstereo.inference.sgbm import mean_disparity_baseline
+    from ragstereo.core.distributed import is_main
+    from ragstereo.inference.model import save_stereonet
+    from ragstereo.inference.pretrained import resolve_initialisation
     from ragstereo.nn.network import StereoNet, count_parameters
-    from ragstereo.presets import get_preset
-    from ragstereo.training import JsonlLog, TrainTarget, evaluate, fit
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.train.trainer import JsonlLog, TrainTarget, evaluate, fit
 
     seed_everything(args.seed)
     device = resolve_device(args.device)
@@ -126,9 +127,9 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     import sys
     from dataclasses import replace
 
-    from ragstereo.models import resolve_initialisation
-    from ragstereo.presets import get_preset
-    from ragstereo.pretrain import pretrain, pretrain_curriculum
+    from ragstereo.inference.pretrained import resolve_initialisation
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.continual.pretrain import pretrain, pretrain_curriculum
 
     preset = get_preset(args.preset)
     preset = replace(preset, train=replace(preset.train, retexture=args.retexture))

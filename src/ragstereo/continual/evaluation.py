@@ -11,11 +11,11 @@ from __future__ import annotations
 import torch
 from tqdm import tqdm
 
-from ragstereo import distributed
+from ragstereo.core import distributed
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
-from ragstereo.metrics import StereoMeter, ground_truth, meter_for
-from ragstereo.training import eval_batches, precision
+from ragstereo.tasks.metrics import StereoMeter, ground_truth, meter_for
+from ragstereo.train.trainer import eval_batches, precision
 
 
 def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress: bool = True) -> dict:

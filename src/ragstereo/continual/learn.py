@@ -19,13 +19,13 @@ from pathlib import Path
 
 import torch
 
-from ragstereo.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.continual.strategies import StrategyContext, get_strategy
 from ragstereo.data.benchmarks import Scene, load_benchmark
 from ragstereo.data.records import StereoRecord, seeded_split
-from ragstereo.models import load_model, model_scenes
-from ragstereo.presets import Preset, preset_from_dict
-from ragstereo.training import JsonlLog, evaluate
+from ragstereo.inference.model import load_model, model_scenes
+from ragstereo.continual.presets import Preset, preset_from_dict
+from ragstereo.train.trainer import JsonlLog, evaluate
 
 SUPERVISIONS = ("self", "gt")
 

@@ -21,16 +21,16 @@ from pathlib import Path
 
 import torch
 
-from ragstereo import distributed
-from ragstereo.checkpoint import load_checkpoint, save_checkpoint
+from ragstereo.core import distributed
+from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
-from ragstereo.locks import folder_lock
-from ragstereo.metrics import DepthMeter, average_reuse_rate, backward_transfer, final_average_error
-from ragstereo.results import Errors, Params, RouterResult, Routing, RunResults
-from ragstereo.seeds import derive_seed
-from ragstereo.timing import Clock, run_totals
+from ragstereo.core.locks import folder_lock
+from ragstereo.tasks.metrics import DepthMeter, average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.core.results import Errors, Params, RouterResult, Routing, RunResults
+from ragstereo.core.seeds import derive_seed
+from ragstereo.core.timing import Clock, run_totals
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,7 @@ def depth_matrices(rows: list[list[dict]], n: int) -> dict[str, list[list[float]
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
               d1: list[list[float]], params: dict, seconds: dict, routed: dict | None = None,
               continual: bool = True, **extra) -> RunResults:
-    """The run's :class:`~ragstereo.results.RunResults` from its rows (``extra``: supervision, seed,
+    """The run's :class:`~ragstereo.core.results.RunResults` from its rows (``extra``: supervision, seed,
     environment).
 
     ``routed`` maps each router's name to its rows (``epe``, ``d1``) and its ``confusion`` after

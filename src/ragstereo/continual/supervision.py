@@ -17,9 +17,9 @@ from typing import NamedTuple, Sequence
 from ragstereo.data.benchmarks import Scene
 from ragstereo.data.colour import scene_colour_stats, with_colour_target
 from ragstereo.data.records import StereoRecord
-from ragstereo.presets import Preset
+from ragstereo.continual.presets import Preset
 from ragstereo.search.growth import GrowthConfig
-from ragstereo.training import TrainConfig
+from ragstereo.train.trainer import TrainConfig
 
 MODES = ("supervised", "self")
 

@@ -22,6 +22,8 @@ from typing import Callable, Iterator
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from ragstereo.core.files import atomic_path, file_mode  # noqa: F401 (the readers' writers use them)
+
 # Virtual KITTI 2 camera (all scenes and variants share it).
 VKITTI2_FOCAL = 725.0087
 VKITTI2_BASELINE = 0.532725
@@ -36,31 +38,6 @@ class FormatError(ValueError):
         super().__init__(f"{path}: {reason}")
         self.path = Path(path)
         self.reason = reason
-
-
-def file_mode() -> int:
-    """The mode a plain ``open()`` gives a new file under the current umask (``mkstemp`` gives 0600)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-@contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it onto ``path`` (with the
-    umask's mode); on failure it is removed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
-    os.fchmod(fd, file_mode())
-    os.close(fd)
-    tmp_path = Path(tmp)
-    try:
-        yield tmp_path
-        os.replace(tmp_path, path)
-    finally:
-        if tmp_path.exists():
-            tmp_path.unlink()
 
 
 @contextmanager

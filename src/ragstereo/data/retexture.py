@@ -14,7 +14,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from ragstereo.losses import warp_right_to_left
+from ragstereo.tasks.losses import warp_right_to_left
 
 SIGMAS = (0.0, 0.7, 1.5, 3.0)  # Gaussian blur of the noise, px: per-pixel dots to blobs
 SAME_SURFACE = 1.0             # neighbours whose disparities differ less than this (px) lie on one surface

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 
 import torch
 
-from ragstereo import distributed
+from ragstereo.core import distributed
 from ragstereo.router.autoencoder import Autoencoder, mse_per_sample, scene_contrastive_loss
 
 

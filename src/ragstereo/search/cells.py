@@ -23,10 +23,10 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import STEPS, Genotype, all_edges, edges_of_node
 from ragstereo.nn.network import NetConfig, StereoNet
 from ragstereo.nn.ops import PARTS, op_names
-from ragstereo.seeds import derive_seed
+from ragstereo.core.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.search.mdenas import MultinomialSearch
-from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
+from ragstereo.train.trainer import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 EDGE_RANKINGS = ("non-skip", "max")
 SEARCH_METHODS = ("mdenas", "forward")

@@ -22,8 +22,8 @@ import torch
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, random_genotype
 from ragstereo.nn.network import NetConfig, StereoNet
-from ragstereo.seeds import derive_seed
-from ragstereo.training import (JsonlLog, TrainConfig, Trainer, TrainTarget, eval_batches, evaluate,
+from ragstereo.core.seeds import derive_seed
+from ragstereo.train.trainer import (JsonlLog, TrainConfig, Trainer, TrainTarget, eval_batches, evaluate,
                                 recalibrate_batchnorm)
 
 

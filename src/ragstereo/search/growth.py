@@ -34,9 +34,9 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.ops import PARTS
-from ragstereo.seeds import derive_seed
+from ragstereo.core.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
-from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
+from ragstereo.train.trainer import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 SCORES = ("error", "linear", "reuse")
 

@@ -23,7 +23,7 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import NetConfig, count_parameters
-from ragstereo.training import JsonlLog, TrainConfig, Trainer, TrainTarget
+from ragstereo.train.trainer import JsonlLog, TrainConfig, Trainer, TrainTarget
 
 
 def trial(units: Mapping[str, nn.Module], genotype: Genotype, net_config: NetConfig,

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
 from ragstereo.search.mdenas import ESTIMATORS, RANKINGS, RULES, UPDATES, MultinomialSearch
-from ragstereo.training import TrainConfig
+from ragstereo.train.trainer import TrainConfig
 
 SCHEDULES = ("constant", "inherit")
 

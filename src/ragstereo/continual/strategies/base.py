@@ -9,9 +9,9 @@ import torch
 
 from ragstereo.continual.supervision import Supervision
 from ragstereo.data.benchmarks import Scene
-from ragstereo.presets import Preset
-from ragstereo.seeds import derive_seed
-from ragstereo.training import JsonlLog, TrainTarget, fit
+from ragstereo.continual.presets import Preset
+from ragstereo.core.seeds import derive_seed
+from ragstereo.train.trainer import JsonlLog, TrainTarget, fit
 
 
 @dataclass

@@ -18,8 +18,8 @@ import torch
 
 from ragstereo.continual.strategies.finetune import LossTerm, SingleNetwork
 from ragstereo.data.benchmarks import Scene
-from ragstereo.models import model_tensors
-from ragstereo.training import batch_stream, stereo_loss, to_device
+from ragstereo.inference.model import model_tensors
+from ragstereo.train.trainer import batch_stream, stereo_loss, to_device
 
 Anchor = tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]  # (Fisher, weights) by parameter name
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass, replace
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.continual.strategies.distillation import distillation_loss, frozen_teacher
 from ragstereo.data.benchmarks import Scene
-from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
+from ragstereo.inference.model import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.router.features import scene_features

@@ -37,10 +37,10 @@ from ragstereo.nn.network import StereoNet, count_parameters
 from ragstereo.search.cells import search_cells
 from ragstereo.search.growth import grow
 from ragstereo.search.guard import choose
-from ragstereo.models import ScenePaths, load_routers, model_tensors, router_state
+from ragstereo.inference.model import ScenePaths, load_routers, model_tensors, router_state
 from ragstereo.router.features import scene_features
 from ragstereo.router.router import SceneRouter
-from ragstereo.training import Trainer, TrainTarget
+from ragstereo.train.trainer import Trainer, TrainTarget
 
 
 class RAG(Strategy):

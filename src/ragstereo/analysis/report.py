@@ -1,4 +1,4 @@
-"""Tables and plots from ``results.json`` files only (read as :class:`~ragstereo.results.RunResults`):
+"""Tables and plots from ``results.json`` files only (read as :class:`~ragstereo.core.results.RunResults`):
 one run (``ragstereo report``) or a comparison of methods on one benchmark (``ragstereo compare``)."""
 
 from __future__ import annotations
@@ -10,10 +10,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ragstereo.results import RunResults, format_results, relabel
-from ragstereo.search_plots import guard_table, plot_search
-from ragstereo.seeds import fold, group
-from ragstereo.stats import best_and_ties, pair_verdicts
+from ragstereo.core.results import RunResults, format_results, relabel
+from ragstereo.analysis.search_plots import guard_table, plot_search
+from ragstereo.core.seeds import fold, group
+from ragstereo.core.stats import best_and_ties, pair_verdicts
+from ragstereo.core.plotting import pyplot, save_figure
 
 COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",
            "routing acc. (%)", "routed FAE EPE (px)", "wall time (s)", "CPU time (s)")
@@ -112,15 +113,6 @@ def routing_table(results: RunResults) -> str:
     return "\n".join(lines)
 
 
-def pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 DEPTH_COLUMNS = (("rmse", "RMSE (m)", "px"), ("rel", "REL", "px"), ("log10", "log10", "px"),
                  ("delta1", "δ < 1.25 (%)", "pct"), ("delta2", "δ < 1.25² (%)", "pct"), ("delta3", "δ < 1.25³ (%)", "pct"))
 
@@ -207,16 +199,6 @@ def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
     save_figure(fig, path)
 
 
-def save_figure(fig, path) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=120, bbox_inches="tight")
-    os.replace(tmp, path)
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-
-
 def write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
@@ -284,7 +266,7 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
     """``comparison.md``, ``comparison.json``, ``last_row.png``, ``fae_per_seed.png`` and ``matrices.png``.
 
     Runs of one method at several seeds fold into one row of means with their standard deviation;
-    every pair of methods gets the verdict of :mod:`ragstereo.stats` on its FAE EPE.
+    every pair of methods gets the verdict of :mod:`ragstereo.core.stats` on its FAE EPE.
     """
     out = Path(out)
     rows, stats = fold_results(results)  # every caller's results carry their seed

@@ -34,9 +34,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ragstereo.checkpoint import load_checkpoint, save_checkpoint
-from ragstereo.losses import self_supervised_loss
-from ragstereo.seeds import derive_seed
+from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
+from ragstereo.tasks.losses import self_supervised_loss
+from ragstereo.core.seeds import derive_seed
 
 MODES = ("none", "full", "mad")
 
@@ -54,7 +54,7 @@ def mad_blocks(layers: list[str]) -> list[list[str]]:
 
 
 class OnlineAdapter:
-    """Runs frames through a :class:`~ragstereo.models.ContinualModel`, adapting it after each one."""
+    """Runs frames through a :class:`~ragstereo.inference.model.ContinualModel`, adapting it after each one."""
 
     def __init__(self, model, mode: str = "mad", lr: float = 1e-4, seed: int = 0, smooth_weight: float = 0.1):
         if mode not in ("full", "mad"):

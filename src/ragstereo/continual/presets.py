@@ -14,7 +14,7 @@ from ragstereo.nn.network import NetConfig
 from ragstereo.router.router import RouterConfig
 from ragstereo.search.cells import SearchConfig
 from ragstereo.search.growth import GrowthConfig
-from ragstereo.training import TrainConfig
+from ragstereo.train.trainer import TrainConfig
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,8 @@ import json
 import os
 from pathlib import Path
 
+from ragstereo.core.plotting import pyplot, save_figure
+
 
 def search_logs(run_dir: str | os.PathLike) -> list[dict]:
     """The scene logs of a run folder, in scene order (empty when there are none)."""
@@ -39,10 +41,7 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     logs = [log for log in search_logs(run_dir) if log.get("search") or log.get("growth")]
     if not logs:
         return False
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     fig, axes = plt.subplots(2, len(logs), figsize=(3.2 * len(logs), 5.4), squeeze=False, sharey="row")
     for k, log in enumerate(logs):
@@ -71,8 +70,5 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     if first_growth is not None:
         axes[1][first_growth].set_ylabel("p(new unit) per layer", fontsize=8)
     fig.tight_layout()
-    tmp = Path(path).with_name(f".{Path(path).stem}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return True

@@ -17,19 +17,24 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ragstereo.adaptation import refined
-from ragstereo.models import (ContinualModel, forward_in_strips, load_model as load_checkpointed, plan_strips,
-                              rescaled, scaled_size, shipped_base_model)
-from ragstereo.training import precision
+from ragstereo.inference.adaptation import refined
+from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed
+from ragstereo.inference.tiling import choose_scale, forward_in_strips, plan_strips, rescaled, scaled_size
+from ragstereo.inference.pretrained import shipped_base_model
+from ragstereo.train.trainer import precision
 
 
 @dataclass
 class Prediction:
-    """What one :meth:`Model.predict` ran: the network's input size, the strips (None: whole), seconds."""
+    """What one :meth:`Model.predict` ran: the network's input size, the strips (None: whole), seconds,
+    the scale, and where :meth:`Model.predict` chose it, the coarse estimate of the largest disparity."""
 
     size: tuple[int, int]
     strip_rows: int | None
     seconds: float
+    scale: float = 1.0
+    estimate: float | None = None
+    chosen: bool = False
 
 
 class Model:
@@ -56,12 +61,13 @@ class Model:
         array = array.astype(np.float32) / 255.0 if array.dtype == np.uint8 else array.astype(np.float32)
         return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))[None].to(self.device)
 
-    def predict(self, left, right=None, *, scene: str | None = None, scale: float = 1.0, refine: int = 0,
+    def predict(self, left, right=None, *, scene: str | None = None, scale: float | None = None, refine: int = 0,
                 refine_lr: float = 1e-3, bf16: bool = False, strip_rows: int | None = None,
                 max_pixels: int | None = None) -> np.ndarray:
         """The disparity (H, W) in px of the pair (a depth model: the left view's depth in metres; ``right``
         may then be None). ``scene`` forces that scene's path (default: the router's choice); ``scale`` runs
-        the network on the pair resized (answers up to ``maxdisp / scale`` px); ``refine`` adapts a copy of
+        the network on the pair resized (answers up to ``maxdisp / scale`` px; default: chosen from a coarse
+        pass, :func:`~ragstereo.inference.tiling.choose_scale`; a depth model runs at 1); ``refine`` adapts a copy of
         the weights to the pair for that many self-supervised steps first; ``strip_rows`` runs horizontal
         strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs."""
         import time
@@ -74,18 +80,26 @@ class Model:
         pair = self._tensor(left), self._tensor(left if right is None else right)
         if pair[0].shape != pair[1].shape:
             raise ValueError(f"left {tuple(pair[0].shape[2:])} and right {tuple(pair[1].shape[2:])} differ in size")
+        if scale is not None and not 0 < scale <= 16:
+            raise ValueError(f"the scale must be above 0 and at most 16, got {scale}")
+        self.network.select(scene)
+        chosen, estimate = scale is None, None
+        if chosen:
+            scale = 1.0
+            if not depth_task:
+                with precision(self.device, bf16):
+                    scale, estimate = choose_scale(self.network, *pair, self.maxdisp)
         height, width = scaled_size(*pair[0].shape[2:], scale)  # what the network runs on
         rows = plan_strips(self.network.config, height, width, max_pixels, strip_rows)
         if rows is not None and refine:
             raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
                              "to fit the memory; shrink it with --scale (or leave --refine out)")
-        self.network.select(scene)
         run = self.network if rows is None else (lambda l, r: forward_in_strips(self.network, l, r, rows))
         run = refined(run, self.network, refine, refine_lr, progress=True)
         start = time.perf_counter()
         with torch.inference_mode(), precision(self.device, bf16):
             disp = rescaled(run, scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
-        self.last = Prediction((height, width), rows, time.perf_counter() - start)
+        self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen)
         return np.clip(disp, 0.0, None)
 
     def route(self, left) -> str:

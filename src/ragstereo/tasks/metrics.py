@@ -155,7 +155,7 @@ class StereoMeter:
 
     def gathered(self) -> "StereoMeter":
         """A meter holding every rank's images (itself when not distributed)."""
-        from ragstereo import distributed
+        from ragstereo.core import distributed
 
         if not distributed.is_distributed():
             return self
@@ -191,7 +191,7 @@ class DepthMeter:
                 self.rows.append(row)
 
     def gathered(self) -> "DepthMeter":
-        from ragstereo import distributed
+        from ragstereo.core import distributed
 
         if not distributed.is_distributed():
             return self

@@ -35,9 +35,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ragstereo.report import format_value, pyplot, save_figure, write_text
-from ragstereo.results import RunResults
-from ragstereo.stats import mean, summary
+from ragstereo.analysis.report import format_value, write_text
+from ragstereo.core.plotting import pyplot, save_figure
+from ragstereo.core.results import RunResults
+from ragstereo.core.stats import mean, summary
 
 
 @dataclass(frozen=True)

@@ -20,13 +20,13 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, RandomSampler
 from tqdm import tqdm
 
-from ragstereo import distributed
+from ragstereo.core import distributed
 from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
 from ragstereo.data.retexture import retexture
 from ragstereo.data.transforms import color_augment, random_crop
-from ragstereo.losses import self_supervised_loss, silog_loss, supervised_loss
-from ragstereo.metrics import ground_truth, meter_for
+from ragstereo.tasks.losses import self_supervised_loss, silog_loss, supervised_loss
+from ragstereo.tasks.metrics import ground_truth, meter_for
 from ragstereo.nn.network import NetConfig
 
 log = logging.getLogger(__name__)
@@ -190,7 +190,7 @@ def to_device(batch: dict, device: torch.device) -> dict:
 
 class JsonlLog:
     """Appends one JSON object per line; ``None`` path logs nothing. ``mirror`` (a
-    :class:`~ragstereo.tensorboard.TensorBoardMirror`) receives every record too, and the scenes' logs."""
+    :class:`~ragstereo.core.tensorboard.TensorBoardMirror`) receives every record too, and the scenes' logs."""
 
     def __init__(self, path: Path | None, mirror=None, **context):
         self.path, self.context, self.mirror = path, context, mirror
@@ -351,7 +351,7 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
     """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``
     (``bf16``: under bfloat16 autocast; ``batch_size`` pairs of one size per forward pass). For a
     depth network (``net``, default ``module.config``) the depth metrics of
-    :class:`~ragstereo.metrics.DepthMeter`, whose ``epe`` and ``d1`` are RMSE and 1 - delta1.
+    :class:`~ragstereo.tasks.metrics.DepthMeter`, whose ``epe`` and ``d1`` are RMSE and 1 - delta1.
 
     Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
     so every rank returns the same result.

@@ -20,7 +20,7 @@ from pathlib import Path
 import torch
 
 from ragstereo.data.formats import atomic_path
-from ragstereo.models import ContinualModel
+from ragstereo.inference.model import ContinualModel
 
 
 class PathGraph(torch.nn.Module):

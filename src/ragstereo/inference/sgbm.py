@@ -60,7 +60,7 @@ def evaluate_sgbm(records, max_disp: int, block: int = 5) -> dict:
     import time
 
     from ragstereo.data.dataset import load_record
-    from ragstereo.metrics import StereoMeter
+    from ragstereo.tasks.metrics import StereoMeter
 
     meter, seconds = StereoMeter(), 0.0
     for record in records:
@@ -79,7 +79,7 @@ def evaluate_sgbm(records, max_disp: int, block: int = 5) -> dict:
 def mean_disparity_baseline(train_records, test_records) -> dict:
     """EPE / D1 on ``test_records`` of predicting the mean training disparity everywhere."""
     from ragstereo.data.dataset import load_record
-    from ragstereo.metrics import StereoMeter
+    from ragstereo.tasks.metrics import StereoMeter
 
     total, count = 0.0, 0
     for record in train_records:

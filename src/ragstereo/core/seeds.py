@@ -19,7 +19,7 @@ from __future__ import annotations
 import hashlib
 from typing import Sequence
 
-from ragstereo.stats import summary
+from ragstereo.core.stats import summary
 
 FIGURES = ("fae_epe", "fae_d1", "bwt_epe", "bwt_d1", "params", "arr", "routing_accuracy", "routed_fae_epe",
            "seconds", "cpu_seconds")

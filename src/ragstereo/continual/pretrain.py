@@ -29,16 +29,16 @@ from pathlib import Path
 
 import torch
 
-from ragstereo.checkpoint import load_checkpoint, save_checkpoint
+from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_benchmark, synthetic_root
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
-from ragstereo.models import Initialisation
+from ragstereo.inference.pretrained import Initialisation
 from ragstereo.nn.cell import inherit_into_supernet
 from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
-from ragstereo.presets import Preset
-from ragstereo.seeds import derive_seed, seed_everything
-from ragstereo.training import JsonlLog, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
+from ragstereo.continual.presets import Preset
+from ragstereo.core.seeds import derive_seed, seed_everything
+from ragstereo.train.trainer import JsonlLog, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 log = logging.getLogger(__name__)
 SOURCE = PRETRAINING_SOURCES[0]  # the default, and the source of manifests older than the field
@@ -238,7 +238,7 @@ def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name
 def plot_curriculum(stages: list[dict], path: Path) -> None:
     """The validation EPE of every stage's networks against the base network's steps so far (each
     stage's own source's held-out pairs: the curves of two sources are not one scale)."""
-    from ragstereo.report import pyplot, save_figure
+    from ragstereo.core.plotting import pyplot, save_figure
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.6))
@@ -257,7 +257,7 @@ def plot_curriculum(stages: list[dict], path: Path) -> None:
 
 
 def plot_curves(results: dict, path: Path, source_name: str = SOURCE) -> None:
-    from ragstereo.report import pyplot, save_figure
+    from ragstereo.core.plotting import pyplot, save_figure
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.4))

@@ -27,9 +27,9 @@ from tqdm import tqdm
 
 from ragstereo.data import formats
 from ragstereo.data.records import IMAGE_SUFFIXES, LayoutError
-from ragstereo.locks import folder_lock
-from ragstereo.models import check_size
-from ragstereo.metrics import d1_all, epe
+from ragstereo.core.locks import folder_lock
+from ragstereo.inference.tiling import check_size
+from ragstereo.tasks.metrics import d1_all, epe
 from ragstereo.router.router import majority
 
 FRAME_LIST = "frames.txt"
@@ -109,7 +109,7 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     """Disparity of every frame into ``out/disparity`` (and colourised into ``out/color``),
     ``out/frames.csv`` per frame and ``out/summary.json``; returns the summary.
 
-    ``model`` is a :class:`ragstereo.models.ContinualModel` (what ``load_model`` returns); one with
+    ``model`` is a :class:`ragstereo.inference.model.ContinualModel` (what ``load_model`` returns); one with
     routers and no forced scene is routed; with ``oracle`` each frame runs the path of its labelled
     scene (the reference the routed error is compared with; every frame needs a known scene label).
 
@@ -117,9 +117,9 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
     an interrupted stream keeps its frames and the same call (same frames, window, format, oracle
     and ``settings``, the caller's description of the model) continues after the last one.
     ``skip_bad`` records an unreadable frame in the summary and goes on instead of stopping. With a
-    :class:`ragstereo.depth.StereoCamera`, each frame's metric depth goes to ``out/depth`` (.npy, metres)
+    :class:`ragstereo.inference.geometry.StereoCamera`, each frame's metric depth goes to ``out/depth`` (.npy, metres)
     and its point cloud to ``out/points`` (.ply, without flying pixels beyond ``edge_threshold`` px).
-    With an :class:`ragstereo.adaptation.OnlineAdapter` every frame also adapts the model in memory
+    With an :class:`ragstereo.inference.adaptation.OnlineAdapter` every frame also adapts the model in memory
     (its loss and block go into the row; such a stream cannot be continued after an interruption,
     since the adapted weights are not kept between frames on disk).
     """
@@ -204,7 +204,7 @@ def _resume_rows(out: Path, identity: dict) -> list[dict]:
 
 
 def _write_depth(out: Path, frame: Frame, disparity: np.ndarray, camera, edge_threshold: float, row: dict) -> None:
-    from ragstereo.depth import write_depth_and_points
+    from ragstereo.inference.geometry import write_depth_and_points
 
     done = write_depth_and_points(out / "depth" / f"{frame.name}.npy", out / "points" / f"{frame.name}.ply",
                                   disparity, formats.read_image(frame.left), camera, edge_threshold)

@@ -19,7 +19,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file, save_file
 
 import ragstereo
-from ragstereo.data.formats import file_mode
+from ragstereo.core.files import file_mode
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"

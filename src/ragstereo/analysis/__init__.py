@@ -1,0 +1,1 @@
+"""Tables, plots and studies, read from results only."""

@@ -1,0 +1,95 @@
+"""The pretrained weights every method starts from: a ``ragstereo pretrain`` folder, or the ones shipped."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
+from ragstereo.nn.network import NetConfig, StereoNet
+
+
+class Initialisation:
+    """Pretrained weights every method starts from (``--init DIR``: a ``ragstereo pretrain`` folder).
+
+    ``base``: the base network (the base genotype), for every network a baseline builds and for
+    Learn to Grow's new units; ``supernet``: the weight-sharing supernet, where RAG's cell search
+    starts (its new units then inherit from the searched supernet as always). ``describe()`` is
+    what a run records, so a resume with another initialisation is refused.
+    """
+
+    def __init__(self, folder: str | os.PathLike, config: NetConfig, name: str | None = None):
+        self.folder = Path(folder)
+        self.name = name  # the shipped weights' name (``pretrained:cpu``), recorded instead of the folder
+        self.steps: dict[str, int | None] = {}
+        self.pool = False
+        self.base = self._load("base", config, supernet=False)
+        self.supernet = self._load("supernet", config, supernet=True) if (
+            self.folder / "supernet" / "model" / "manifest.json").is_file() else None
+
+    def _load(self, kind: str, config: NetConfig, supernet: bool) -> StereoNet:
+        manifest, tensors = load_checkpoint(self.folder / kind / "model")
+        saved = NetConfig.from_dict(manifest["model"]["config"])
+        changed = saved.differences(config)
+        if changed:
+            raise CheckpointError(f"{self.folder / kind}: pretrained for another network (its {', '.join(changed)} "
+                                  f"differ: {saved}); this run's is {config}")
+        net = StereoNet(config, supernet=supernet)
+        net.load_state_dict(tensors)
+        self.steps[kind] = manifest.get("pretrain", {}).get("steps_done")
+        if supernet:  # a weight pool runs genotypes; an older supernet summed every edge of a node
+            self.pool = manifest["model"].get("paths") == "genotype"
+        return net
+
+    def describe(self) -> dict:
+        """The folder (or the shipped weights' name), the pretraining steps of the base network
+        (``steps``) and of the supernet (``supernet_steps``, None without one)."""
+        return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps["base"],
+                "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet")}
+
+    def base_weights(self, net: StereoNet) -> StereoNet:
+        """``net`` (a base-genotype network) with the pretrained base weights."""
+        net.load_state_dict(self.base.state_dict())
+        return net
+
+
+PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"  # shipped ``ragstereo pretrain`` folders, one per preset
+
+
+def shipped_pretrained(config: NetConfig) -> Path | None:
+    """The shipped pretraining folder (``PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
+    folders = sorted(p for p in PRETRAINED.iterdir() if p.is_dir()) if PRETRAINED.is_dir() else []
+    for folder in folders:
+        if not (folder / "base" / "model" / "manifest.json").is_file():
+            continue
+        spec = read_manifest(folder / "base" / "model").get("model")
+        saved = spec.get("config") if isinstance(spec, dict) else None
+        if isinstance(saved, dict) and NetConfig.from_dict(saved) == config:
+            return folder
+    return None
+
+
+def resolve_initialisation(spec: str | os.PathLike, config: NetConfig) -> Initialisation | None:
+    """What ``--init`` names: ``scratch`` (None), ``pretrained`` (the shipped weights for ``config``'s
+    network, or None where none ship: the ``smoke`` and ``paper`` networks), ``pretrained:NAME`` (the
+    shipped folder NAME, as a run records it) or a ``ragstereo pretrain`` folder."""
+    spec = str(spec)
+    if spec == "scratch":
+        return None
+    if spec == "pretrained":
+        folder = shipped_pretrained(config)
+        return None if folder is None else Initialisation(folder, config, name=f"pretrained:{folder.name}")
+    if spec.startswith("pretrained:"):
+        folder = PRETRAINED / spec.split(":", 1)[1]
+        if not (folder / "base" / "model" / "manifest.json").is_file():
+            raise CheckpointError(f"no shipped pretrained weights named {folder.name!r}")
+        return Initialisation(folder, config, name=spec)
+    return Initialisation(spec, config)
+
+
+def shipped_base_model() -> Path:
+    """The shipped base network's model folder (what ``predict`` runs without ``--model``)."""
+    folders = sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []
+    if not folders:
+        raise CheckpointError("no pretrained model ships with this installation; pass --model")
+    return folders[0].parent

@@ -1,0 +1,135 @@
+"""Running a pair whole or in horizontal strips to fit the memory, and at another scale."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from ragstereo.inference.model import ContinualModel
+from ragstereo.nn.network import NetConfig, inference_bytes
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes (None where there is no such file)."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
+
+
+# Rows each strip reads beyond the rows it answers for, above and below. The Matching Net's 1/12 level
+# sees far: on a 480 x 96 pair a BN-calibrated smoke network in strips of 48 rows is off by 0.44 px on
+# average with 48 rows of overlap, 0.011 px with 96, and at most 0.001 px with 144.
+STRIP_OVERLAP = 144
+
+
+def plan_strips(config: NetConfig, height: int, width: int, max_pixels: int | None = None,
+                rows: int | None = None, memory: int | None = None) -> int | None:
+    """How to run a ``height`` x ``width`` pair: None (whole), or the rows per horizontal strip.
+
+    ``rows`` forces strips; otherwise a pair that this machine's memory (``memory`` bytes, default
+    MemAvailable) cannot hold whole runs in the tallest strips (multiples of the stride) that it
+    can. Strips span the whole width, so the disparity search along each row is never cut; each
+    reads :data:`STRIP_OVERLAP` more rows above and below than it answers for. Refuses a pair over
+    ``max_pixels`` and one whose narrowest strip does not fit either.
+    """
+    if max_pixels is not None and height * width > max_pixels:
+        raise ValueError(f"a {width} x {height} pair has more than --max-pixels {max_pixels} pixels; resize it")
+    if rows is not None:
+        return rows if rows < height else None
+    have = available_memory() if memory is None else memory
+    if have is None or inference_bytes(config, height, width) <= have:
+        return None
+    stride = config.stride
+    fits = [r for r in range(stride, height, stride) if inference_bytes(config, r + 2 * STRIP_OVERLAP, width) <= have]
+    if not fits:
+        need = inference_bytes(config, stride + 2 * STRIP_OVERLAP, width)
+        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model even in strips "
+                         f"of {stride} rows, and {have / 1e9:.1f} GB are available; resize it")
+    return fits[-1]
+
+
+def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
+    """Refuse a pair that cannot run whole (``stream`` runs every frame whole): one over
+    ``max_pixels``, or one that :func:`plan_strips` would split for this machine's memory."""
+    if plan_strips(config, height, width, max_pixels) is not None:
+        need, have = inference_bytes(config, height, width), available_memory()
+        raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "
+                         f"{have / 1e9:.1f} GB are available; resize it (or crop it; predict runs it in strips)")
+
+
+def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Tensor, rows: int,
+                      overlap: int = STRIP_OVERLAP) -> torch.Tensor:
+    """The disparity (1, H, W) of one pair, run in horizontal strips of ``rows`` rows (see
+    :func:`plan_strips`). A routing model routes the whole left image once and runs that path in
+    every strip (``model.last_route`` holds the routing)."""
+    if left.shape[0] != 1:
+        raise ValueError("strips are for one pair at a time")
+    scene = None
+    if model.routed:
+        model.last_route = model.route(left)
+        scene = int(model.last_route.scene[0])
+    height = left.shape[2]
+    out = None
+    for top in range(0, height, rows):
+        bottom = min(top + rows, height)
+        a, b = max(0, top - overlap), min(height, bottom + overlap)
+        disp = model(left[:, :, a:b], right[:, :, a:b], scene)
+        out = disp.new_empty((1, height, disp.shape[2])) if out is None else out
+        out[:, top:bottom] = disp[:, top - a:bottom - a]
+    return out
+
+
+def scaled_size(height: int, width: int, scale: float) -> tuple[int, int]:
+    """The size :func:`rescaled` runs a ``height`` x ``width`` pair at (at least 1 x 1)."""
+    return max(1, round(height * scale)), max(1, round(width * scale))
+
+
+def rescaled(predict, scale: float, disparity: bool = True):
+    """A predictor that runs ``predict`` on the pair resized by ``scale`` (bilinear, antialiased when
+    shrinking) and answers at the input size: the answer upsampled bilinearly and, for disparities,
+    multiplied by the ratio of the widths, so a network of maxdisp D answers up to about D / scale
+    px (a depth network's metres are not multiplied). ``scale`` 1 returns ``predict`` itself."""
+    if not scale > 0:
+        raise ValueError(f"the scale must be above 0, got {scale}")
+    if scale == 1:
+        return predict
+    import torch.nn.functional as F
+
+    def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        height, width = left.shape[-2:]
+        size = scaled_size(height, width, scale)
+        small = [F.interpolate(x.float(), size=size, mode="bilinear", align_corners=False, antialias=scale < 1)
+                 for x in (left, right)]
+        answer = predict(*small).float()
+        full = F.interpolate(answer[:, None], size=(height, width), mode="bilinear", align_corners=False)[:, 0]
+        return full * (width / size[1]) if disparity else full
+
+    return run
+
+
+PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale
+PROBE_QUANTILE = 0.995  # its estimate: this quantile of the coarse answer
+PROBE_MIN_SIDE = 48    # a pair shorter or narrower than this at the probe's scale is not probed (scale 1)
+FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
+
+
+def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
+    """The scale to run ``predict`` (a network answering up to ``maxdisp`` px) at on this pair, and the
+    coarse estimate of its largest disparity (px at the input size; None where the pair is too small
+    to probe). A pass at :data:`PROBE_SCALE` (answering up to ``maxdisp / PROBE_SCALE`` px) estimates the
+    range; where it exceeds ``FILL * maxdisp`` the pair runs at the scale that brings it there (never
+    below the probe's), else at scale 1."""
+    height, width = left.shape[-2:]
+    if min(height, width) * PROBE_SCALE < PROBE_MIN_SIDE or width <= maxdisp:  # too small to probe, or to need it
+        return 1.0, None
+    with torch.inference_mode():
+        coarse = rescaled(predict, PROBE_SCALE)(left, right).float()
+    estimate = float(torch.quantile(coarse.flatten()[:: max(1, coarse.numel() // 100_000)], PROBE_QUANTILE))
+    if estimate <= FILL * maxdisp:
+        return 1.0, estimate
+    return max(PROBE_SCALE, FILL * maxdisp / estimate), estimate

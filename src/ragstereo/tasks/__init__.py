@@ -1,0 +1,1 @@
+"""What each task computes from a prediction: its losses and its metrics."""

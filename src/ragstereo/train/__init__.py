@@ -1,0 +1,1 @@
+"""The trainer every training phase uses."""
