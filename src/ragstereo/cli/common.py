@@ -56,6 +56,16 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
 PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.continual.presets.PRESETS, named here so that parsing imports no torch
 
 
+def scene_name(text: str) -> str:
+    """An argparse type: a scene name that is safe as a file name (``core.files.checked_name``)."""
+    from ragstereo.core.files import checked_name
+
+    try:
+        return checked_name(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def preset_option(p: argparse.ArgumentParser, **options) -> None:
     """``--preset``, default ``cpu`` unless ``options`` say otherwise."""
     p.add_argument("--preset", **{"default": "cpu", **options}, choices=list(PRESET_NAMES))

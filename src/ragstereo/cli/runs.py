@@ -7,7 +7,8 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, device_option, load_stream, number, preset_option, resolve_device
+from ragstereo.cli.common import (command, device_option, load_stream, number, preset_option, resolve_device,
+                                   scene_name)
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
 from ragstereo.core.seeds import seed_everything
 
@@ -215,7 +216,8 @@ def _learn_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, required=True, help="the run folder (or its model/) of a continual model")
     p.add_argument("--frames", type=Path, required=True, help="the scene's frames: a folder with left/ and right/ "
                    "(and disparity/) or a frame list 'left right [disparity]', as stream reads")
-    p.add_argument("--scene", required=True, help="the new scene's name")
+    p.add_argument("--scene", required=True, type=scene_name, help="the new scene's name (1-64 letters, digits "
+                   "and . _ + -; it names files)")
     p.add_argument("--out", type=Path, required=True, help="where the grown model goes (OUT/model, learn.json)")
     p.add_argument("--supervision", default="self", choices=["self", "gt"], help="self (default): no ground truth "
                    "read, search and growth on the colour-transferred proxy, photometric adaptation; gt: the "

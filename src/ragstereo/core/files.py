@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -32,3 +33,16 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._+-]{0,63}")
+
+
+def checked_name(name: str, what: str = "scene name") -> str:
+    """``name`` where it is safe as a file name (1-64 letters, digits, ``. _ + -``, not starting with a
+    dot or a dash: no path separator, no ``..``); else a ValueError naming it. Names that come from data
+    (scenes of a manifest, ``learn --scene``) become file names only through this."""
+    if not isinstance(name, str) or not NAME.fullmatch(name):
+        raise ValueError(f"{what} {name!r} cannot name a file: use 1-64 letters, digits and . _ + - "
+                         "(not starting with . or -)")
+    return name

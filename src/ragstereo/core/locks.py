@@ -29,7 +29,12 @@ def folder_lock(folder: str | os.PathLike, what: str = "run folder") -> Iterator
     created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / ".lock"
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:  # never through a planted symbolic link: that would truncate whatever it points at
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)
+    except OSError as exc:
+        if path.is_symlink():
+            raise FolderBusy(f"{path} is a symbolic link; a lock file is never followed: remove it") from None
+        raise exc
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

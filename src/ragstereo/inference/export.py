@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from ragstereo.data.formats import atomic_path
+from ragstereo.core.files import atomic_path, checked_name
 from ragstereo.inference.model import ContinualModel
 
 
@@ -96,13 +96,19 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
     """Export the paths of ``scenes`` (default: the path the model runs when no scene is given, or
     every scene's when it routes) into ``out``; returns the manifest written beside them."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     names = model.paths
     if scenes is None:
         scenes = names if model.routed else [names[model.selected]]
     unknown = [s for s in scenes if s not in names]
     if unknown:
         raise ValueError(f"the model has the paths {names}, not {unknown}")
+    for scene in scenes:
+        checked_name(scene)  # a scene of a model from elsewhere becomes a file name here
+    if (out / "manifest.json").is_file() and json.loads((out / "manifest.json").read_text() or "{}").get(
+            "format") != "ragstereo-onnx":
+        raise ValueError(f"{out} holds a manifest.json that is not an ONNX export's (a model folder?); "
+                         "choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
     files = {}
     for scene in scenes:
         file = f"path-{scene}.onnx"
