@@ -302,3 +302,15 @@ def test_the_dots_curriculum_is_its_four_commands_run_one_after_another(tmp_path
                  *common]) != 0
     assert "leave out --source" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_pretraining_is_not_continued_with_another_seed_or_number_of_pairs(tmp_path, capsys):
+    out = tmp_path / "pre"
+    common = ["pretrain", "--out", str(out), "--preset", "smoke", "--device", "cpu", "--no-supernet"]
+    assert main(common + ["--steps", "2", "--pairs", "4"]) == 0
+    capsys.readouterr()
+    assert main(common + ["--steps", "4", "--pairs", "4", "--seed", "1"]) != 0
+    assert "with --seed 0, not 1" in capsys.readouterr().err
+    assert main(common + ["--steps", "4", "--pairs", "6"]) != 0
+    assert "with --pairs 3, not 5" in capsys.readouterr().err  # training pairs: one in four held out
+    assert main(common + ["--steps", "4", "--pairs", "4"]) == 0

@@ -181,3 +181,16 @@ def test_growth_of_one_part_reuses_the_other_parts_first_units_frozen(stream, pa
     grown = [n for n in rag.model.layers if n.startswith(part) and len(rag.model.banks[n]) > 1]
     assert grown, "the growing part should add new units at these settings"
     assert all(rag.model.owners[n][-1] > 0 for n in grown)
+
+
+def test_with_new_head_every_scene_has_its_own_head_and_old_paths_stay(stream, weight_hashes):
+    # growth that favours old units (c0 10, gamma 20): without new_head the head would be reused too
+    preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=2, c0=10.0, gamma=20.0, new_head=True),
+                     search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=3, progress=False))
+    rag.learn(stream[0], 0)
+    first = weight_hashes(rag.model.scene_units(0))
+    rag.learn(stream[1], 1)
+    head = rag.model.layers.index("matching_head")
+    assert [path[head] for path in rag.model.paths] == [0, 1] and rag.model.owners["matching_head"] == [0, 1]
+    assert weight_hashes(rag.model.scene_units(0)) == first  # the first scene's path is untouched

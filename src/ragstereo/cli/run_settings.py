@@ -37,6 +37,9 @@ def run_options(p: argparse.ArgumentParser) -> None:
     _search_options(p)
     p.add_argument("--grow", choices=["feature", "matching", "both"], help="growth: the parts that grow (default "
                    "both); the other part reuses the first scene's units, frozen (the paper's ablation)")
+    p.add_argument("--new-head", action="store_const", const=True, default=None, help="growth: every scene its own "
+                   "new disparity head, outside the growth choice (as the RAG reference code; default: the head is "
+                   "a growth choice like every layer)")
     p.add_argument("--order", help="the scenes in this order: comma-separated names or 0-based indices of the "
                    "benchmark's scenes (a subset is allowed), or 'reverse'")
     p.add_argument("--supervision", choices=["supervised", "self"],
@@ -188,7 +191,8 @@ def _search_overrides(args, search):
 def _growth_overrides(args) -> dict:
     """The growth settings the command line sets (the search's shared loop settings apart)."""
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
-                                               ("score", "score"), ("phi_ratio", "phi_ratio"))
+                                               ("score", "score"), ("phi_ratio", "phi_ratio"),
+                                               ("new_head", "new_head"))
               if getattr(args, a, None) is not None}
     if getattr(args, "grow", None) is not None:
         growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)

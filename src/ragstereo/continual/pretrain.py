@@ -77,8 +77,10 @@ def _sandwich(supernet: StereoNet, seed: int, max_skip: int | None):
 
 
 def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0,
-            start: dict | None = None) -> tuple[int, list]:
-    """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none)."""
+            start: dict | None = None, seed: int | None = None, pairs: int | None = None) -> tuple[int, list]:
+    """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none);
+    a run of another start, source, retexture share, network, seed or number of pairs is refused
+    (``seed`` and ``pairs`` None: not checked; folders written before they were recorded are not either)."""
     if not (folder / "manifest.json").is_file():
         return 0, []
     manifest, tensors = load_checkpoint(folder)
@@ -91,6 +93,9 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
     if state.get("retexture", 0.0) != retexture:
         raise ValueError(f"{folder} holds a pretraining with --retexture {state.get('retexture', 0.0)}, not {retexture}; "
                          "choose a new --out")
+    for name, mine in (("seed", seed), ("pairs", pairs)):
+        if mine is not None and name in state and state[name] != mine:
+            raise ValueError(f"{folder} holds a pretraining with --{name} {state[name]}, not {mine}; choose a new --out")
     changed = NetConfig.from_dict(manifest["model"]["config"]).differences(net.config)
     if changed:
         raise ValueError(f"{folder} holds a pretraining of another network (its {', '.join(changed)} differ); "
@@ -140,7 +145,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
             load_checkpoint(base_folder)[0].get("pretrain", {}).get("from_pool"):
         raise ValueError(f"{base_folder} is the base path of the weight pool in {out / 'supernet'}: continue that "
                          "(leave out --no-supernet) or choose a new --out")
-    done, curve = _resume(folder, net, source_name, preset.train.retexture, start)
+    done, curve = _resume(folder, net, source_name, preset.train.retexture, start, seed, len(source.train))
     if done == 0 and start_net is not None:
         net.load_state_dict(start_net.state_dict())
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
@@ -164,7 +169,8 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         val = trainer.validate(source.val, f"pretrain {kind}")
         curve.append({"step": done, "val_epe": val["epe"], "val_d1": val["d1"]})
         state = {"kind": kind, "source": source_name, "retexture": preset.train.retexture, "preset": preset.name,
-                 "seed": seed, "steps": steps, "steps_done": done, "init": start, "curve": curve, **(meta or {})}
+                 "seed": seed, "pairs": len(source.train), "steps": steps, "steps_done": done, "init": start,
+                 "curve": curve, **(meta or {})}
         save_checkpoint(folder, net.state_dict(), _manifest(net, state))
         if pool:  # the base network is the pool's base path
             base = net.subnet(BASE_GENOTYPE)

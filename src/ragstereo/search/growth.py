@@ -16,6 +16,9 @@ with sigma the validation D1, phi_m the parameters of the sampled path that come
 model's parameters: 1/2 supervised, 1 self-supervised). Finally the most probable unit of each
 layer is kept and the new units that lost are deleted.
 
+With ``new_head`` the head is not a choice: every scene gets a new one (the RAG reference gives each
+task its own head outside the growth), and growth chooses among the other layers only.
+
 Growth of one part only (``parts``, the paper's ablation "Fea. Net grow" / "Mat. Net grow"): the
 layers of the other part get no new candidate, so every scene reuses that part's units of the
 first scene, frozen (the reading under which the paper's parameter counts of those rows, 0.17 M
@@ -50,6 +53,7 @@ class GrowthConfig(MdenasConfig):
     phi_ratio: float = 0.5
     ranking: str = "dominance"  # MdeNAS's count-aware rule: the old units' record c0 keeps its meaning
     parts: tuple[str, ...] = PARTS  # the parts that grow; the others reuse the first scene's units, frozen
+    new_head: bool = False          # every scene its own new head, outside the growth choice (as the RAG reference)
 
     def __post_init__(self):
         super().__post_init__()
@@ -127,11 +131,21 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     if not val:
         raise ValueError("growth needs held-out validation pairs")
     num_old, grows, new_units = _add_candidates(model, genotype, scene, config, new_units, device)
+    # a fixed layer (the head, with new_head) has one candidate, its new unit: choice index 0 is bank index n
+    fixed = {i: n for i, (name, n, g) in enumerate(zip(model.layers, num_old, grows)) if g and config.new_head
+             and name == "matching_head"}
     probs, counts = initial_state(num_old, config.c0, config.gamma, grows)
+    for i in fixed:
+        probs[i], counts[i] = [1.0], [0.0]
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
-    search = config.new_search([n + g for n, g in zip(num_old, grows)], sampler, probs, counts)
+    search = config.new_search([1 if i in fixed else n + g for i, (n, g) in enumerate(zip(num_old, grows))],
+                               sampler, probs, counts)
     phi = config.phi_ratio * base_params
     state = {"path": [n if g else 0 for n, g in zip(num_old, grows)]}  # the sampled path the predictor runs
+
+    def bank_path(choice):
+        """A search sample -> the unit index of every layer."""
+        return [fixed.get(i, k) for i, k in enumerate(choice)]
 
     def predict(left, right):
         return model.forward_path(state["path"], left, right)
@@ -148,7 +162,7 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     val_pairs = list(val)[: config.val_pairs]
 
     def apply(path):
-        state["path"] = list(path)
+        state["path"] = bank_path(path)
 
     def train_epoch(path, epoch):
         if on_path():  # an all-old path has nothing to train
@@ -158,11 +172,11 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
         model.eval()
         recalibrate_batchnorm(on_path(), predict, calibration, config.recalibrate, device)  # new units only
         sigma = trainer.validate(val_pairs, desc)["d1"]
-        _, phi_m = model.path_parameters(path, scene)
+        _, phi_m = model.path_parameters(bank_path(path), scene)
         return validation_score(config.score, sigma, phi_m, phi, config.mu), {"val_d1": sigma, "phi_m": phi_m}
 
     history = run_mdenas(search, config, apply, train_epoch, score)
-    path = search.best()
+    path = bank_path(search.best())
     for name, k, n, growing in zip(model.layers, path, num_old, grows):
         if growing and k != n:  # the new unit of this layer lost: delete it
             model.remove_unit(name, n)
