@@ -149,9 +149,11 @@ def shifted_pair(size: tuple[int, int], disparity: int,
     return texture[..., :w].contiguous(), texture[..., disparity:].contiguous()
 
 
-def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tuple[int, int]]) -> dict[str, float]:
+def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tuple[int, int]],
+                 providers: tuple[str, ...] = ("CPUExecutionProvider",)) -> dict[str, float]:
     """Largest |onnxruntime - PyTorch| disparity difference per exported path over pairs of ``sizes``:
-    uniform noise on both images, and a textured pair whose right view is the left one shifted."""
+    uniform noise on both images, and a textured pair whose right view is the left one shifted
+    (``providers``: onnxruntime's execution providers, in order of preference)."""
     try:
         import onnxruntime as ort
     except ImportError:
@@ -161,7 +163,7 @@ def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tupl
     generator = torch.Generator().manual_seed(0)
     worst = {}
     for scene, file in manifest["paths"].items():
-        session = ort.InferenceSession(str(out / file), providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(out / file), providers=list(providers))
         k = model.paths.index(scene)
         diffs = []
         for h, w in sizes:
@@ -174,7 +176,7 @@ def check_export(model: ContinualModel, out: str | os.PathLike, sizes: list[tupl
         worst[scene] = max(diffs)
     routing = manifest.get("routing")
     if isinstance(routing, dict):  # the router: its reconstruction errors, relative to the largest
-        session = ort.InferenceSession(str(out / routing["file"]), providers=["CPUExecutionProvider"])
+        session = ort.InferenceSession(str(out / routing["file"]), providers=list(providers))
         left = torch.rand(1, 3, *routing["size"], generator=generator)
         got = session.run(None, {"left": left.numpy()})[0]
         with torch.no_grad():
