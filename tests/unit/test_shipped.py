@@ -15,3 +15,32 @@ def test_the_shipped_base_is_the_shipped_pools_base_path():
     _, shipped = load_checkpoint(shipped_base_model())
     assert path.keys() == shipped.keys()
     assert all(torch.equal(path[k], v) for k, v in shipped.items())
+
+
+def _same(unit, source) -> bool:
+    mine, theirs = unit.state_dict(), source.state_dict()
+    return mine.keys() == theirs.keys() and all(torch.equal(v, theirs[k]) for k, v in mine.items())
+
+
+def test_a_new_rag_unit_holds_the_tensors_of_one_source():
+    import random
+
+    from ragstereo.continual.strategies import RAG, StrategyContext
+    from ragstereo.nn.genotype import random_genotype
+
+    preset = get_preset("cpu")
+    init = resolve_initialisation("pretrained", preset.net)
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), progress=False, init=init))
+    import copy
+
+    searched = copy.deepcopy(init.supernet)  # stands for the pool after a scene's search: moved off the base
+    with torch.no_grad():
+        for parameter in searched.parameters():
+            parameter.add_(0.01)
+    base_units, inherited = rag._start_units(BASE_GENOTYPE, searched)
+    assert all(_same(unit, init.base.units[name]) for name, unit in base_units.items())  # the base, whole
+    assert inherited == {name: len(unit.state_dict()) for name, unit in base_units.items()}
+    other = random_genotype(random.Random(4), max_skip=2)
+    units, inherited = rag._start_units(other, searched)
+    path = searched.subnet(other)
+    assert inherited is None and all(_same(unit, path.units[name]) for name, unit in units.items())  # the pool's
