@@ -42,6 +42,7 @@ from ragstereo.nn.network import StereoNet
 from ragstereo.tasks.losses import supervised_loss
 
 ROWS: list[tuple[str, str, str]] = []  # (step, result, seconds)
+TOLERANCE_PX = 0.5  # a smoke run's error matrices on the device and on the CPU, and under torchrun, agree within this
 
 
 def step(name: str):
@@ -208,7 +209,10 @@ def main() -> None:
         results["cpu"] = smoke_run(out / "smoke-cpu", "cpu", run_extra)
         if "device" not in results:
             return "the device run failed; nothing to compare"
-        return f"largest difference of the error matrices {largest_difference(results['device'], results['cpu']):.4f} px"
+        difference = largest_difference(results["device"], results["cpu"])
+        if not difference <= TOLERANCE_PX:
+            raise AssertionError(f"the error matrices differ by {difference:.4f} px (tolerance {TOLERANCE_PX} px)")
+        return f"largest difference of the error matrices {difference:.4f} px (tolerance {TOLERANCE_PX})"
 
     processes = max(1, gpus)
 
@@ -217,8 +221,12 @@ def main() -> None:
         launcher = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", str(processes)]
         results["torchrun"] = smoke_run(out / "smoke-torchrun", device.type, run_extra, launcher)
         single = results.get("device") or results.get("cpu")
-        difference = "n/a" if single is None else f"{largest_difference(results['torchrun'], single):.4f} px"
-        return f"FAE EPE {results['torchrun']['fae']['epe']:.3f} px, largest difference {difference}"
+        if single is None:
+            return f"FAE EPE {results['torchrun']['fae']['epe']:.3f} px; no single-process run to compare"
+        difference = largest_difference(results["torchrun"], single)
+        if not difference <= TOLERANCE_PX:
+            raise AssertionError(f"the error matrices differ by {difference:.4f} px (tolerance {TOLERANCE_PX} px)")
+        return f"FAE EPE {results['torchrun']['fae']['epe']:.3f} px, largest difference {difference:.4f} px"
 
     @step("ONNX export of the cpu network, onnxruntime against PyTorch")
     def _():
