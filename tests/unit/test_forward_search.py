@@ -44,3 +44,16 @@ def test_forward_search_scores_the_base_and_chooses_on_the_second_split():
 def test_an_unknown_search_method_is_refused():
     with pytest.raises(ValueError, match="search method"):
         SearchConfig(method="darts")
+
+
+def test_the_search_plot_draws_a_forward_search(tmp_path):
+    import json
+
+    from ragstereo.analysis.search_plots import plot_search
+
+    (tmp_path / "scenes").mkdir()
+    candidates = [{"genotype": BASE_GENOTYPE.to_dict(), "base": k == 0, "epe": 2.0 + 0.1 * k, "d1": 0.1}
+                  for k in range(4)]
+    log = {"scene": "cloudy", "search": {"method": "forward", "candidates": candidates, "chosen": 2}, "growth": None}
+    (tmp_path / "scenes" / "0-cloudy.json").write_text(json.dumps(log))
+    assert plot_search(tmp_path, tmp_path / "search.png") and (tmp_path / "search.png").stat().st_size > 1000

@@ -36,6 +36,11 @@ def guard_table(run_dir: str | os.PathLike) -> str | None:
     return "\n".join(lines)
 
 
+def forward_log(log: dict) -> bool:
+    """Whether a scene log's search is the forward-only one (candidates scored, no epochs)."""
+    return (log.get("search") or {}).get("method") == "forward"
+
+
 def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     """Write the figure; False (nothing written) when no scene holds a search or growth log."""
     logs = [log for log in search_logs(run_dir) if log.get("search") or log.get("growth")]
@@ -47,14 +52,21 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
     for k, log in enumerate(logs):
         top, bottom = axes[0][k], axes[1][k]
         search = log.get("search")
-        if search:
+        if search and forward_log(log):  # no epochs: each candidate's score, the base first
+            epes = [c["epe"] for c in search["candidates"]]
+            top.plot(range(len(epes)), epes, "o", ms=3, color="0.5")
+            top.plot([0], [epes[0]], "o", ms=6, color="C0", label="base")
+            top.plot([search["chosen"]], [epes[search["chosen"]]], "x", ms=8, color="C3", label="chosen")
+            top.legend(fontsize=7)
+        elif search:
             epochs = search["epochs"]
             for c, (part, _) in enumerate(search["choices"]):
                 top.plot([e["epoch"] + 1 for e in epochs], [e["probs"][c][0] for e in epochs],
                          "-" if part == "feature" else "--", lw=0.8)
         top.set_title(f"{log['scene']}: cell search", fontsize=9)
-        top.axhline(0.5, color="0.6", lw=0.5)
-        top.set_xlabel("epoch", fontsize=8)
+        if not forward_log(log):
+            top.axhline(0.5, color="0.6", lw=0.5)
+        top.set_xlabel("candidate" if forward_log(log) else "epoch", fontsize=8)
         growth = log.get("growth")
         if growth:
             epochs = growth["epochs"]
@@ -65,7 +77,8 @@ def plot_search(run_dir: str | os.PathLike, path: str | os.PathLike) -> bool:
         else:
             bottom.axis("off")
         bottom.set_xlabel("epoch", fontsize=8)
-    axes[0][0].set_ylabel("p(conv) per edge", fontsize=8)
+    forward = any(forward_log(log) for log in logs)
+    axes[0][0].set_ylabel("val EPE per candidate (px)" if forward else "p(conv) per edge", fontsize=8)
     first_growth = next((k for k, log in enumerate(logs) if log.get("growth")), None)
     if first_growth is not None:
         axes[1][first_growth].set_ylabel("p(new unit) per layer", fontsize=8)
