@@ -69,7 +69,7 @@ def test_methods_without_depth_and_mixed_tasks_are_refused(depth_runs, tmp_path,
     # a stereo comparison cannot reuse the depth runs' folder
     assert main(["compare", "--preset", "smoke", "--methods", "finetune", "--out", str(depth_runs),
                  "--device", "cpu"]) == 2
-    assert "another" in capsys.readouterr().err
+    assert "other settings" in capsys.readouterr().err
     # stream and learn are for stereo models: refused before anything is written
     frames = tmp_path / "frames"
     (frames / "left").mkdir(parents=True)

@@ -48,3 +48,44 @@ def test_killed_runs_resume_to_the_uninterrupted_result(tmp_path):
     again = json.loads((out / "results.json").read_text())
     assert again["epe"] == whole["epe"] and again["d1"] == whole["d1"], f"after {kills} kills"
     assert (out / "model" / "manifest.json").is_file()
+
+
+def _pretrain(out, steps=12):
+    from ragstereo.cli import main
+
+    return main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", str(steps), "--pairs", "6",
+                 "--device", "cpu", "--seed", "3"])
+
+
+def _tensors(folder):
+    from ragstereo.core.checkpoint import load_checkpoint
+
+    return load_checkpoint(folder)[1]
+
+
+@pytest.mark.parametrize("stop_in_chunk,steps_before_stop", [(2, 1), (3, 0)])
+def test_an_interrupted_pretraining_resumes_bit_identically(tmp_path, monkeypatch, stop_in_chunk, steps_before_stop):
+    import torch
+
+    from ragstereo.train.trainer import Trainer
+
+    assert _pretrain(tmp_path / "whole") == 0
+    original, calls = Trainer.run, []
+
+    def interrupted(self, steps, *args, **kwargs):
+        calls.append(steps)
+        if len(calls) == stop_in_chunk:
+            original(self, steps_before_stop, *args, **kwargs)  # part of the chunk, then the interrupt
+            raise KeyboardInterrupt
+        return original(self, steps, *args, **kwargs)
+
+    monkeypatch.setattr(Trainer, "run", interrupted)
+    assert _pretrain(tmp_path / "cut") == 130
+    monkeypatch.setattr(Trainer, "run", original)
+    assert _pretrain(tmp_path / "cut") == 0  # the same command again: it resumes
+    for kind in ("supernet", "base"):
+        whole, cut = _tensors(tmp_path / "whole" / kind / "model"), _tensors(tmp_path / "cut" / kind / "model")
+        assert whole.keys() == cut.keys()
+        differ = [k for k in whole if not torch.equal(whole[k], cut[k])]
+        assert not differ, f"{kind}: {len(differ)} tensors differ, e.g. {differ[:3]}"
+    assert sorted(p.name for p in (tmp_path / "cut" / "supernet").iterdir()) == ["model", "resume-12"]

@@ -207,7 +207,11 @@ def test_staged_directory_appears_whole_or_not_at_all(tmp_path):
     with staged_directory(out) as tmp:
         (tmp / "a.txt").write_text("a")
     assert (out / "a.txt").read_text() == "a"
-    with staged_directory(out, replace=True) as tmp:
+    with pytest.raises(FileExistsError, match="a.txt"):  # replace deletes only what it wrote before
+        with staged_directory(out, replace=True) as tmp:
+            (tmp / "b.txt").write_text("b")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    with staged_directory(out, replace=True, owned=lambda old: {"a.txt"}) as tmp:
         (tmp / "b.txt").write_text("b")
     assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
     with pytest.raises(OSError):  # without replace, a non-empty folder is never overwritten

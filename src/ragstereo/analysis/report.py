@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ragstereo.core.files import write_text
 from ragstereo.core.results import RunResults, format_results, relabel
 from ragstereo.analysis.search_plots import guard_table, plot_search
 from ragstereo.core.seeds import fold, group
@@ -197,12 +198,6 @@ def plot_matrices(results: list[RunResults], path: str | os.PathLike) -> None:
         ax.axis("off")
     fig.colorbar(im, ax=axes, shrink=0.8, label=relabel("EPE (px)", results[0].task))
     save_figure(fig, path)
-
-
-def write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def load_results(run_dir: str | os.PathLike) -> RunResults:

@@ -35,7 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
-from ragstereo.analysis.report import format_value, write_text
+from ragstereo.analysis.report import format_value
+from ragstereo.core.files import write_text
 from ragstereo.core.plotting import pyplot, save_figure
 from ragstereo.core.results import RunResults
 from ragstereo.core.stats import mean, summary

@@ -12,7 +12,8 @@ import sys
 
 from ragstereo.core.checkpoint import CheckpointError
 from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
-from ragstereo.cli.common import COMMANDS, load_stream, resolve_device
+from ragstereo.cli.common import COMMANDS, DISTRIBUTED_COMMANDS, load_stream, resolve_device
+from ragstereo.core.launch import launch_environment
 from ragstereo.cli.run_settings import resolve_preset
 from ragstereo.data.formats import FormatError
 from ragstereo.data.records import LayoutError
@@ -51,9 +52,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     _, _, run = COMMANDS[args.command]
-    if int(os.environ.get("RANK", "0")) > 0:  # under torchrun only rank 0 speaks
-        sys.stdout = open(os.devnull, "w")
     try:
+        if args.command in DISTRIBUTED_COMMANDS:  # the others run in one process whatever the environment says
+            launch = launch_environment()
+            if launch["WORLD_SIZE"] > 1 and launch["RANK"] > 0:
+                sys.stdout = open(os.devnull, "w")  # under torchrun only rank 0 speaks
         return run(args)
     except (FormatError, LayoutError, CheckpointError, ValueError, RuntimeError) as exc:
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)

@@ -75,14 +75,18 @@ def device_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default="auto", choices=["auto", "cpu", "cuda"])
 
 
-def resolve_device(name: str):
-    """The device for ``--device``; under ``torchrun`` this joins the process group and gives the
-    rank's own device (one process per GPU, or CPU processes with gloo)."""
+DISTRIBUTED_COMMANDS = ("run", "compare", "train", "pretrain")  # the ones that train under torchrun
+
+
+def resolve_device(name: str, distributed: bool = False):
+    """The device for ``--device``; for a ``distributed`` command under ``torchrun`` this joins the
+    process group and gives the rank's own device (one process per GPU, or CPU processes with gloo).
+    Any other command runs in one process whatever the environment says."""
     import torch
 
     from ragstereo.core.distributed import init_from_environment
 
-    device = init_from_environment(name)
+    device = init_from_environment(name) if distributed else None
     if device is not None:
         return device
     if name == "auto":

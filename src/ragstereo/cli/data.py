@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from ragstereo.cli.common import command, pick_scene, preset_option, scene_options, size_type
+from ragstereo.cli.common import command, number, pick_scene, preset_option, scene_options, size_type
 
 
 def _benchmarks_options(p: argparse.ArgumentParser) -> None:
@@ -85,14 +85,16 @@ def cmd_make_synthetic(args: argparse.Namespace) -> int:
 def _sgbm_options(p: argparse.ArgumentParser) -> None:
     scene_options(p)
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
-    p.add_argument("--block", type=int, default=5, help="SGBM block size (odd)")
+    p.add_argument("--block", type=number(int, at_least=1, at_most=51), default=5,
+                   help="SGBM block size, odd, 1-51 px (default 5)")
 
 
 @command("sgbm", "evaluate OpenCV StereoSGBM on a scene with the same metrics")(_sgbm_options)
 def cmd_sgbm(args: argparse.Namespace) -> int:
-    from ragstereo.inference.sgbm import evaluate_sgbm
+    from ragstereo.inference.sgbm import check_block, evaluate_sgbm
     from ragstereo.continual.presets import get_preset
 
+    check_block(args.block)  # even sizes, before any scene is read
     scene = pick_scene(args)
     maxdisp = get_preset(args.preset).net.maxdisp
     res = evaluate_sgbm(getattr(scene, args.split), maxdisp, args.block)

@@ -35,7 +35,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
 def scale_option(p: argparse.ArgumentParser, more: str = "", auto: bool = False) -> None:
     chosen = ("; default: chosen per pair from a coarse pass at quarter size, which estimates the pair's largest "
               "disparity (scale 1 where it fits the network's range), and printed") if auto else ""
-    p.add_argument("--scale", type=number(above=0, at_most=16), default=None if auto else 1.0, help="run the network "
+    p.add_argument("--scale", type=number(at_least=1 / 16, at_most=16), default=None if auto else 1.0, help="run the network "
                    "on the pair resized by this factor and answer at the input size (0.5: half size, so disparities "
                    f"up to twice the network's maxdisp{more}){chosen}")
 
@@ -49,7 +49,7 @@ def refine_options(p: argparse.ArgumentParser, per: str = "the pair") -> None:
                    help=f"before answering, adapt the network to {per} for this many steps of the self-supervised "
                    "loss (photometric + smoothness; no ground truth), from the saved weights each time; the saved "
                    "model does not change (default 0: off; about 2 s a step for 370 x 250 on 2 CPU cores)")
-    p.add_argument("--refine-lr", type=number(above=0), default=1e-3, help="Adam learning rate of --refine")
+    p.add_argument("--refine-lr", type=number(above=0, at_most=1), default=1e-3, help="Adam learning rate of --refine")
 
 
 def camera_options(p: argparse.ArgumentParser) -> None:
@@ -105,8 +105,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
         raise ValueError(DEPTH_REFINE)
     if depth_task and camera is not None:
         raise ValueError("the camera options turn disparity into depth; a depth model answers in metres already")
-    left = formats.read_image(args.left)
-    right = formats.read_image(args.right) if args.right is not None else left
+    left = formats.read_image(args.left, args.max_pixels)
+    right = formats.read_image(args.right, args.max_pixels) if args.right is not None else left
     if left.shape != right.shape:
         raise ValueError(f"left {left.shape[1]}x{left.shape[0]} and right {right.shape[1]}x{right.shape[0]} "
                          "images differ in size")
@@ -192,7 +192,7 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--adapt", default="none", choices=["none", "mad", "full"], help="online adaptation on each "
                    "frame's photometric loss (MADNet): mad moves one sampled block of the path per frame, full "
                    "the whole path; the model in memory changes, the saved one never")
-    p.add_argument("--adapt-lr", type=number(above=0), default=1e-4, help="Adam learning rate of --adapt")
+    p.add_argument("--adapt-lr", type=number(above=0, at_most=1), default=1e-4, help="Adam learning rate of --adapt")
     p.add_argument("--save", type=Path, help="with --adapt: write the adapted model to this new folder")
     device_option(p)
 

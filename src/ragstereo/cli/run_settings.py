@@ -15,6 +15,10 @@ INIT_HELP = ("where every network starts: pretrained (default: the weights shipp
              "ragstereo pretrain folder")
 CONFIG_KEYS = {"command", "benchmark", "method", "preset", "supervision", "seed", "device", "scenes", "settings",
                "init"}
+CONFIG_TYPES = {"command": str, "benchmark": str, "method": str, "preset": str, "supervision": str, "seed": int,
+                "device": str, "scenes": list, "settings": dict, "init": (dict, str)}
+CONFIG_KINDS = {str: "a name", int: "a whole number", list: "a list", dict: "a mapping",
+                (dict, str): "a mapping or a folder"}
 
 
 def run_options(p: argparse.ArgumentParser) -> None:
@@ -32,7 +36,7 @@ def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, help="default 0")
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each its own run (and rendering of a procedural "
                    "benchmark) in OUT/seed<k>/, then their comparison with mean ± std in OUT")
-    p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's); in self mode the "
+    p.add_argument("--steps", type=number(int, at_least=0, at_most=10 ** 7), help="training iterations per scene (default: the preset's); in self mode the "
                    "adaptation's, where 0 leaves the adaptation out")
     _search_options(p)
     p.add_argument("--grow", choices=["feature", "matching", "both"], help="growth: the parts that grow (default "
@@ -48,7 +52,7 @@ def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-colour-transfer", action="store_true", help="self mode: search and grow on the proxy "
                    "as it is (the ablation of the colour transfer)")
     p.add_argument("--pretrain-steps", type=number(int, at_least=0), help="self mode: supervised steps on the proxy")
-    p.add_argument("--adapt-lr", type=number(above=0), help="self mode: learning rate of the adaptation to each scene "
+    p.add_argument("--adapt-lr", type=number(above=0, at_most=1), help="self mode: learning rate of the adaptation to each scene "
                    "(default: the training one)")
     p.add_argument("--adapt-crop", type=size_type, metavar="HxW", help="self mode: crop of the adaptation to each "
                    "scene (default: the training one)")
@@ -122,6 +126,11 @@ def apply_config(args) -> None:
             raise ValueError(f"{args.config}: unknown key {unknown[0]!r}; known: {sorted(CONFIG_KEYS)}")
         if config.get("command", "run") != "run":
             raise ValueError(f"{args.config}: a config of {config['command']!r}, not of run")
+        for key, kind in CONFIG_TYPES.items():
+            if key in config and not (isinstance(config[key], kind) and not isinstance(config[key], bool)):
+                raise ValueError(f"{args.config}: {key} must be {CONFIG_KINDS[kind]}, got {config[key]!r}")
+        if not all(isinstance(s, str) for s in config.get("scenes", [])):
+            raise ValueError(f"{args.config}: scenes must be a list of scene names")
     for key, default in RUN_DEFAULTS.items():
         if getattr(args, key, None) is None:
             setattr(args, key, config.get(key, default))

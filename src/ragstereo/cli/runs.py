@@ -3,19 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import time
 from pathlib import Path
 
+from ragstereo.core.files import write_text
 from ragstereo.cli.common import (command, device_option, load_stream, number, preset_option, resolve_device,
                                    scene_name)
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
+from ragstereo.core.locks import folder_lock
 from ragstereo.core.seeds import seed_everything
 
 
 def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     """Run (or resume) one method over ``stream`` into ``out``; returns its results."""
-    from dataclasses import asdict
 
     from ragstereo.continual.runner import run_stream
     from ragstereo.continual.strategies import StrategyContext, get_strategy
@@ -24,10 +26,7 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
     strategy_cls = get_strategy(method)
     out.mkdir(parents=True, exist_ok=True)
-    resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
-                "supervision": args.supervision, "seed": args.seed, "device": str(device),
-                "scenes": [s.name for s in stream],
-                "settings": json.loads(json.dumps(asdict(preset)))}
+    resolved = _resolved_run(method, preset, stream, args, device)
     proxy = None
     if args.supervision == "self":
         proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
@@ -39,8 +38,6 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
     from ragstereo.inference.pretrained import resolve_initialisation
 
     init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
-    if init is not None:
-        resolved["init"] = init.describe()
     context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
                               progress=is_main(), supervision=args.supervision, proxy=proxy, init=init)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
@@ -56,6 +53,39 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
         write_report(out)
     return results
+
+
+def _resolved_run(method: str, preset, stream, args, device) -> dict:
+    """The settings a run of ``method`` records in its ``config.yaml`` (what decides its numbers)."""
+    from dataclasses import asdict
+
+    from ragstereo.inference.pretrained import resolve_initialisation
+
+    resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
+                "supervision": args.supervision, "seed": args.seed, "device": str(device),
+                "scenes": [s.name for s in stream], "settings": json.loads(json.dumps(asdict(preset)))}
+    init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
+    if init is not None:
+        resolved["init"] = init.describe()
+    return resolved
+
+
+def _check_reusable(run_dir: Path, resolved: dict) -> None:
+    """Refuse to reuse the finished run in ``run_dir`` when its recorded settings are not ``resolved``."""
+    import yaml
+
+    from ragstereo.continual.runner import differences
+
+    config = run_dir / "config.yaml"
+    saved = yaml.safe_load(config.read_text()) if config.is_file() else None
+    if not isinstance(saved, dict):
+        raise ValueError(f"{run_dir} holds a finished run without its config.yaml; it cannot be checked for "
+                         "reuse: choose a new --out")
+    changed = [k for k in differences(saved, resolved) if k != "device"]
+    if changed:
+        shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+        raise ValueError(f"{run_dir} holds a finished run with other settings ({shown}); run the comparison "
+                         "with the same options or choose a new --out")
 
 
 def _seed_list(args) -> list[tuple[int, Path | None]]:
@@ -79,7 +109,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     seeds = _seed_list(args)
     suffix = ("-self" if args.supervision == "self" else "") + ("-depth" if preset.net.task == "depth" else "")
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, distributed=True)
     folders = []
     for seed, sub in seeds:
         args.seed = seed
@@ -112,7 +142,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", help="several seeds, e.g. 0,1,2: each method and seed its own run in "
                    "OUT/<method>/seed<k>/ (each seed renders its own copy of a procedural benchmark); the table "
                    "gives mean ± std and a verdict per pair of methods")
-    p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene (default: the preset's)")
+    p.add_argument("--steps", type=number(int, at_least=0, at_most=10 ** 7), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
     p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
                    "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
@@ -124,7 +154,6 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
 def cmd_compare(args: argparse.Namespace) -> int:
     from ragstereo.continual.strategies import STRATEGIES
     from ragstereo.core.distributed import is_main
-    from ragstereo.analysis.report import load_results, write_comparison
 
     preset = resolve_preset(args)
     task = preset.net.task
@@ -136,7 +165,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     unable = [m for m in methods if task not in STRATEGIES[m].tasks]
     if unable:
         raise ValueError(f"{', '.join(unable)} cannot learn the {task} task")
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, distributed=True)
+    with folder_lock(args.out, "comparison folder") if is_main() else contextlib.nullcontext():
+        return _compare(args, preset, methods, device)
+
+
+def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> int:
+    from ragstereo.core.distributed import is_main
+    from ragstereo.analysis.report import load_results, write_comparison
+
+    task = preset.net.task
     results, sgbm, runs = [], None, _seed_list(args)
     for seed, sub in runs:
         args.seed = seed
@@ -145,10 +183,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
             run_dir = args.out / method / sub if sub else args.out / method
             done = run_dir / "results.json"
             if done.is_file():
+                _check_reusable(run_dir, _resolved_run(method, preset, stream, args, device))
                 res = load_results(run_dir)
-                if res.setting() != (args.benchmark, args.preset, [s.name for s in stream], args.supervision, task):
-                    raise ValueError(f"{run_dir} holds a run of another benchmark, preset or supervision; "
-                                     "choose a new --out")
                 print(f"{method}: reusing {done}")
             else:
                 seed_everything(seed)
@@ -184,8 +220,7 @@ def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
     data = {"scenes": [s.name for s in stream], "epe": epe, "d1": d1,
             "fae": {"epe": sum(epe) / len(epe), "d1": sum(d1) / len(d1)},
             "seconds": round(time.perf_counter() - start, 2)}
-    cache.parent.mkdir(parents=True, exist_ok=True)
-    cache.write_text(json.dumps(data, indent=2))
+    write_text(cache, json.dumps(data, indent=2))
     return data
 
 
@@ -206,7 +241,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ValueError("several runs are compared into a folder: pass --out")
-    path = compare_runs(args.runs, args.out)
+    with folder_lock(args.out, "comparison folder"):
+        path = compare_runs(args.runs, args.out)
     print(path.read_text().split("\n## Error after")[0])
     print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
     return 0

@@ -6,6 +6,8 @@ import argparse
 import shlex
 from pathlib import Path
 
+from ragstereo.core.files import write_text
+from ragstereo.core.locks import folder_lock
 from ragstereo.cli.common import command, device_option, number, preset_option
 
 
@@ -22,7 +24,7 @@ def _study_options(p: argparse.ArgumentParser) -> None:
                    "are reused, interrupted ones resumed")
     p.add_argument("--data-root", type=Path)
     device_option(p)
-    p.add_argument("--steps", type=number(int, at_least=0), help="training iterations per scene for every variant")
+    p.add_argument("--steps", type=number(int, at_least=0, at_most=10 ** 7), help="training iterations per scene for every variant")
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
     p.add_argument("--run-options", default="", metavar="OPTIONS", help="further options of run for every "
                    "variant, in one quoted string (e.g. '--guard-steps 0'); a variant's own flags come after them")
@@ -51,8 +53,7 @@ def _run_variant(variant, args, out: Path) -> list:
 
 
 def _frame_list(path: Path, records) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(f"{r.left} {r.right} {r.disparity} {r.scene}\n" for r in records))
+    write_text(path, "".join(f"{r.left} {r.right} {r.disparity} {r.scene}\n" for r in records))
     return path
 
 
@@ -124,13 +125,13 @@ def _study_unseen(args, out: Path) -> Path:
     after = stream("learn", test_list, model=learned)  # the model that learned the night scene
     rows["learn the scene, then route"] = {**_scores(learned / "model", old, night, device), "online EPE": None,
                                            "ms per frame": after["total_ms"]}
-    (out / "study.json").write_text(json.dumps({"study": "unseen", "benchmark": args.benchmark,
-                                                "preset": args.preset, "rows": rows}, indent=2))
+    write_text(out / "study.json", json.dumps({"study": "unseen", "benchmark": args.benchmark,
+                                               "preset": args.preset, "rows": rows}, indent=2))
     path = out / "study.md"
-    path.write_text(f"# Study unseen: a night scene after {args.benchmark} ({args.preset} preset)\n\n"
-                    + unseen_table(rows, [s.name for s in old]) + "\n\nEPE in px on the test splits after each "
-                    "approach; online EPE: over the night training frames while adapting; ms per frame: the "
-                    "stream's routing + stereo (+ adaptation) time.\n")
+    write_text(path, f"# Study unseen: a night scene after {args.benchmark} ({args.preset} preset)\n\n"
+               + unseen_table(rows, [s.name for s in old]) + "\n\nEPE in px on the test splits after each "
+               "approach; online EPE: over the night training frames while adapting; ms per frame: the "
+               "stream's routing + stereo (+ adaptation) time.\n")
     return path
 
 
@@ -141,7 +142,7 @@ def _study_unseen(args, out: Path) -> Path:
 def cmd_study(args: argparse.Namespace) -> int:
     from ragstereo.data.benchmarks import get_benchmark
     from ragstereo.core.seeds import parse_seeds
-    from ragstereo.analysis.studies import DESCRIPTIONS, difficulty_orders, static_variants, write_study
+    from ragstereo.analysis.studies import DESCRIPTIONS
 
     if args.list or args.name is None:
         width = max(map(len, DESCRIPTIONS))
@@ -150,6 +151,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     seeds = parse_seeds(args.seeds) if args.seeds else [0]  # refuses a bad list before any run
     scenes = [ref.name for ref in get_benchmark(args.benchmark).scenes]
     out = args.out or Path("runs") / f"study-{args.name}-{args.benchmark}-{args.preset}"
+    with folder_lock(out, "study folder"):
+        return _study(args, out, seeds, scenes)
+
+
+def _study(args: argparse.Namespace, out: Path, seeds: list[int], scenes: list[str]) -> int:
+    from ragstereo.analysis.studies import difficulty_orders, static_variants, write_study
+
     if args.name == "unseen":
         if len(seeds) > 1:
             raise ValueError("study unseen runs at one seed")

@@ -8,6 +8,7 @@ import json
 import os
 from pathlib import Path
 
+from ragstereo.core.files import write_text
 from ragstereo.cli.common import (command, device_option, number, pick_scene, preset_option, resolve_device,
                                    scene_options)
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES
@@ -19,7 +20,7 @@ from ragstereo.core.seeds import seed_everything
 def _train_options(p: argparse.ArgumentParser) -> None:
     scene_options(p)
     p.add_argument("--out", type=Path, required=True, help="run folder (model/, metrics.jsonl, config.yaml)")
-    p.add_argument("--steps", type=number(int, at_least=1), help="training iterations (default: the preset's)")
+    p.add_argument("--steps", type=number(int, at_least=1, at_most=10 ** 7), help="training iterations (default: the preset's)")
     device_option(p)
     p.add_argument("--overwrite", action="store_true", help="replace a model already in --out")
     p.add_argument("--init", help="pretrained (default: the base network shipped for the preset's network; "
@@ -32,7 +33,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     if (args.out / "model" / "manifest.json").exists() and not args.overwrite:
         raise FileExistsError(f"{args.out / 'model'} holds a model already; pass --overwrite to replace it")
-    with folder_lock(args.out, "model folder") if is_main() else contextlib.nullcontext():
+    with folder_lock(args.out, "train folder") if is_main() else contextlib.nullcontext():
         partial = [args.out / ".config.yaml.partial", args.out / ".metrics.jsonl.partial"]
         for path in partial:  # left by a killed run
             path.unlink(missing_ok=True)
@@ -57,7 +58,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
     from ragstereo.train.trainer import JsonlLog, TrainTarget, evaluate, fit
 
     seed_everything(args.seed)
-    device = resolve_device(args.device)
+    device = resolve_device(args.device, distributed=True)
     preset = get_preset(args.preset)
     config = replace(preset.train, steps=args.steps) if args.steps else preset.train
     scene = pick_scene(args)
@@ -68,7 +69,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
                 "seed": args.seed, "device": str(device), "net": preset.net.to_dict(), "train": config.to_dict(),
                 "init": "scratch" if init is None else init.describe()}
     if is_main():
-        config_path.write_text(yaml.safe_dump(resolved, sort_keys=False))
+        write_text(config_path, yaml.safe_dump(resolved, sort_keys=False))
     print(f"training on {args.benchmark}/{scene.name}: {len(scene.train)} train, {len(scene.val)} val, "
           f"{len(scene.test)} test pairs; {count_parameters(net):,} parameters; {config.steps} steps on {device}")
     history = fit(TrainTarget(net), scene.train, scene.val, config, device=device, seed=args.seed,
@@ -80,7 +81,7 @@ def _train(args: argparse.Namespace, config_path: Path, metrics_path: Path) -> i
     if is_main():
         save_stereonet(args.out / "model", net, {"scenes": [scene.name], "benchmark": args.benchmark,
                                                  "preset": args.preset, "test": test})
-        (args.out / "results.json").write_text(json.dumps(result, indent=2))
+        write_text(args.out / "results.json", json.dumps(result, indent=2))
         os.replace(config_path, args.out / "config.yaml")
         if metrics_path.exists():
             os.replace(metrics_path, args.out / "metrics.jsonl")
@@ -94,7 +95,7 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="folder for base/model, supernet/model, metrics.jsonl, "
                    "pretrain.json and pretrain.png; an interrupted pretraining there continues")
     preset_option(p)
-    p.add_argument("--steps", type=number(int, at_least=1), help="steps for each network (default: 10 x the "
+    p.add_argument("--steps", type=number(int, at_least=1, at_most=10 ** 7), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
     p.add_argument("--curriculum", choices=tuple(CURRICULA), help="pretrain in stages, each from the one before, as "
                    "the shipped cpu base was: dots = synthetic-dots (base network), synthetic-dots-surfaces (base "
@@ -138,7 +139,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     init = resolve_initialisation(args.init, preset.net)
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
-    options = dict(supernet=not args.no_supernet, seed=args.seed, device=resolve_device(args.device),
+    options = dict(supernet=not args.no_supernet, seed=args.seed, device=resolve_device(args.device, distributed=True),
                    pairs=args.pairs, supernet_steps=args.supernet_steps, init=init,
                    meta={"command": "ragstereo " + " ".join(sys.argv[1:])})
     with folder_lock(args.out, "pretraining folder"):

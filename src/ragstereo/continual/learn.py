@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from ragstereo.core.files import checked_name, write_text
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.continual.strategies import StrategyContext, get_strategy
 from ragstereo.data.benchmarks import Scene, load_benchmark
@@ -95,11 +96,10 @@ def learn_scene(model_dir: str | os.PathLike, frames, name: str, out: str | os.P
     new_run = {k: run[k] for k in ("method", "benchmark", "preset", "seed", "settings", "supervision") if k in run}
     new_run["learned"] = list(run.get("learned", [])) + [learned]
     save_checkpoint(out / "model", new_tensors, {"model": description, "run": new_run})
-    (out / "scenes").mkdir(exist_ok=True)
-    (out / "scenes" / f"{index}-{name}.json").write_text(json.dumps(info, indent=2, default=str))
+    write_text(out / "scenes" / f"{index}-{checked_name(name)}.json", json.dumps(info, indent=2, default=str), root=out)
     summary = {**learned, "scenes": model_scenes({"model": description}), "held_out_eval": _held_out(out, scene,
                                                                                                      index, device)}
-    (out / "learn.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "learn.json", json.dumps(summary, indent=2))
     return summary
 
 

@@ -7,6 +7,9 @@ data on a GPU (crop 384 x 192, maxdisp 192).
 
 from __future__ import annotations
 
+import math
+import types
+import typing
 from dataclasses import dataclass
 
 from ragstereo.data.synthetic import RENDER_SIZES, RenderSize
@@ -102,6 +105,36 @@ _SECTIONS = {"synthetic": RenderSize, "net": NetConfig, "train": TrainConfig, "s
              "growth": GrowthConfig, "router": RouterConfig, "baselines": BaselineConfig, "selfsup": SelfSupConfig}
 
 
+LARGEST = 10 ** 7  # no count of steps, pairs or pixels is larger: a bigger one is a typo
+
+
+def checked_setting(where: str, value, hint):
+    """``value`` as the setting of type ``hint`` needs it (lists become tuples), or a ValueError naming
+    ``where``: a count is a whole number in 0..10^7, any other number finite and not negative."""
+    if typing.get_origin(hint) in (typing.Union, types.UnionType):
+        options = [h for h in typing.get_args(hint) if h is not type(None)]
+        return None if value is None else checked_setting(where, value, options[0])
+    if typing.get_origin(hint) is tuple:
+        item, *rest = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)) or (rest and rest != [Ellipsis] and len(value) != len(rest) + 1):
+            raise ValueError(f"{where} must be a list{'' if rest == [Ellipsis] else f' of {len(rest) + 1}'} "
+                             f"({item.__name__}s), got {value!r}")
+        return tuple(checked_setting(f"{where}[{k}]", v, item) for k, v in enumerate(value))
+    if hint is bool:
+        ok = isinstance(value, bool)
+    elif hint is int:
+        ok = isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= LARGEST
+    elif hint is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
+    else:
+        ok = isinstance(value, hint)
+    if not ok:
+        kind = {bool: "true or false", int: f"a whole number from 0 to {LARGEST}",
+                float: "a finite number, not negative"}.get(hint, f"a {getattr(hint, '__name__', hint)}")
+        raise ValueError(f"{where} must be {kind}, got {value!r}")
+    return float(value) if hint is float else value
+
+
 def _check_keys(data: dict, cls, where: str) -> set[str]:
     """The field names of dataclass ``cls``; an error naming the first key of ``data`` that is not one."""
     from dataclasses import fields
@@ -127,8 +160,10 @@ def preset_from_dict(data: dict) -> Preset:
         if not isinstance(value, dict):
             raise ValueError(f"settings.{key} must be a mapping, got {value!r}")
         _check_keys(value, cls, f"settings.{key}")
+        hints = typing.get_type_hints(cls)
+        value = {k: checked_setting(f"settings.{key}.{k}", v, hints[k]) for k, v in value.items()}
         try:
-            values[key] = cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
+            values[key] = cls(**value)
         except (TypeError, ValueError) as exc:
             raise ValueError(f"settings.{key}: {exc}") from None
     missing = sorted(known - set(values) - {"router", "baselines", "selfsup"})

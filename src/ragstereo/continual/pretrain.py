@@ -24,11 +24,14 @@ import json
 import logging
 import os
 import random
+import shutil
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import torch
 
+from ragstereo.core.files import write_text
 from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_benchmark, synthetic_root
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
@@ -64,10 +67,10 @@ CURRICULA = {"dots": (Stage("synthetic-dots"), Stage("synthetic-dots-surfaces"),
 CALIBRATION_BATCHES = 25  # training batches that rebuild the base path's BatchNorm statistics at each save
 
 
-def _sandwich(supernet: StereoNet, seed: int, max_skip: int | None):
-    """The paths of each pretraining step: a random genotype's (at most ``max_skip`` skips per cell),
-    then the base genotype's, so the pool runs its base path between steps."""
-    rng = random.Random(derive_seed(seed, "pretrain", "paths"))
+def _sandwich(supernet: StereoNet, seed: int, max_skip: int | None, done: int = 0):
+    """The paths of each pretraining step from step ``done`` on: a random genotype's (at most
+    ``max_skip`` skips per cell), then the base genotype's, so the pool runs its base path between steps."""
+    rng = random.Random(derive_seed(seed, "pretrain", "paths", *([done] if done else [])))
 
     def paths():
         genotype = random_genotype(rng, max_skip)
@@ -102,6 +105,33 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
                          "choose a new --out")
     net.load_state_dict(tensors)
     return int(state.get("steps_done", 0)), list(state.get("curve", []))
+
+
+def _save_optimizer(folder: Path, done: int, trainer: Trainer) -> None:
+    """The optimizer's state after ``done`` steps, in ``folder/resume-<done>`` (a resume needs it to go on
+    bit for bit; a pretraining's networks are read without it)."""
+    tensors, data = trainer.optimizer_state()
+    save_checkpoint(folder / f"resume-{done}", tensors, {"optimizer": data, "steps_done": done})
+
+
+def _load_optimizer(folder: Path, done: int, trainer: Trainer) -> None:
+    """Restore the optimizer's state of step ``done`` where it was saved (an older folder has none:
+    the resume then starts a fresh optimizer, and says so)."""
+    if done == 0:
+        return
+    resume = folder / f"resume-{done}"
+    if not (resume / "manifest.json").is_file():
+        log.warning("%s has no optimizer state of step %d: the resumed pretraining starts a fresh optimizer and "
+                    "will not match an uninterrupted one", folder, done)
+        return
+    manifest, tensors = load_checkpoint(resume)
+    trainer.load_optimizer_state(tensors, manifest["optimizer"])
+
+
+def _drop_optimizers(folder: Path, keep: int) -> None:
+    for old in folder.glob("resume-*"):
+        if old.name != f"resume-{keep}" and old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old)
 
 
 def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, dict | None]:
@@ -154,12 +184,22 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
     trainer = Trainer(TrainTarget(net, paths=_sandwich(net, seed, preset.search.max_skip) if pool else None),
                       source.train, config, device=device, seed=derive_seed(seed, "pretrain", kind, done),
                       logger=JsonlLog(out / "metrics.jsonl", kind=kind))
-    calibration = batch_stream(source.train, config, derive_seed(seed, "pretrain", "calibrate", done),
-                               with_labels=False, shard=False)
-    for _ in range(done):  # the schedule goes on where the interrupted run stopped
-        trainer.scheduler.step()
+    _load_optimizer(folder.parent, done, trainer)
+    with warnings.catch_warnings():  # stepping the schedule without an optimizer step is the point here
+        warnings.filterwarnings("ignore", "Detected call of `lr_scheduler.step()`", UserWarning)
+        for _ in range(done):  # the schedule goes on where the interrupted run stopped
+            trainer.scheduler.step()
     trainer.step = done
     while done < steps:
+        # every chunk's data, paths and calibration follow from the seed and the steps done alone, so a
+        # run resumed at a chunk's start goes on exactly as the uninterrupted one
+        torch.manual_seed(derive_seed(seed, "pretrain", kind, "torch", done))
+        trainer.batches = batch_stream(source.train, config, derive_seed(seed, "pretrain", kind, done),
+                                       config.supervision == "supervised")
+        if pool:
+            trainer.target.paths = _sandwich(net, seed, preset.search.max_skip, done)
+        calibration = batch_stream(source.train, config, derive_seed(seed, "pretrain", "calibrate", done),
+                                   with_labels=False, shard=False)
         n = min(chunk, steps - done)
         trainer.run(n, f"pretrain {kind} {done + n}/{steps}", progress)
         done += n
@@ -171,11 +211,13 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         state = {"kind": kind, "source": source_name, "retexture": preset.train.retexture, "preset": preset.name,
                  "seed": seed, "pairs": len(source.train), "steps": steps, "steps_done": done, "init": start,
                  "curve": curve, **(meta or {})}
+        _save_optimizer(folder.parent, done, trainer)  # before the weights: a resume finds the state of its step
         save_checkpoint(folder, net.state_dict(), _manifest(net, state))
         if pool:  # the base network is the pool's base path
             base = net.subnet(BASE_GENOTYPE)
             save_checkpoint(base_folder, base.state_dict(), _manifest(base, {**state, "kind": "base",
                                                                                        "from_pool": True}))
+        _drop_optimizers(folder.parent, keep=done)
     return {"kind": kind, "steps": steps, "parameters": count_parameters(net), "curve": curve}
 
 
@@ -204,7 +246,7 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     summary = {"source": source_name, "init": None if init is None else init.describe(),
                "retexture": preset.train.retexture, "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
-    (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "pretrain.json", json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name)
     return summary
 
@@ -236,7 +278,7 @@ def pretrain_curriculum(out: str | os.PathLike, preset: Preset, steps: int, name
     summary["curriculum"] = {"name": name, "stages": [
         {"stage": d["stage"], "folder": d["folder"], "source": d["summary"]["source"], "seed": d["summary"]["seed"],
          "networks": list(d["summary"]["runs"]), "steps": steps} for d in done]}
-    (out / "pretrain.json").write_text(json.dumps(summary, indent=2))
+    write_text(out / "pretrain.json", json.dumps(summary, indent=2))
     plot_curriculum(done, out / "pretrain.png")
     return summary
 

@@ -15,12 +15,12 @@ import contextlib
 import json
 import logging
 import math
-import os
 from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
+from ragstereo.core.files import checked_name, make_folder, write_text
 from ragstereo.core import distributed
 from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
@@ -80,9 +80,7 @@ def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: 
 def _write_json(path: Path, data: dict) -> None:
     if not distributed.is_main():
         return
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    os.replace(tmp, path)
+    write_text(path, json.dumps(data, indent=2))
 
 
 # Bumped by every change that alters what a run computes for the same settings and seed (1: until
@@ -116,11 +114,11 @@ def resolved_settings(strategy: Strategy, benchmark: str, preset: str) -> dict:
     return resolved
 
 
-def _differences(saved, now, prefix: str = "") -> list[str]:
+def differences(saved, now, prefix: str = "") -> list[str]:
     """Dotted keys where two plain-data trees differ."""
     if isinstance(saved, dict) and isinstance(now, dict):
         keys = sorted(set(saved) | set(now))
-        return [d for k in keys for d in _differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
+        return [d for k in keys for d in differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
     return [] if saved == now else [prefix.rstrip(".")]
 
 
@@ -135,7 +133,7 @@ def _check_resume(out: Path, run: dict, strategy: Strategy, names: list[str], se
         if run.get("supervision", "supervised") != settings["supervision"]:
             raise ValueError(f"{out} holds a run of another supervision; choose a new --out")
         return
-    changed = _differences(run["settings"], settings)
+    changed = differences(run["settings"], settings)
     if changed:
         shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
         raise ValueError(f"{out} holds a run with other settings ({shown}); resume it with the same options "
@@ -162,7 +160,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     if config is not None and distributed.is_main():
         import yaml
 
-        (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+        write_text(out / "config.yaml", yaml.safe_dump(config, sort_keys=False))
     strategy.begin(stream)
     for i in range(done, len(stream)):
         if stop_after is not None and i >= stop_after:
@@ -173,8 +171,8 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         info = strategy.learn(scene, i) or {}
         seconds["learn"].append(clock.read()["wall"])
         if distributed.is_main():
-            (out / "scenes").mkdir(exist_ok=True)
-        _write_json(out / "scenes" / f"{i}-{scene.name}.json", info)  # search and growth logs, path
+            make_folder(out / "scenes", out)
+        _write_json(out / "scenes" / f"{i}-{checked_name(scene.name)}.json", info)  # search and growth logs, path
         strategy.context.logger.scene_log(scene.name, info)
         rows = _evaluate_scene(strategy, stream, i, progress, clock, seconds)
         epe.append(rows["epe"])

@@ -15,11 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import safe_open
+from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
 import ragstereo
-from ragstereo.core.files import file_mode
+from ragstereo.core.files import checked_target, file_mode
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -36,14 +36,19 @@ def model_digest(manifest: dict[str, Any]) -> str:
 
 
 def save_checkpoint(directory: str | os.PathLike, tensors: dict[str, torch.Tensor], manifest: dict[str, Any]) -> Path:
-    """Write ``tensors`` and ``manifest`` (plain JSON data) to ``directory`` atomically."""
+    """Write ``tensors`` and ``manifest`` (plain JSON data) to ``directory`` atomically. Neither
+    ``directory`` nor its manifest may be a symbolic link (see ``files.checked_target``)."""
     directory = Path(directory)
+    checked_target(directory / MANIFEST, directory.parent)
     directory.mkdir(parents=True, exist_ok=True)
     flat = {k: v.detach().to("cpu").contiguous() for k, v in tensors.items()}
     fd, tmp = tempfile.mkstemp(prefix=".weights.", suffix=".safetensors", dir=directory)
     os.close(fd)
     try:
-        save_file(flat, tmp, metadata={"model_digest": model_digest(manifest)})
+        try:
+            save_file(flat, tmp, metadata={"model_digest": model_digest(manifest)})
+        except SafetensorError as exc:  # a full disk, a quota: say so as any other write would
+            raise OSError(f"{directory}: the weights could not be written ({exc})") from None
         os.chmod(tmp, file_mode())  # mkstemp's (and safetensors') 0600 -> what the umask gives a new file
         digest = hashlib.sha256(Path(tmp).read_bytes()).hexdigest()[:16]
         weights = f"weights-{digest}.safetensors"

@@ -15,6 +15,8 @@ from typing import Sequence
 import torch
 import torch.distributed as dist
 
+from ragstereo.core.launch import launch_environment
+
 
 def is_distributed() -> bool:
     return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
@@ -32,16 +34,28 @@ def is_main() -> bool:
     return rank() == 0
 
 
+JOIN_TIMEOUT = 120  # seconds to wait for the other ranks to join (RAGSTEREO_JOIN_TIMEOUT overrides)
+
+
 def init_from_environment(device_name: str = "auto") -> torch.device | None:
     """Join the process group ``torchrun`` describes (``WORLD_SIZE`` > 1); returns this rank's
-    device, or None when not launched distributed. gloo on CPU, NCCL on CUDA."""
-    if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
+    device, or None when not launched distributed. gloo on CPU, NCCL on CUDA. The wait for the other
+    ranks is bounded (``JOIN_TIMEOUT``); a launch that never completes ends in a RuntimeError."""
+    from datetime import timedelta
+
+    if launch_environment()["WORLD_SIZE"] <= 1:
         return None
     use_cuda = device_name != "cpu" and torch.cuda.is_available()
     if not dist.is_initialized():
-        dist.init_process_group("nccl" if use_cuda else "gloo")
+        timeout = float(os.environ.get("RAGSTEREO_JOIN_TIMEOUT", JOIN_TIMEOUT))
+        try:
+            dist.init_process_group("nccl" if use_cuda else "gloo", timeout=timedelta(seconds=timeout))
+        except (RuntimeError, ValueError, dist.DistStoreError) as exc:
+            raise RuntimeError(f"could not join the {os.environ.get('WORLD_SIZE')} processes that WORLD_SIZE and "
+                               f"MASTER_ADDR describe within {timeout:.0f} s ({str(exc).splitlines()[0]}); unset "
+                               "them to run in one process") from None
     if use_cuda:
-        local = int(os.environ.get("LOCAL_RANK", "0"))
+        local = launch_environment()["LOCAL_RANK"]
         torch.cuda.set_device(local)
         return torch.device("cuda", local)
     return torch.device("cpu")

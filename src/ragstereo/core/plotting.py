@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
+from ragstereo.core.files import atomic_path
 
 
 def pyplot():
@@ -18,8 +17,8 @@ def pyplot():
 
 def save_figure(fig, path, dpi: int = 120) -> None:
     """Save ``fig`` to ``path`` through a temporary file beside it, then close it."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-    os.replace(tmp, path)
-    pyplot().close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
+    finally:
+        pyplot().close(fig)

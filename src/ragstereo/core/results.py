@@ -16,6 +16,8 @@ import re
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from ragstereo.core.files import write_text
+
 
 @dataclass(frozen=True)
 class Errors:
@@ -96,10 +98,7 @@ class RunResults:
 
     def write(self, path: str | os.PathLike) -> None:
         """Write atomically (a temporary beside ``path``, then a rename)."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(json.dumps(self.to_dict(), indent=2))
-        os.replace(tmp, path)
+        write_text(path, json.dumps(self.to_dict(), indent=2))
 
     @classmethod
     def from_dict(cls, data: dict, where: str = "results") -> "RunResults":

@@ -12,17 +12,13 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import re
-import tempfile
-from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from ragstereo.core.files import atomic_path, file_mode  # noqa: F401 (the readers' writers use them)
+from ragstereo.core.files import atomic_path, file_mode, staged_directory  # noqa: F401 (the writers use them)
 
 # Virtual KITTI 2 camera (all scenes and variants share it).
 VKITTI2_FOCAL = 725.0087
@@ -40,40 +36,14 @@ class FormatError(ValueError):
         self.reason = reason
 
 
-@contextmanager
-def staged_directory(path: str | os.PathLike, replace: bool = False,
-                     finished: Callable[[Path], bool] | None = None) -> Iterator[Path]:
-    """Yield a fresh temporary folder beside ``path``; on success it takes ``path``'s place.
-
-    ``path`` may be absent or an empty folder; with ``replace`` an existing folder is removed
-    first. On failure the temporary folder goes and ``path`` is left as it was. ``finished``
-    tells whether ``path`` already holds what we wrote: when another process writing the same
-    content put its copy in place first, ours is dropped and theirs kept.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.partial-", dir=path.parent))
-    try:
-        yield tmp
-        if finished is not None and finished(path):
-            return
-        try:
-            if path.exists():
-                shutil.rmtree(path) if replace else path.rmdir()
-            os.replace(tmp, path)
-        except OSError:
-            if finished is None or not finished(path):  # not a concurrent writer's finished copy
-                raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _open_image(path: str | os.PathLike) -> Image.Image:
+def _open_image(path: str | os.PathLike, max_pixels: int | None = None) -> Image.Image:
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, "a folder, not an image file" if path.is_dir() else "no such file")
     try:
         img = Image.open(path)
+        if max_pixels is not None and img.size[0] * img.size[1] > max_pixels:  # from the header, before decoding
+            raise FormatError(path, f"{img.size[0]} x {img.size[1]} is more than the {max_pixels:,} pixels allowed")
         img.load()
     except UnidentifiedImageError as exc:
         raise FormatError(path, "not an image file (corrupt or unknown format)") from exc
@@ -88,9 +58,10 @@ def _open_image(path: str | os.PathLike) -> Image.Image:
 # Stereo images
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read a PNG/JPEG colour image as float32 (H, W, 3) in [0, 1]."""
-    img = _open_image(path)
+def read_image(path: str | os.PathLike, max_pixels: int | None = None) -> np.ndarray:
+    """Read a PNG/JPEG colour image as float32 (H, W, 3) in [0, 1]; one of more than ``max_pixels``
+    pixels (by its header) is refused before it is decoded."""
+    img = _open_image(path, max_pixels)
     if img.mode in _PNG16_MODES:
         arr = np.asarray(img, dtype=np.float32) / 65535.0
         return np.repeat(arr[..., None], 3, axis=2)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+from ragstereo.core.files import write_text
 
 
 class LayoutError(FileNotFoundError):
@@ -81,10 +82,7 @@ def read_split_list(path: Path) -> list[str]:
 
 
 def write_split_list(path: Path, rel_paths: Sequence[str]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text("".join(f"{p}\n" for p in rel_paths))
-    os.replace(tmp, path)
+    write_text(path, "".join(f"{p}\n" for p in rel_paths))
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")

@@ -122,6 +122,10 @@ def save_adapted(source: str | Path, model, out: str | Path, adaptation: dict) -
     missing = [k for k in state if k not in tensors]
     if missing:
         raise ValueError(f"the adapted weights do not match the checkpoint's ({missing[0]} is not in it)")
+    broken = [k for k, v in state.items() if v.is_floating_point() and not torch.isfinite(v).all()]
+    if broken:
+        raise ValueError(f"the adapted weights are not finite ({broken[0]} and {len(broken) - 1} more hold NaN or "
+                         "infinity; a learning rate too large?): the model is not saved")
     tensors = {**tensors, **{k: v.detach().cpu().contiguous() for k, v in state.items()}}
     return save_checkpoint(out, tensors, {**manifest, "adapted": {**adaptation, "from": str(Path(source).resolve())}})
 

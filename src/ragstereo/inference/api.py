@@ -19,7 +19,8 @@ import torch
 
 from ragstereo.inference.adaptation import refined
 from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed
-from ragstereo.inference.tiling import choose_scale, forward_in_strips, plan_strips, rescaled, scaled_size
+from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
+                                         plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
 from ragstereo.train.trainer import precision
 
@@ -80,6 +81,7 @@ class Model:
         pair = self._tensor(left), self._tensor(left if right is None else right)
         if pair[0].shape != pair[1].shape:
             raise ValueError(f"left {tuple(pair[0].shape[2:])} and right {tuple(pair[1].shape[2:])} differ in size")
+        check_min_size(*pair[0].shape[2:])
         if scale is not None and not 0 < scale <= 16:
             raise ValueError(f"the scale must be above 0 and at most 16, got {scale}")
         self.network.select(scene)
@@ -100,7 +102,7 @@ class Model:
         with torch.inference_mode(), precision(self.device, bf16):
             disp = rescaled(run, scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen)
-        return np.clip(disp, 0.0, None)
+        return np.clip(finite_answer(disp, "refine_lr" if refine else None), 0.0, None)
 
     def route(self, left) -> str:
         """The scene the router picks for the left view (a model without a router: its default path)."""

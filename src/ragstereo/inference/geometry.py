@@ -33,6 +33,13 @@ class StereoCamera:
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
                 raise ValueError(f"the camera's {name} must be a positive number, got {value}")
+        for name in ("doffs", "cx", "cy"):
+            value = getattr(self, name)
+            if value is not None and not np.isfinite(value):
+                raise ValueError(f"the camera's {name} must be a finite number, got {value}")
+        if not np.isfinite(np.float32(self.focal * self.baseline)):  # every depth is focal x baseline / disparity
+            raise ValueError(f"the camera's focal x baseline ({self.focal:g} x {self.baseline:g}) is too large for "
+                             "a depth in float32; check the units (px and metres)")
 
 
 def _numbers(text: str) -> list[float]:

@@ -36,6 +36,16 @@ def fill_gaps(disp: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return out
 
 
+BLOCKS = range(1, 52, 2)  # OpenCV's SGBM takes an odd block; past 51 px it crashes or matches nothing
+
+
+def check_block(block: int) -> int:
+    """``block`` where SGBM can use it (odd, 1-51); else a ValueError."""
+    if isinstance(block, bool) or not isinstance(block, int) or block not in BLOCKS:
+        raise ValueError(f"the SGBM block size must be odd, from 1 to 51 px, got {block!r}")
+    return block
+
+
 def sgbm_disparity(left: np.ndarray, right: np.ndarray, max_disp: int, block: int = 5,
                    fill: bool = True) -> np.ndarray:
     """Disparity (H, W) of a float RGB pair in [0, 1] by semi-global block matching.
@@ -43,6 +53,7 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, max_disp: int, block: in
     Invalid matches (occlusions, failed uniqueness checks) are filled with :func:`fill_gaps`
     when ``fill``, so the result is dense like a learned model's; otherwise they are 0.
     """
+    check_block(block)
     cv2 = _cv2()
     num = int(np.ceil(max(max_disp, 16) / 16) * 16)
     to_grey = lambda im: cv2.cvtColor(np.clip(im * 255, 0, 255).astype(np.uint8), cv2.COLOR_RGB2GRAY)

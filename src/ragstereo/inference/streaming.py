@@ -25,10 +25,11 @@ import torch
 from PIL import Image
 from tqdm import tqdm
 
+from ragstereo.core.files import make_folder, open_append, write_text
 from ragstereo.data import formats
 from ragstereo.data.records import IMAGE_SUFFIXES, LayoutError
-from ragstereo.core.locks import folder_lock
-from ragstereo.inference.tiling import check_size
+from ragstereo.core.locks import LOCK_FILES, folder_lock
+from ragstereo.inference.tiling import check_size, finite_answer
 from ragstereo.tasks.metrics import d1_all, epe
 from ragstereo.router.router import majority
 
@@ -57,6 +58,12 @@ def read_frames(source: str | os.PathLike) -> list[Frame]:
         raise LayoutError(f"{source}: no such folder or frame list")
     if not frames:
         raise LayoutError(f"{source}: no frames")
+    names: dict[str, Frame] = {}
+    for f in frames:  # a frame's outputs are named by it: two frames of one name would share them
+        if f.name in names:
+            raise LayoutError(f"{source}: {names[f.name].left.name} and {f.left.name} would both write the outputs "
+                              f"of frame {f.name!r}; rename one")
+        names[f.name] = f
     for f in frames:
         for path in (f.left, f.right) + ((f.disparity,) if f.disparity else ()):
             if not path.is_file():
@@ -144,8 +151,8 @@ def infer_stream(model, frames: list[Frame], out: str | os.PathLike, device: tor
         done = {r["frame"] for r in rows}
         raw = [scenes.index(r["routed"]) for r in rows if "routed" in r] if model.routed else []
         for sub in ("disparity", "color") + (("depth", "points") if camera is not None else ()):
-            (out / sub).mkdir(exist_ok=True)
-        with open(out / PROGRESS, "a") as log, torch.inference_mode(adapter is None):
+            make_folder(out / sub, out)
+        with open_append(out / PROGRESS) as log, torch.inference_mode(adapter is None):
             for frame in tqdm(frames, desc="stream", unit="frame", disable=not progress):
                 if frame.name in done:
                     continue
@@ -183,17 +190,17 @@ def _resume_rows(out: Path, identity: dict) -> list[dict]:
     """The rows of the frames an interrupted stream into ``out`` finished ([] for a new folder)."""
     progress = out / PROGRESS
     if not progress.is_file():
-        if out.exists() and any(p.name != ".lock" for p in out.iterdir()):
+        if out.exists() and any(p.name not in LOCK_FILES for p in out.iterdir()):
             raise FileExistsError(f"{out} is not empty and holds no interrupted stream; choose a new --out")
         out.mkdir(parents=True, exist_ok=True)
-        progress.write_text(json.dumps(identity) + "\n")
+        write_text(progress, json.dumps(identity) + "\n")
         return []
     entries = []
     for line in progress.read_text().splitlines():
         try:
             entries.append(json.loads(line))
         except json.JSONDecodeError:  # a row cut short by a crash: that frame and any after it run again
-            progress.write_text("".join(json.dumps(e) + "\n" for e in entries))
+            write_text(progress, "".join(json.dumps(e) + "\n" for e in entries))
             break
     saved, rows = (entries[0] if entries else {}), entries[1:]
     if saved != identity:
@@ -239,7 +246,7 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
     row.update({"routed": scenes[raw[-1]] if model.routed else scenes[k], "scene": scenes[k],
                 "route_ms": round(route_ms, 2), "stereo_ms": round(stereo_ms, 2),
                 "total_ms": round(route_ms + stereo_ms, 2)})
-    d = np.clip(disp[0].float().cpu().numpy(), 0.0, None)
+    d = np.clip(finite_answer(disp[0].float().cpu().numpy(), "adapt_lr" if adapter is not None else None), 0.0, None)
     formats.write_disparity(out / "disparity" / f"{frame.name}.{fmt}", d, fmt=fmt)
     formats.write_color_disparity(out / "color" / f"{frame.name}.png", d, max_disp=model.config.maxdisp)
     if frame.disparity is not None:
@@ -247,7 +254,7 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
         if valid.any():
             row["epe"] = round(epe(d, gt, valid), 4)
             row["d1"] = round(d1_all(d, gt, valid), 4)
-            (out / "error").mkdir(exist_ok=True)
+            make_folder(out / "error", out)
             with formats.atomic_path(out / "error" / f"{frame.name}.png") as tmp:
                 Image.fromarray(formats.colorize_error(d, gt, valid)).save(tmp, format="PNG")
     if frame.scene is not None:

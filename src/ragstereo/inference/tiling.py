@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from ragstereo.inference.model import ContinualModel
@@ -53,9 +54,28 @@ def plan_strips(config: NetConfig, height: int, width: int, max_pixels: int | No
     return fits[-1]
 
 
+def finite_answer(answer: np.ndarray, suspect: str | None = None) -> np.ndarray:
+    """``answer`` where every value is finite; else a ValueError (``suspect`` names the likely cause)."""
+    if not np.isfinite(answer).all():
+        hint = f" (the {suspect.replace('_', '-')} too large?)" if suspect else ""
+        raise ValueError(f"the network answered NaN or infinite values on {int((~np.isfinite(answer)).sum())} "
+                         f"pixels{hint}; nothing is written")
+    return answer
+
+
+MIN_SIDE = 16  # px: below it the cost volume has no room for a disparity, and every answer is made up
+
+
+def check_min_size(height: int, width: int) -> None:
+    """Refuse a pair too small to match (either side under ``MIN_SIDE`` px)."""
+    if min(height, width) < MIN_SIDE:
+        raise ValueError(f"a {width} x {height} pair is too small to match: both sides need at least {MIN_SIDE} px")
+
+
 def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
-    """Refuse a pair that cannot run whole (``stream`` runs every frame whole): one over
-    ``max_pixels``, or one that :func:`plan_strips` would split for this machine's memory."""
+    """Refuse a pair that cannot run whole (``stream`` runs every frame whole): one under ``MIN_SIDE``,
+    one over ``max_pixels``, or one that :func:`plan_strips` would split for this machine's memory."""
+    check_min_size(height, width)
     if plan_strips(config, height, width, max_pixels) is not None:
         need, have = inference_bytes(config, height, width), available_memory()
         raise ValueError(f"a {width} x {height} pair needs about {need / 1e9:.1f} GB with this model and "

@@ -20,6 +20,7 @@ import torch
 from torch.utils.data import BatchSampler, DataLoader, RandomSampler
 from tqdm import tqdm
 
+from ragstereo.core.files import open_append
 from ragstereo.core import distributed
 from ragstereo.data.dataset import SceneDataset, load_record
 from ragstereo.data.records import StereoRecord
@@ -198,9 +199,8 @@ class JsonlLog:
     def __call__(self, **record) -> None:
         if self.path is None or not distributed.is_main():
             return
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         record = {**self.context, **record, "time": round(time.time(), 3)}
-        with open(self.path, "a") as fh:
+        with open_append(self.path) as fh:
             fh.write(json.dumps(record) + "\n")
         if self.mirror is not None:
             self.mirror.record(record)
@@ -312,6 +312,24 @@ class Trainer:
         if val:
             last_val = self.validate(val, desc)
         return {"val": last_val, "seconds": time.perf_counter() - start, "final_loss": self.running}
+
+    def optimizer_state(self) -> tuple[dict[str, torch.Tensor], dict]:
+        """The optimizer's state as flat tensors (``<param index>.<key>``) and plain data (its groups)."""
+        state = self.optimizer.state_dict()
+        tensors = {f"{i}.{k}": v for i, entry in state["state"].items() for k, v in entry.items()}
+        return tensors, {"param_groups": state["param_groups"]}
+
+    def load_optimizer_state(self, tensors: dict[str, torch.Tensor], data: dict) -> None:
+        """Restore what :meth:`optimizer_state` gave (the schedule is the caller's: it steps it)."""
+        params = [p for group in self.optimizer.param_groups for p in group["params"]]
+        state: dict[int, dict] = {}
+        for key, value in tensors.items():
+            index, name = key.split(".", 1)
+            param = params[int(index)]
+            if value.shape == param.shape:  # in the parameter's memory layout (channels-last 3-D convolutions):
+                value = torch.empty_like(param, dtype=value.dtype).copy_(value)  # the fused step reads them alike
+            state.setdefault(int(index), {})[name] = value.to(self.device)
+        self.optimizer.load_state_dict({"state": state, "param_groups": data["param_groups"]})
 
     def validate(self, records: Sequence[StereoRecord], desc: str = "val") -> dict:
         self.model.eval()

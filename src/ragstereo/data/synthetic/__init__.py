@@ -247,7 +247,7 @@ def write_stream(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         return root
     schedule = stream_schedule(specs, frames, switch_every, seed)
     by_name = {s.name: s for s in specs}
-    with formats.staged_directory(root, replace=True) as tmp:
+    with formats.staged_directory(root, replace=True, owned=_stream_files) as tmp:
         jobs = [(tmp, by_name[scene], size, seed, STREAM_OFFSET + k, k) for k, scene in enumerate(schedule)]
         _render(_write_stream_frame, jobs, workers, progress, "stream", "frame")
         lines = [f"left/{k:06d}.png right/{k:06d}.png disparity/{k:06d}.png {scene}\n"
@@ -255,6 +255,15 @@ def write_stream(out: str | os.PathLike, specs: Sequence[SceneSpec], size: Rende
         (tmp / STREAM_LIST).write_text("".join(lines))
         (tmp / "stream.json").write_text(json.dumps(meta, indent=2))
     return root
+
+
+def _stream_files(root: Path) -> set[str]:
+    """The files an earlier ``write_stream`` wrote into ``root`` (by its frame list)."""
+    try:
+        lines = (root / STREAM_LIST).read_text().splitlines()
+    except (OSError, UnicodeDecodeError):
+        return set()
+    return {STREAM_LIST, "stream.json"} | {p for line in lines for p in line.split()[:3]}
 
 
 def _write_stream_frame(job) -> None:
