@@ -28,3 +28,20 @@ def test_the_parsers_preset_names_are_the_presets():
     from ragstereo.continual.presets import PRESETS
 
     assert PRESET_NAMES == tuple(PRESETS)
+
+
+def test_the_parsers_source_and_curriculum_names_are_the_real_ones():
+    from ragstereo.cli.common import CURRICULUM_NAMES, SOURCE_NAMES
+    from ragstereo.continual.pretrain import CURRICULA
+    from ragstereo.data.benchmarks import PRETRAINING_SOURCES
+
+    assert SOURCE_NAMES == PRETRAINING_SOURCES and CURRICULUM_NAMES == tuple(CURRICULA)
+
+
+def test_the_command_line_parses_without_torch():
+    import subprocess
+    import sys
+
+    code = "import sys, ragstereo.cli; ragstereo.cli.build_parser(); print('torch' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() \
+        == "False"

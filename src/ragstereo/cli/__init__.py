@@ -10,13 +10,10 @@ import logging
 import os
 import sys
 
-from ragstereo.core.checkpoint import CheckpointError
 from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, DISTRIBUTED_COMMANDS, load_stream, resolve_device
 from ragstereo.core.launch import launch_environment
 from ragstereo.cli.run_settings import resolve_preset
-from ragstereo.data.formats import FormatError
-from ragstereo.data.records import LayoutError
 
 __all__ = ["build_parser", "main", "load_stream", "resolve_device", "resolve_preset"]
 
@@ -58,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
             if launch["WORLD_SIZE"] > 1 and launch["RANK"] > 0:
                 sys.stdout = open(os.devnull, "w")  # under torchrun only rank 0 speaks
         return run(args)
-    except (FormatError, LayoutError, CheckpointError, ValueError, RuntimeError) as exc:
+    except (ValueError, RuntimeError) as exc:  # FormatError, CheckpointError, FolderOwned, ... are ValueErrors
         print(f"ragstereo {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full disk, a read-only folder, ...: the file and the cause, no traceback

@@ -54,6 +54,9 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
 
 
 PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.continual.presets.PRESETS, named here so that parsing imports no torch
+SOURCE_NAMES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots",  # data.benchmarks.PRETRAINING_SOURCES
+                "synthetic-dots-surfaces")
+CURRICULUM_NAMES = ("dots",)  # continual.pretrain.CURRICULA
 
 
 def scene_name(text: str) -> str:

@@ -9,11 +9,9 @@ import os
 from pathlib import Path
 
 from ragstereo.core.files import write_text
-from ragstereo.cli.common import (command, device_option, number, pick_scene, preset_option, resolve_device,
-                                   scene_options)
-from ragstereo.data.benchmarks import PRETRAINING_SOURCES
+from ragstereo.cli.common import (CURRICULUM_NAMES, SOURCE_NAMES, command, device_option, number, pick_scene,
+                                   preset_option, resolve_device, scene_options)
 from ragstereo.core.locks import folder_lock
-from ragstereo.continual.pretrain import CURRICULA
 from ragstereo.core.seeds import seed_everything
 
 
@@ -97,11 +95,11 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     preset_option(p)
     p.add_argument("--steps", type=number(int, at_least=1, at_most=10 ** 7), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
-    p.add_argument("--curriculum", choices=tuple(CURRICULA), help="pretrain in stages, each from the one before, as "
+    p.add_argument("--curriculum", choices=CURRICULUM_NAMES, help="pretrain in stages, each from the one before, as "
                    "the shipped cpu base was: dots = synthetic-dots (base network), synthetic-dots-surfaces (base "
                    "network), synthetic-dots-surfaces again with seed + 1 (base network), then the weight pool on it from there; the stages "
                    "before the last go to OUT/stages, --steps and --pairs hold for each (not with --source)")
-    p.add_argument("--source", choices=PRETRAINING_SOURCES,
+    p.add_argument("--source", choices=SOURCE_NAMES,
                    help="what to pretrain on (default synthetic-flying): the flying boxes, the boxes with a floor "
                    "at a random height and slanted planes, random-dot pairs of random planes (only matching "
                    "explains them), or those planes with dots of their own, faint ones too, and a camera (a second "
@@ -148,7 +146,7 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
             for stage in summary["curriculum"]["stages"][:-1]:
                 print(f"stage {stage['stage']}: {stage['source']}, seed {stage['seed']} -> {stage['folder']}")
         else:
-            summary = pretrain(args.out, preset, steps, source_name=args.source or PRETRAINING_SOURCES[0], **options)
+            summary = pretrain(args.out, preset, steps, source_name=args.source or SOURCE_NAMES[0], **options)
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
