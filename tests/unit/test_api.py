@@ -62,3 +62,19 @@ def test_predict_keeps_scale_1_where_the_range_fits():
     left, right = _dots_pair(12)
     disparity = model.predict(left, right)
     assert model.last.chosen and model.last.scale == 1.0 and abs(float(np.median(disparity[20:-20, 40:-20])) - 12) < 2
+
+
+def test_run_is_the_function_the_command_line_calls(tmp_path, smoke_rag_run):
+    import json
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(smoke_rag_run, copy)
+    results = ragstereo.run("rag", preset="smoke", out=copy, device="cpu", progress=False)  # finished: nothing learned
+    saved = json.loads((smoke_rag_run / "results.json").read_text())
+    np.testing.assert_array_equal(np.array(results.epe, float), np.array(saved["epe"], float))  # NaN above the diagonal
+    assert (results.fae.epe, results.fae.d1) == (saved["fae"]["epe"], saved["fae"]["d1"]) and results.method == "rag"
+    with pytest.raises(ValueError, match="other settings"):  # a finished run is resumed only as it was run
+        ragstereo.run("rag", preset="smoke", out=copy, steps=7, device="cpu", progress=False)
+    with pytest.raises(ValueError, match="supervision must be self or supervised"):
+        ragstereo.learn(copy, tmp_path, "night", tmp_path / "learned", supervision="labels")

@@ -199,42 +199,19 @@ def _stream_options(p: argparse.ArgumentParser) -> None:
 
 @command("stream", "continuous inference over a sequence of stereo frames, routed per frame")(_stream_options)
 def cmd_stream(args: argparse.Namespace) -> int:
-    from ragstereo.inference.model import load_model
-    from ragstereo.inference.streaming import infer_stream, read_frames
+    from ragstereo.inference.api import stream
 
     device = resolve_device(args.device)
-    frames = read_frames(args.frames)
-    model, _ = load_model(model_dir(args.model), device)
-    if model.config.task == "depth":
-        raise ValueError(f"{args.model} is a depth model; stream runs stereo models (predict reads one frame of a "
-                         "depth model)")
-    if args.scene:
-        model.select(args.scene)
-    if args.router:
-        model.use_router(args.router)
-    window = args.window if args.window is not None else (model.router().config.window if model.routers else 1)
-    settings = {"model": str(model_dir(args.model).resolve()), "scene": args.scene, "router": args.router}
-    adapter = None
-    if args.save is not None and args.adapt == "none":
-        raise ValueError("--save writes an adapted model: it needs --adapt mad or full")
-    if args.save is not None and (args.save / "manifest.json").is_file():
-        raise FileExistsError(f"{args.save} holds a model already; choose a new --save folder")
-    if args.adapt != "none":
-        from ragstereo.inference.adaptation import OnlineAdapter
-
-        adapter = OnlineAdapter(model, args.adapt, args.adapt_lr)
-        settings["adapt_lr"] = args.adapt_lr
-    s = infer_stream(model, frames, args.out, device, window, args.format, oracle=args.oracle,
-                     skip_bad=args.skip_bad, settings=settings, camera=resolve_camera(args),
-                     edge_threshold=args.edge_threshold, adapter=adapter)
-    if adapter is not None:
-        print(f"adapted online ({args.adapt}, lr {args.adapt_lr:g}) on {adapter.steps} frames; MAD block "
-              f"probabilities now {adapter.summary()['block_probabilities']}")
-        if args.save is not None:
-            from ragstereo.inference.adaptation import save_adapted
-
-            save_adapted(model_dir(args.model), model, args.save, {**adapter.summary(), "frames": str(args.frames)})
-            print(f"adapted model: {args.save}")
+    s = stream(args.model, args.frames, args.out, device=device, scene=args.scene, router=args.router,
+               window=args.window, fmt=args.format, oracle=args.oracle, skip_bad=args.skip_bad,
+               camera=resolve_camera(args), edge_threshold=args.edge_threshold, adapt=args.adapt,
+               adapt_lr=args.adapt_lr, save=args.save)
+    if "adaptation" in s:
+        a = s["adaptation"]
+        print(f"adapted online ({a['mode']}, lr {a['lr']:g}) on {a['steps']} frames; MAD block "
+              f"probabilities now {a['block_probabilities']}")
+        if "saved" in a:
+            print(f"adapted model: {a['saved']}")
     print(f"{s['frames']} frames -> {args.out} (disparity/, color/, frames.csv, summary.json)")
     for bad in s["skipped"]:
         print(f"skipped {bad['frame']}: {bad['reason']}")

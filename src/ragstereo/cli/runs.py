@@ -16,38 +16,16 @@ from ragstereo.core.locks import folder_lock
 from ragstereo.core.seeds import seed_everything
 
 
-def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
-    """Run (or resume) one method over ``stream`` into ``out``; returns its results."""
-
-    from ragstereo.continual.runner import run_stream
-    from ragstereo.continual.strategies import StrategyContext, get_strategy
+def _run_method(method: str, preset, stream, out: Path, args, device):
+    """Run (or resume) one method over ``stream`` into ``out`` (``ragstereo.run``'s body), then its report."""
+    from ragstereo.continual.api import run_scenes
     from ragstereo.core.distributed import is_main
-    from ragstereo.train.trainer import JsonlLog
 
-    strategy_cls = get_strategy(method)
-    out.mkdir(parents=True, exist_ok=True)
-    resolved = _resolved_run(method, preset, stream, args, device)
-    proxy = None
-    if args.supervision == "self":
-        proxy = load_stream(preset.selfsup.proxy, None, args.preset, args.seed)[0]
-    mirror = None
-    if getattr(args, "tensorboard", False) and is_main():
-        from ragstereo.core.tensorboard import TensorBoardMirror
-
-        mirror = TensorBoardMirror(out / "tensorboard")
-    from ragstereo.inference.pretrained import resolve_initialisation
-
-    init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
-    context = StrategyContext(preset, device, args.seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
-                              progress=is_main(), supervision=args.supervision, proxy=proxy, init=init)
     print(f"{method} on {args.benchmark} ({len(stream)} scenes: {', '.join(s.name for s in stream)}), "
           f"preset {args.preset}, {device}; run folder {out}")
-    try:
-        results = run_stream(strategy_cls(context), stream, out, args.benchmark, args.preset, args.seed,
-                             progress=is_main(), config=resolved)
-    finally:
-        if mirror is not None:
-            mirror.close()
+    results = run_scenes(method, preset, stream, out, benchmark=args.benchmark, seed=args.seed,
+                         supervision=args.supervision, init=getattr(args, "init", None), device=device,
+                         tensorboard=getattr(args, "tensorboard", False), progress=is_main())
     if is_main():
         from ragstereo.analysis.report import write_report
 
@@ -57,17 +35,10 @@ def _run_method(method: str, preset, stream, out: Path, args, device) -> dict:
 
 def _resolved_run(method: str, preset, stream, args, device) -> dict:
     """The settings a run of ``method`` records in its ``config.yaml`` (what decides its numbers)."""
-    from dataclasses import asdict
+    from ragstereo.continual.api import resolved_run
 
-    from ragstereo.inference.pretrained import resolve_initialisation
-
-    resolved = {"command": "run", "benchmark": args.benchmark, "method": method, "preset": args.preset,
-                "supervision": args.supervision, "seed": args.seed, "device": str(device),
-                "scenes": [s.name for s in stream], "settings": json.loads(json.dumps(asdict(preset)))}
-    init = resolve_initialisation(getattr(args, "init", None) or "pretrained", preset.net)
-    if init is not None:
-        resolved["init"] = init.describe()
-    return resolved
+    return resolved_run(method, preset, [s.name for s in stream], benchmark=args.benchmark, seed=args.seed,
+                        supervision=args.supervision, device=device, init=getattr(args, "init", None))
 
 
 def _check_reusable(run_dir: Path, resolved: dict) -> None:
@@ -255,9 +226,9 @@ def _learn_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scene", required=True, type=scene_name, help="the new scene's name (1-64 letters, digits "
                    "and . _ + -; it names files)")
     p.add_argument("--out", type=Path, required=True, help="where the grown model goes (OUT/model, learn.json)")
-    p.add_argument("--supervision", default="self", choices=["self", "gt"], help="self (default): no ground truth "
-                   "read, search and growth on the colour-transferred proxy, photometric adaptation; gt: the "
-                   "frames' disparities")
+    p.add_argument("--supervision", default="self", choices=["self", "supervised", "gt"], help="self (default): no "
+                   "ground truth read, search and growth on the colour-transferred proxy, photometric adaptation; "
+                   "supervised (or gt): the frames' disparities")
     preset_option(p, default=None, help="default: the settings the model was run with")
     p.add_argument("--held-out", type=number(above=0), default=0.1, help="share of the frames held out (router "
                    "calibration, evaluation), default 0.1")
@@ -268,17 +239,10 @@ def _learn_options(p: argparse.ArgumentParser) -> None:
 @command("learn", "learn a new scene from your own frames into a saved continual model (old scenes untouched)")(
     _learn_options)
 def cmd_learn(args: argparse.Namespace) -> int:
-    from ragstereo.cli.common import model_dir
-    from ragstereo.continual.learn import learn_scene
-    from ragstereo.core.locks import folder_lock
-    from ragstereo.continual.presets import get_preset
-    from ragstereo.inference.streaming import read_frames
+    from ragstereo.continual.api import learn
 
-    frames = read_frames(args.frames)
-    with folder_lock(args.out, "learn folder"):
-        summary = learn_scene(model_dir(args.model), frames, args.scene, args.out, supervision=args.supervision,
-                              preset=get_preset(args.preset) if args.preset else None,
-                              device=resolve_device(args.device), seed=args.seed, held_out=args.held_out)
+    summary = learn(args.model, args.frames, args.scene, args.out, supervision=args.supervision,
+                    preset=args.preset, device=resolve_device(args.device), seed=args.seed, held_out=args.held_out)
     print(f"learned {args.scene!r} from {summary['train']} frames ({len(summary['held_out'])} held out) as scene "
           f"{summary['index']}; the model now knows {', '.join(summary['scenes'])}: {args.out / 'model'}")
     held = summary["held_out_eval"]

@@ -86,9 +86,8 @@ def _study_unseen(args, out: Path) -> Path:
     import json
 
     from ragstereo.cli.common import load_stream, resolve_device
-    from ragstereo.cli.inference import cmd_stream
-    from ragstereo.cli import build_parser
-    from ragstereo.cli.runs import cmd_learn
+    from ragstereo.continual.api import learn
+    from ragstereo.inference.api import stream as run_stream
     from ragstereo.analysis.studies import Variant, unseen_table
 
     device = resolve_device(args.device)
@@ -98,15 +97,12 @@ def _study_unseen(args, out: Path) -> Path:
     night = load_stream("synthetic-night", None, args.preset, 0)[0]
     train_list = _frame_list(out / "frames" / "night-train.txt", night.train)
     test_list = _frame_list(out / "frames" / "night-test.txt", night.test)
-    parse = build_parser().parse_args
     rows = {}
 
-    def stream(name, frames, *extra, model=run):
+    def stream(name, frames, model=run, **options):
         folder = out / name / "stream"
         if not (folder / "summary.json").is_file():
-            if cmd_stream(parse(["stream", "--model", str(model), "--frames", str(frames), "--out", str(folder),
-                                 "--device", args.device, *extra])) != 0:
-                raise RuntimeError(f"the {name} stream failed")
+            run_stream(model, frames, folder, device=device, **options)
         return json.loads((folder / "summary.json").read_text())
 
     base = stream("no-adaptation", test_list)
@@ -114,14 +110,12 @@ def _study_unseen(args, out: Path) -> Path:
                                      "ms per frame": base["total_ms"]}
     for mode in ("mad", "full"):
         saved = out / f"adapt-{mode}" / "model"
-        online = stream(f"adapt-{mode}", train_list, "--adapt", mode, *([] if saved.exists() else ["--save", str(saved)]))
+        online = stream(f"adapt-{mode}", train_list, adapt=mode, save=None if saved.exists() else saved)
         rows[f"online adaptation ({mode})"] = {**_scores(saved, old, night, device), "online EPE": online.get("epe"),
                                                "ms per frame": online["total_ms"]}
     learned = out / "learn"
     if not (learned / "model" / "manifest.json").is_file():
-        if cmd_learn(parse(["learn", "--model", str(run), "--frames", str(train_list), "--scene", "night", "--out",
-                            str(learned), "--device", args.device])) != 0:
-            raise RuntimeError("learn failed")
+        learn(run, train_list, "night", learned, device=device)
     after = stream("learn", test_list, model=learned)  # the model that learned the night scene
     rows["learn the scene, then route"] = {**_scores(learned / "model", old, night, device), "online EPE": None,
                                            "ms per frame": after["total_ms"]}

@@ -4,7 +4,7 @@ The model folder of a ``ragstereo run`` holds its method and settings beside the
 same strategy is rebuilt, loaded, and asked to learn one more scene: the frames the user recorded
 (the folders and lists ``stream`` reads). With ``supervision="self"`` (the default) no ground
 truth of the frames is read: RAG searches and grows on the colour-transferred proxy and adapts
-its new units with the photometric loss, as in self-supervised runs; with ``"gt"`` every frame
+its new units with the photometric loss, as in self-supervised runs; with ``"supervised"`` every frame
 needs a disparity. A seeded share of the frames is held out: it calibrates the router (and is
 evaluated where it has ground truth); the split and its seed go into the manifest. The old
 scenes' units are frozen, so their paths are bit-identical afterwards (RAG, Learn to Grow,
@@ -28,20 +28,21 @@ from ragstereo.inference.model import load_model, model_scenes
 from ragstereo.continual.presets import Preset, preset_from_dict
 from ragstereo.train.trainer import JsonlLog, evaluate
 
-SUPERVISIONS = ("self", "gt")
+SUPERVISIONS = ("self", "supervised")  # as run names them ("gt", the older name, is read as supervised)
 
 
 def frames_scene(frames, name: str, supervision: str, held_out: float, seed: int) -> Scene:
     """A scene of the user's frames: ``held_out`` of them (at least one) split off with ``seed``."""
+    supervision = "supervised" if supervision == "gt" else supervision
     if supervision not in SUPERVISIONS:
         raise ValueError(f"supervision must be one of {SUPERVISIONS}, got {supervision!r}")
     if not 0.0 < held_out < 1.0:
         raise ValueError(f"--held-out must be a share between 0 and 1, got {held_out}")
     if len(frames) < 2:
         raise ValueError(f"learning a scene needs at least 2 frames (some are held out), got {len(frames)}")
-    if supervision == "gt" and any(f.disparity is None for f in frames):
+    if supervision == "supervised" and any(f.disparity is None for f in frames):
         missing = next(f.name for f in frames if f.disparity is None)
-        raise ValueError(f"--supervision gt needs a disparity for every frame; frame {missing} has none")
+        raise ValueError(f"--supervision supervised needs a disparity for every frame; frame {missing} has none")
     records = [StereoRecord(f.left, f.right, f.disparity, name, "kitti") for f in frames]
     train, val = seeded_split(records, 1.0 - held_out, seed, name)
     return Scene(name, train, val, list(val), meta={"split_seed": seed, "held_out": [str(r.left) for r in val]})
@@ -75,6 +76,7 @@ def learn_scene(model_dir: str | os.PathLike, frames, name: str, out: str | os.P
     ``out/model`` (the input folder is never written). Returns the summary also written to
     ``out/learn.json``."""
     out = Path(out)
+    supervision = "supervised" if supervision == "gt" else supervision
     if (out / "model" / "manifest.json").is_file():
         raise FileExistsError(f"{out / 'model'} holds a model already; choose a new --out")
     manifest, tensors = load_checkpoint(model_dir)

@@ -121,3 +121,53 @@ def load_model(path: str | os.PathLike = "pretrained", device: str | torch.devic
     device = torch.device(device)
     network, manifest = load_checkpointed(folder, device)
     return Model(network, manifest, device)
+
+
+def stream(model: str | os.PathLike, frames: str | os.PathLike, out: str | os.PathLike, *,
+           device: str | torch.device = "cpu", scene: str | None = None, router: str | None = None,
+           window: int | None = None, fmt: str = "png", oracle: bool = False, skip_bad: bool = False,
+           camera=None, edge_threshold: float = 1.0, adapt: str = "none", adapt_lr: float = 1e-4,
+           save: str | os.PathLike | None = None, progress: bool = True) -> dict:
+    """``ragstereo stream`` as a function: the model in ``model`` (a run folder or its ``model/``) over
+    ``frames`` (a folder with left/ and right/, or a frame list), routed per frame (``scene`` forces
+    one path, ``router`` picks a router, ``window`` its majority window), into ``out`` (disparity/,
+    color/, frames.csv, summary.json; with a ``camera``, depth/ and points/). ``adapt`` mad or full
+    adapts the model online on each frame's photometric loss; ``save`` then writes the adapted model.
+    Returns the stream's summary (with ``adaptation`` when adapting)."""
+    from ragstereo.inference.streaming import infer_stream, read_frames
+
+    source = Path(model)
+    source = source / "model" if (source / "model" / "manifest.json").is_file() else source
+    if save is not None and adapt == "none":
+        raise ValueError("--save writes an adapted model: it needs --adapt mad or full")
+    if save is not None and (Path(save) / "manifest.json").is_file():
+        raise FileExistsError(f"{save} holds a model already; choose a new --save folder")
+    device = torch.device(device)
+    read = read_frames(frames)
+    network, _ = load_checkpointed(source, device)
+    if network.config.task == "depth":
+        raise ValueError(f"{model} is a depth model; stream runs stereo models (predict reads one frame of a "
+                         "depth model)")
+    if scene:
+        network.select(scene)
+    if router:
+        network.use_router(router)
+    window = window if window is not None else (network.router().config.window if network.routers else 1)
+    settings = {"model": str(source.resolve()), "scene": scene, "router": router}
+    adapter = None
+    if adapt != "none":
+        from ragstereo.inference.adaptation import OnlineAdapter
+
+        adapter = OnlineAdapter(network, adapt, adapt_lr)
+        settings["adapt_lr"] = adapt_lr
+    summary = infer_stream(network, read, out, device, window, fmt, progress=progress, oracle=oracle,
+                           skip_bad=skip_bad, settings=settings, camera=camera, edge_threshold=edge_threshold,
+                           adapter=adapter)
+    if adapter is not None:
+        summary["adaptation"] = {**adapter.summary(), "mode": adapt, "lr": adapt_lr, "steps": adapter.steps}
+        if save is not None:
+            from ragstereo.inference.adaptation import save_adapted
+
+            save_adapted(source, network, save, {**adapter.summary(), "frames": str(frames)})
+            summary["adaptation"]["saved"] = str(save)
+    return summary
