@@ -68,6 +68,11 @@ def test_export_of_a_model_with_a_path_for_a_scene_name_is_refused(tmp_path, cap
     assert main(["export", "--model", str(model), "--out", str(out)]) == 2
     assert "cannot name a file" in capsys.readouterr().err
     assert not (tmp_path / "pwned.onnx").exists() and not out.exists()
+    from ragstereo.core.checkpoint import CheckpointError
+    from ragstereo.inference.model import load_model
+
+    with pytest.raises(CheckpointError, match="scene name '../../../pwned' cannot name a file"):
+        load_model(model)  # refused where it enters: predict, stream, learn and export alike
 
 
 def test_make_synthetic_never_deletes_a_file_it_did_not_write(tmp_path):

@@ -7,6 +7,7 @@ import os
 
 import torch
 
+from ragstereo.core.files import checked_name
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.experts import ExpertBank
@@ -250,6 +251,11 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
         detail = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(f"{directory}: the manifest's {kind} model does not match its weights or is "
                               f"malformed ({detail})") from None
+    for name in dict.fromkeys([*model.scenes, *model.paths]):  # names from data become file names (export, stream)
+        try:
+            checked_name(name)
+        except ValueError as exc:
+            raise CheckpointError(f"{directory}: the manifest's {exc}") from None
     return model.to(device).eval(), manifest
 
 
