@@ -289,3 +289,19 @@ def test_error_colours_follow_the_d1_threshold_on_a_log_scale():
     assert rgb[0, 2].tolist() == [254, 224, 144]        # 4 px and 40 %: over both, 4/3 of the threshold
     assert rgb[0, 3].tolist() == [224, 243, 248]        # 4 px but 4 % of 100: under the 5 % threshold
     assert rgb[0, 4].tolist() == [0, 0, 0]
+
+
+def test_a_disparity_pfm_of_the_wrong_byte_order_or_absurd_values_is_refused(tmp_path):
+    from ragstereo.data.formats import FormatError, read_pfm_disparity, write_pfm
+
+    disparity = np.full((4, 6), 12.5, np.float32)
+    write_pfm(tmp_path / "ok.pfm", disparity)
+    raw = (tmp_path / "ok.pfm").read_bytes()
+    header_end = len(raw) - 4 * disparity.size
+    (tmp_path / "flipped.pfm").write_bytes(raw[:header_end].replace(b"-1", b"1") + raw[header_end:])  # scale sign lies
+    write_pfm(tmp_path / "huge.pfm", np.full((4, 6), 1e30, np.float32))
+    assert read_pfm_disparity(tmp_path / "ok.pfm")[0].max() == 12.5
+    with pytest.raises(FormatError, match="byte order flipped"):
+        read_pfm_disparity(tmp_path / "flipped.pfm")
+    with pytest.raises(FormatError, match="above the 65536 px"):
+        read_pfm_disparity(tmp_path / "huge.pfm")

@@ -25,6 +25,7 @@ VKITTI2_FOCAL = 725.0087
 VKITTI2_BASELINE = 0.532725
 
 _PNG16_MODES = ("I;16", "I;16B", "I;16L", "I")
+MAX_DISPARITY = 65536.0  # px: wider than any stereo image; a larger disparity is a broken file
 
 
 class FormatError(ValueError):
@@ -218,6 +219,12 @@ def read_pfm_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]
     if arr.ndim != 2:
         raise FormatError(path, "expected a greyscale (Pf) disparity PFM, got a colour one")
     valid = np.isfinite(arr) & (arr > 0)
+    if valid.any() and arr[valid].max() > MAX_DISPARITY:
+        raise FormatError(path, f"disparities up to {arr[valid].max():.3g} px, above the {MAX_DISPARITY:g} px any "
+                                "image can hold (the byte order flipped? the scale's sign gives it)")
+    if valid.any() and np.median(arr[valid]) < 1e-20:  # 12.5 px read in the other byte order is 2.6e-41
+        raise FormatError(path, f"a median disparity of {np.median(arr[valid]):.3g} px (the byte order flipped? "
+                                "the scale's sign gives it)")
     return np.where(valid, arr, 0.0).astype(np.float32), valid
 
 
@@ -267,6 +274,12 @@ def read_npy_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]
     if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.floating):
         raise FormatError(path, f"expected a float (H, W) array, got {arr.dtype} {arr.shape}")
     valid = np.isfinite(arr) & (arr > 0)
+    if valid.any() and arr[valid].max() > MAX_DISPARITY:
+        raise FormatError(path, f"disparities up to {arr[valid].max():.3g} px, above the {MAX_DISPARITY:g} px any "
+                                "image can hold (the byte order flipped? the scale's sign gives it)")
+    if valid.any() and np.median(arr[valid]) < 1e-20:  # 12.5 px read in the other byte order is 2.6e-41
+        raise FormatError(path, f"a median disparity of {np.median(arr[valid]):.3g} px (the byte order flipped? "
+                                "the scale's sign gives it)")
     return np.where(valid, arr, 0.0).astype(np.float32), valid
 
 
