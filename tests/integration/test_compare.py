@@ -20,7 +20,7 @@ def test_compare_runs_methods_reuses_them_and_writes_the_table(tmp_path, capsys)
     text = (out / "comparison.md").read_text()
     assert "| finetune |" in text and "FAE EPE (px)" in text and "CPU time (s)" in text
     assert 0 < rows["finetune"]["cpu_seconds"] and fin["seconds"]["cpu_total"] == rows["finetune"]["cpu_seconds"]
-    for name in ("last_row.png", "matrices.png"):
+    for name in ("last_row.png", "matrices.png", "pareto.png"):
         assert (out / name).stat().st_size > 1000
     capsys.readouterr()
     assert main(args) == 0

@@ -29,7 +29,7 @@ def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, cap
     assert separate["arr"] == 0.0  # no growth: a network per scene
     config = yaml.safe_load((out / "searched-grow-feature" / "config.yaml").read_text())
     assert config["settings"]["growth"]["parts"] == ["feature"] and config["method"] == "rag"
-    assert (out / "study.png").stat().st_size > 1000
+    assert (out / "study.png").stat().st_size > 1000 and (out / "pareto.png").stat().st_size > 1000
     # run again: every variant is a finished run, reused, and the table is the same
     assert main(["study", "ablation", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0
     assert (out / "study.md").read_text() == table

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ragstereo.analysis.pareto import plot_pareto
 from ragstereo.core.files import write_text
 from ragstereo.core.results import RunResults, format_results, relabel
 from ragstereo.analysis.search_plots import guard_table, plot_search
@@ -295,6 +296,8 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
     plot_last_rows(rows, out / "last_row.png", task)
     plot_fae_per_seed([r for r in rows if "per_seed" in r], out / "fae_per_seed.png", task)
     plot_matrices(_mean_matrices(results, groups), out / "matrices.png")
+    if plot_pareto(rows, out / "pareto.png", relabel("FAE EPE (px)", task)):
+        text += "\n## Error against size\n\n![FAE against parameters](pareto.png)\n"
     write_text(out / "comparison.md", text)
     return out / "comparison.md"
 

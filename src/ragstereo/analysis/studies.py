@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from ragstereo.analysis.pareto import plot_pareto
 from ragstereo.analysis.report import format_value
 from ragstereo.core.files import write_text
 from ragstereo.core.plotting import pyplot, save_figure
@@ -292,6 +293,10 @@ def write_study(out: str | os.PathLike, study: str, variants: Sequence[Variant],
                                                   **rows[v.name]} for v in variants]}
     write_text(out / "study.json", json.dumps(data, indent=2))
     _plot(rows, variants, out / "study.png", study)
+    points = [{"method": v.name, "params": rows[v.name]["params_per_scene"] * len(first.scenes),
+               "fae_epe": rows[v.name]["fae_epe"], "std": {"fae_epe": rows[v.name]["fae_epe_std"]}} for v in variants]
+    if study in ("ablation", "reusability") and plot_pareto(points, out / "pareto.png"):
+        text += "\n![FAE against parameters](pareto.png)\n"
     write_text(out / "study.md", text)
     return out / "study.md"
 

@@ -1,0 +1,16 @@
+"""The FAE-against-parameters plot and its front."""
+
+from ragstereo.analysis.pareto import pareto_front, plot_pareto
+
+
+def test_the_front_keeps_only_points_nothing_beats_on_both_axes():
+    points = [(100, 1.0), (50, 2.0), (200, 0.5), (120, 1.5), (50, 2.5), (300, 0.5)]
+    assert pareto_front(points) == [1, 0, 2]  # (120, 1.5) is beaten by (100, 1.0); (300, 0.5) ties at more size
+
+
+def test_the_plot_is_written_for_rows_with_sizes_and_skipped_without(tmp_path):
+    rows = [{"method": "rag", "params": 700_000, "fae_epe": 0.75, "std": {"fae_epe": 0.02, "params": 10_000}},
+            {"method": "expert-gate", "params": 2_400_000, "fae_epe": 0.67},
+            {"method": "sgbm (classical)", "params": 0, "fae_epe": 1.2}]
+    assert plot_pareto(rows, tmp_path / "pareto.png") and (tmp_path / "pareto.png").stat().st_size > 1000
+    assert not plot_pareto(rows[2:], tmp_path / "none.png") and not (tmp_path / "none.png").exists()
