@@ -170,7 +170,7 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
         return 0
     path = write_comparison(args.out, results, sgbm, meta)
     print(path.read_text().split("\n\nFAE: mean error")[0])
-    print(f"wrote {path}, comparison.json, last_row.png, fae_per_seed.png, matrices.png")
+    print(f"wrote {path}, comparison.json, last_row.png, fae_per_seed.png, matrices.png, pareto.png")
     return 0
 
 
@@ -215,7 +215,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     with folder_lock(args.out, "comparison folder"):
         path = compare_runs(args.runs, args.out)
     print(path.read_text().split("\n## Error after")[0])
-    print(f"wrote {path}, comparison.json, last_row.png, matrices.png")
+    print(f"wrote {path}, comparison.json, last_row.png, matrices.png, pareto.png")
     return 0
 
 
