@@ -4,7 +4,7 @@ import logging
 
 import torch
 
-from ragstereo.train import trainer
+from ragstereo.train import precision as trainer
 
 
 def _autocast_inside(device, bf16) -> bool:
@@ -16,7 +16,7 @@ def test_bf16_falls_back_to_float32_without_bf16_instructions(monkeypatch, caplo
     monkeypatch.setattr(trainer, "cpu_has_fast_bf16", lambda: False)
     trainer._warn_no_bf16.cache_clear()
     cpu = torch.device("cpu")
-    with caplog.at_level(logging.WARNING, logger="ragstereo.train.trainer"):
+    with caplog.at_level(logging.WARNING, logger="ragstereo.train.precision"):
         assert not _autocast_inside(cpu, True) and not _autocast_inside(cpu, True)
     warnings = [r for r in caplog.records if "no bfloat16 instructions" in r.message]
     assert len(warnings) == 1  # one line per process, not one per forward pass
