@@ -47,6 +47,7 @@ class Box:
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
     material: Material
+    kind: str = ""  # the object class it is labelled as (Car, Pedestrian, Pole); "" for scenery
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,7 @@ class View:
     image: np.ndarray
     depth: np.ndarray
     sky: np.ndarray
+    surface: np.ndarray | None = None  # what each pixel sees: -1 sky, 0 ground, k + 1 box k, then the quads
 
 
 def _ray_grid(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
@@ -236,7 +238,7 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
         if sel.any():
             image[win][sel] = _shade_quad(quad, depth[win][sel], a[win][sel], b[win][sel], s[sel], r[sel], cam,
                                           light, world)
-    return View(image=image, depth=depth, sky=sky)
+    return View(image=image, depth=depth, sky=sky, surface=surface)
 
 
 def _shade_quad(quad: Quad, t, a, b, s, r, cam: Camera, light: np.ndarray, world: World) -> np.ndarray:

@@ -94,14 +94,14 @@ def _vehicles(rng: Rng, count: int, half: float, z_range, camera_x: float, parke
             if abs(xc - camera_x) < lane_w / 2 and z0 < 12:
                 z0 += 12.0  # keep the ego lane clear in front of the camera
         w, hgt, length = rng.uniform(1.7, 2.1), rng.uniform(1.4, 2.6), rng.uniform(3.8, 6.0)
-        boxes.append(_box(xc - w / 2, xc + w / 2, hgt, z0, z0 + length, _vehicle(rng), rng))
+        boxes.append(_box(xc - w / 2, xc + w / 2, hgt, z0, z0 + length, _vehicle(rng), rng, kind="Car"))
     return boxes
 
 
-def _box(x0, x1, height, z0, z1, mat, rng: Rng, cam_height: float = 1.65, lift: float = 0.0) -> Box:
-    """A box standing on the ground (Y = cam_height), ``height`` tall, raised by ``lift``."""
+def _box(x0, x1, height, z0, z1, mat, rng: Rng, cam_height: float = 1.65, lift: float = 0.0, kind: str = "") -> Box:
+    """A box standing on the ground (Y = cam_height), ``height`` tall, raised by ``lift``, labelled ``kind``."""
     ground_y = cam_height - lift
-    return Box((float(x0), float(ground_y - height), float(z0)), (float(x1), float(ground_y), float(z1)), mat)
+    return Box((float(x0), float(ground_y - height), float(z0)), (float(x1), float(ground_y), float(z1)), mat, kind)
 
 
 def _poles(rng: Rng, count: int, xs, z_range) -> list[Box]:
@@ -111,7 +111,7 @@ def _poles(rng: Rng, count: int, xs, z_range) -> list[Box]:
         z = float(rng.uniform(*z_range))
         r = float(rng.uniform(0.08, 0.18))
         boxes.append(_box(x - r, x + r, rng.uniform(4, 8), z, z + 2 * r,
-                          _plain(rng, (0.4, 0.4, 0.42), 0.2, 6.0), rng))
+                          _plain(rng, (0.4, 0.4, 0.42), 0.2, 6.0), rng, kind="Pole"))
     return boxes
 
 
@@ -189,7 +189,7 @@ def _campus(rng: Rng, camera_x: float) -> World:
         x = float(rng.choice([-1, 1]) * rng.uniform(half + 0.5, half + 6))
         z = float(rng.uniform(5, 40))
         world.boxes.append(_box(x - 0.25, x + 0.25, rng.uniform(1.5, 1.9), z, z + 0.35,
-                                _plain(rng, rng.uniform(0.1, 0.8, 3), 0.3, 5.0), rng))
+                                _plain(rng, rng.uniform(0.1, 0.8, 3), 0.3, 5.0), rng, kind="Pedestrian"))
     world.boxes += _vehicles(rng, int(rng.integers(0, 3)), half, (10, 50), camera_x, parked=True)
     return world
 

@@ -1,0 +1,65 @@
+"""KITTI labels of a rendered world: exact 3D boxes, 2D boxes, truncation and occlusion from the render."""
+
+import math
+
+import numpy as np
+import pytest
+
+from ragstereo.data.synthetic.labels import HEADING, object_labels
+from ragstereo.data.synthetic.render import Box, Camera, World, render_view
+from ragstereo.data.synthetic.textures import Material
+from ragstereo.tasks.detection import bev_corners
+
+CAM = Camera(height=60, width=120, focal=60.0, baseline=0.5)
+GREY = Material((0.5, 0.5, 0.5), noise_amp=0.0)
+
+
+def car(x0, x1, z0, z1, height=1.5, kind="Car"):
+    return Box((x0, 1.65 - height, z0), (x1, 1.65, z1), GREY, kind)
+
+
+def labels_of(*boxes, origin_x=0.0):
+    world = World(ground=[(-1e9, 1e9, GREY)], boxes=list(boxes))
+    return object_labels(world, render_view(world, CAM, origin_x), CAM, origin_x)
+
+
+def test_a_car_in_full_view_gets_its_exact_box():
+    (label,) = labels_of(car(-1.0, 1.0, 10.0, 14.0))
+    assert label.cls == "Car" and label.occluded == 0 and label.truncated == 0.0
+    assert label.dimensions == pytest.approx((1.5, 2.0, 4.0)) and label.location == pytest.approx((0.0, 1.65, 12.0))
+    assert label.rotation_y == HEADING and label.alpha == pytest.approx(HEADING)
+    xs, zs = zip(*bev_corners(label))  # the label's footprint is the box's
+    assert (min(xs), max(xs), min(zs), max(zs)) == pytest.approx((-1.0, 1.0, 10.0, 14.0))
+    left, top, right, bottom = label.bbox  # the near face, 2 m wide at 10 m: 12 px, centred
+    assert right - left == pytest.approx(12.0) and (left + right) / 2 == pytest.approx(CAM.cx)
+    assert bottom == pytest.approx(CAM.focal * 1.65 / 10.0 + CAM.cy)
+
+
+def test_scenery_is_not_labelled_and_a_car_out_of_sight_neither():
+    assert labels_of(car(-1.0, 1.0, 10.0, 14.0, kind="")) == []
+    assert labels_of(car(-1.0, 1.0, -14.0, -10.0)) == []  # behind the camera
+
+
+def test_a_car_behind_another_is_occluded_and_one_at_the_edge_truncated():
+    near, far = car(-1.0, 1.0, 8.0, 12.0), car(-0.5, 1.5, 20.0, 24.0)
+    labels = {lab.location[2]: lab for lab in labels_of(near, far)}
+    assert labels[10.0].occluded == 0 and labels[22.0].occluded == 2  # mostly hidden by the near car
+    (edge,) = labels_of(car(9.0, 11.0, 10.0, 14.0))  # its near face projects to columns 113.5 to 125.5
+    assert 0.2 < edge.truncated < 0.8 and edge.bbox[2] == CAM.width - 1
+
+
+def test_the_camera_position_moves_the_labels_location():
+    (label,) = labels_of(car(-1.0, 1.0, 10.0, 14.0), origin_x=0.5)
+    assert label.location[0] == pytest.approx(-0.5)
+    assert label.alpha == pytest.approx(math.remainder(HEADING - math.atan2(-0.5, 12.0), 2 * math.pi))
+
+
+def test_a_world_of_the_benchmark_labels_its_cars_pedestrians_and_poles():
+    from ragstereo.data.synthetic.worlds import build_world
+
+    kinds = set()
+    for seed in range(4):
+        world = build_world("campus", np.random.default_rng(seed))
+        kinds |= {b.kind for b in world.boxes}
+        assert all(lab.cls in ("Car", "Pedestrian", "Pole") for lab in labels_of(*world.boxes))
+    assert {"Car", "Pedestrian", "Pole"} <= kinds
