@@ -2,6 +2,7 @@
 
     python benchmarks/bench_search.py [--preset cpu] [--scenes cloudy,rainy] [--seeds 0,1,2] [--random 6]
                                       [--search mdenas|forward] [--init pretrained] [--steps N]
+    python benchmarks/bench_search.py --from-log oracle.log   # the summary of what a (partial) run printed
 
 On each scene and seed, the search derives a genotype from the pretrained weight pool (the preset's
 search, ``--search`` picks the method); then the base genotype, the derived one and ``--random``
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import random
+import re
 import statistics
 import time
 from dataclasses import replace
@@ -54,7 +56,11 @@ def main() -> None:
     parser.add_argument("--search", choices=["mdenas", "forward"], default=None, help="default: the preset's")
     parser.add_argument("--steps", type=int, default=None)
     parser.add_argument("--init", default="pretrained", help="pretrained (default), pretrained:NAME or a pretrain folder")
+    parser.add_argument("--from-log", help="only summarise what an earlier run printed (a partial run's log too)")
     args = parser.parse_args()
+    if args.from_log:
+        print_summary(table_from_log(args.from_log))
+        return
     preset = get_preset(args.preset)
     search = replace(preset.search, method=args.search) if args.search else preset.search
     init = resolve_initialisation(args.init, preset.net)
@@ -85,22 +91,52 @@ def main() -> None:
                       f"{time.perf_counter() - t0:.0f} s)", flush=True)
     print(f"\n{args.benchmark}, preset {args.preset}, {search.method} search, {train.steps} steps per genotype, "
           f"from {init.describe()['folder']}, seeds {args.seeds}")
+    print_summary(table, seeds)
+
+
+LINE = re.compile(r"^(\w[\w-]*) seed (\d+): |^  (base|derived|random \d+): test EPE ([\d.]+)")
+
+
+def table_from_log(path: str) -> dict[str, dict[str, dict[int, float]]]:
+    """The table a run of this script printed as it went (a partial run's too): scene -> genotype -> seed -> EPE."""
+    table: dict[str, dict[str, dict[int, float]]] = {}
+    scene = seed = None
+    for line in open(path):
+        match = LINE.match(line)
+        if match and match.group(1):
+            scene, seed = match.group(1), int(match.group(2))
+        elif match and scene is not None:
+            table.setdefault(scene, {}).setdefault(match.group(3), {})[seed] = float(match.group(4))
+    return table
+
+
+def print_summary(table: dict[str, dict[str, dict[int, float]]], seeds: list[int] | None = None) -> None:
+    """Per scene: each genotype's EPE per seed, the genotypes' spread against the seed spread, and the derived
+    and best genotypes against the base, paired over seeds. A scene's seeds are those every genotype has."""
     for scene_name, rows in table.items():
-        print(f"\n{scene_name}\n{'genotype':12s} " + " ".join(f"{'seed ' + str(s):>8s}" for s in seeds) + f" {'mean':>8s}")
+        shared = sorted(set.intersection(*(set(v) for v in rows.values())))
+        scene_seeds = [s for s in (seeds or shared) if s in shared]
+        rows = {name: per_seed for name, per_seed in rows.items() if all(s in per_seed for s in scene_seeds)}
+        if not scene_seeds or len(rows) < 2:
+            print(f"\n{scene_name}: not enough finished genotypes to compare")
+            continue
+        print(f"\n{scene_name}\n{'genotype':12s} " + " ".join(f"{'seed ' + str(s):>8s}" for s in scene_seeds)
+              + f" {'mean':>8s}")
         for name, per_seed in rows.items():
-            values = [per_seed[s] for s in seeds]
+            values = [per_seed[s] for s in scene_seeds]
             print(f"{name:12s} " + " ".join(f"{v:8.3f}" for v in values) + f" {statistics.mean(values):8.3f}")
-        means = {name: statistics.mean(per_seed[s] for s in seeds) for name, per_seed in rows.items()}
-        seed_spread = statistics.mean(statistics.stdev(per_seed[s] for s in seeds) for per_seed in rows.values()) \
-            if len(seeds) > 1 else float("nan")
+        means = {name: statistics.mean(per_seed[s] for s in scene_seeds) for name, per_seed in rows.items()}
+        seed_spread = statistics.mean(statistics.stdev(per_seed[s] for s in scene_seeds) for per_seed in rows.values()) \
+            if len(scene_seeds) > 1 else float("nan")
         print(f"genotypes' means: range {max(means.values()) - min(means.values()):.3f} px, std "
               f"{statistics.stdev(means.values()):.3f} px; seed spread (mean std over seeds) {seed_spread:.3f} px")
         best = min((n for n in rows if n != "base"), key=means.get)
         for name in dict.fromkeys(["derived", best]):
-            test = verdict(rows[name], rows["base"])
+            if name not in rows:
+                continue
+            test = verdict({s: rows[name][s] for s in scene_seeds}, {s: rows["base"][s] for s in scene_seeds})
             p = "n/a" if test["p"] is None else f"{test['p']:.3f}"
             print(f"{name} - base: {test['mean_diff']:+.3f} px (p {p}, {test['verdict']})")
-
 
 if __name__ == "__main__":
     main()
