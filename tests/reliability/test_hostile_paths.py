@@ -159,3 +159,33 @@ def test_compare_refuses_to_reuse_a_finished_run_of_another_seed(tmp_path, capsy
     err = capsys.readouterr().err
     assert "other settings (seed)" in err
     assert not (tmp_path / "cmp" / "comparison.json").exists()
+
+
+def _frames(tmp_path):
+    for side in ("left", "right"):
+        (tmp_path / "frames" / side).mkdir(parents=True, exist_ok=True)
+        Image.new("RGB", (32, 32)).save(tmp_path / "frames" / side / "a.png")
+    return tmp_path / "frames"
+
+
+@pytest.mark.parametrize("argv", [
+    ["run", "--preset", "smoke", "--out", "OUT"],
+    ["compare", "--preset", "smoke", "--methods", "finetune", "--out", "OUT"],
+    ["train", "--preset", "smoke", "--out", "OUT"],
+    ["pretrain", "--preset", "smoke", "--steps", "1", "--out", "OUT"],
+    ["study", "ablation", "--preset", "smoke", "--out", "OUT"],
+    ["report", "RUN", "RUN", "--out", "OUT"],
+    ["learn", "--model", "RUN", "--frames", "FRAMES", "--scene", "night", "--out", "OUT"],
+    ["stream", "--model", "RUN", "--frames", "FRAMES", "--out", "OUT"],
+    ["export", "--model", "RUN", "--out", "OUT"],
+])
+def test_every_writing_command_refuses_a_planted_link_in_its_folder(tmp_path, capsys, smoke_rag_run, argv):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / ".ragstereo-folder").symlink_to(tmp_path / "planted-target")  # dangling: a write would create it
+    names = {"OUT": str(out), "RUN": str(smoke_rag_run), "FRAMES": str(_frames(tmp_path))}
+    assert main([names.get(a, a) for a in argv]) == 2
+    err = capsys.readouterr().err
+    assert "symbolic link" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "planted-target").exists()
+    assert sorted(p.name for p in out.iterdir()) == [".lock", ".ragstereo-folder"]
