@@ -213,19 +213,24 @@ def write_pfm(path: str | os.PathLike, array: np.ndarray, little_endian: bool = 
         tmp.write_bytes(header + np.flipud(arr).astype(dtype).tobytes())
 
 
+def _plausible(path, arr: np.ndarray, hint: str = "") -> tuple[np.ndarray, np.ndarray]:
+    """(disparity, valid) of a float map whose non-finite or non-positive values are invalid; absurd values
+    (above ``MAX_DISPARITY``, or a median below 1e-20 px) are a :class:`FormatError` ending in ``hint``."""
+    valid = np.isfinite(arr) & (arr > 0)
+    if valid.any() and arr[valid].max() > MAX_DISPARITY:
+        raise FormatError(path, f"disparities up to {arr[valid].max():.3g} px, above the {MAX_DISPARITY:g} px any "
+                                f"image can hold{hint}")
+    if valid.any() and np.median(arr[valid]) < 1e-20:  # 12.5 px read in the other byte order is 2.6e-41
+        raise FormatError(path, f"a median disparity of {np.median(arr[valid]):.3g} px{hint}")
+    return np.where(valid, arr, 0.0).astype(np.float32), valid
+
+
 def read_pfm_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """SceneFlow disparity PFM; non-finite or non-positive values are invalid."""
     arr = read_pfm(path)
     if arr.ndim != 2:
         raise FormatError(path, "expected a greyscale (Pf) disparity PFM, got a colour one")
-    valid = np.isfinite(arr) & (arr > 0)
-    if valid.any() and arr[valid].max() > MAX_DISPARITY:
-        raise FormatError(path, f"disparities up to {arr[valid].max():.3g} px, above the {MAX_DISPARITY:g} px any "
-                                "image can hold (the byte order flipped? the scale's sign gives it)")
-    if valid.any() and np.median(arr[valid]) < 1e-20:  # 12.5 px read in the other byte order is 2.6e-41
-        raise FormatError(path, f"a median disparity of {np.median(arr[valid]):.3g} px (the byte order flipped? "
-                                "the scale's sign gives it)")
-    return np.where(valid, arr, 0.0).astype(np.float32), valid
+    return _plausible(path, arr, " (the byte order flipped? the scale's sign gives it)")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -273,14 +278,7 @@ def read_npy_disparity(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]
         raise FormatError(path, f"not a readable .npy array ({exc})") from exc
     if arr.ndim != 2 or not np.issubdtype(arr.dtype, np.floating):
         raise FormatError(path, f"expected a float (H, W) array, got {arr.dtype} {arr.shape}")
-    valid = np.isfinite(arr) & (arr > 0)
-    if valid.any() and arr[valid].max() > MAX_DISPARITY:
-        raise FormatError(path, f"disparities up to {arr[valid].max():.3g} px, above the {MAX_DISPARITY:g} px any "
-                                "image can hold (the byte order flipped? the scale's sign gives it)")
-    if valid.any() and np.median(arr[valid]) < 1e-20:  # 12.5 px read in the other byte order is 2.6e-41
-        raise FormatError(path, f"a median disparity of {np.median(arr[valid]):.3g} px (the byte order flipped? "
-                                "the scale's sign gives it)")
-    return np.where(valid, arr, 0.0).astype(np.float32), valid
+    return _plausible(path, arr)
 
 
 # ----------------------------------------------------------------------------------------------
