@@ -57,3 +57,28 @@ def test_the_search_plot_draws_a_forward_search(tmp_path):
     log = {"scene": "cloudy", "search": {"method": "forward", "candidates": candidates, "chosen": 2}, "growth": None}
     (tmp_path / "scenes" / "0-cloudy.json").write_text(json.dumps(log))
     assert plot_search(tmp_path, tmp_path / "search.png") and (tmp_path / "search.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_mdenas_with_epe_scoring_scores_every_sample_by_the_shared_calibration():
+    from ragstereo.search.forward import score_path
+    from ragstereo.search.cells import sample_genotype
+    from ragstereo.train.trainer import eval_batches
+
+    preset = get_preset("smoke")
+    scene = load_benchmark("synthetic-weather", preset="smoke", progress=False)[0]
+    config = SearchConfig(epochs=2, steps_per_epoch=1, grace_epochs=1, samples_per_epoch=2, scoring="epe",
+                          calibration_pairs=1)
+    torch.manual_seed(0)
+    genotype, log, pool = search_cells(scene.train, scene.val, preset.net, preset.train, config, torch.device("cpu"),
+                                       0, progress=False)
+    (scored,) = [e for e in log["epochs"] if not e.get("grace")]
+    assert len(scored["samples"]) == 2
+    shared = list(eval_batches(list(scene.train)[:1], preset.train.eval_batch))
+    for entry in scored["samples"]:  # each score is minus the path's EPE on every held-out pair, recomputable
+        assert entry["score"] == -entry["val_epe"]
+        again = score_path(pool, sample_genotype(entry["sample"]), shared, list(scene.val), torch.device("cpu"),
+                           preset.train.eval_batch)
+        assert again["epe"] == pytest.approx(entry["val_epe"], abs=1e-6)
+    with pytest.raises(ValueError, match="search scoring"):
+        SearchConfig(scoring="accuracy")

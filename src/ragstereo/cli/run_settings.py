@@ -75,6 +75,9 @@ def _search_options(p: argparse.ArgumentParser) -> None:
                    "only, the best few again on a second split; no guard)")
     p.add_argument("--search-candidates", type=number(int, at_least=1), help="forward search: genotypes scored "
                    "(default 24)")
+    p.add_argument("--search-scoring", choices=["d1", "epe"], help="mdenas: how a sampled path is scored: d1 (default: "
+                   "1 - D1 on a few held-out pairs after recalibration on augmented crops) or epe (-EPE on every "
+                   "held-out pair after the same full-size calibration for every path, as the forward search)")
     p.add_argument("--search-epochs", type=number(int, at_least=0), help="cell-search epochs per scene (0: base genotype)")
     p.add_argument("--growth-epochs", type=number(int, at_least=0), help="growth epochs per scene")
     p.add_argument("--update-rule", choices=["additive", "softmax"], help="search and growth: keep probabilities "
@@ -184,7 +187,7 @@ def _search_overrides(args, search):
 
     own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"),
                                             ("inherit_related", "inherit_related"), ("method", "search_method"),
-                                            ("candidates", "search_candidates"))
+                                            ("candidates", "search_candidates"), ("scoring", "search_scoring"))
            if getattr(args, a, None) is not None}
     if getattr(args, "no_inherit", False):
         own["inherit"] = False

@@ -26,10 +26,12 @@ from ragstereo.nn.ops import PARTS, op_names
 from ragstereo.core.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.search.mdenas import MultinomialSearch
-from ragstereo.train.trainer import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
+from ragstereo.train.trainer import (JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, eval_batches,
+                                    recalibrate_batchnorm)
 
 EDGE_RANKINGS = ("non-skip", "max")
 SEARCH_METHODS = ("mdenas", "forward")
+SCORINGS = ("d1", "epe")
 
 
 @dataclass(frozen=True)
@@ -46,7 +48,11 @@ class SearchConfig(MdenasConfig):
                                     # fine-tuned on the scene, then candidates scored by forward passes only)
     candidates: int = 24            # forward: genotypes scored, the base genotype among them
     rescore: int = 3                # forward: the best this many are scored again on the second half of the val pairs
-    calibration_pairs: int = 4      # forward: full-size training pairs that rebuild each candidate's BatchNorm
+    calibration_pairs: int = 4      # forward, and mdenas with scoring "epe": full-size training pairs that rebuild
+                                    # each scored path's BatchNorm (the same pairs for every path)
+    scoring: str = "d1"             # mdenas: d1 (1 - D1 on val_pairs held-out pairs after recalibrate augmented
+                                    # training batches, as measured so far) | epe (-EPE on every held-out pair after
+                                    # the shared full-size calibration, as the forward search scores)
 
     def __post_init__(self):
         super().__post_init__()
@@ -58,6 +64,8 @@ class SearchConfig(MdenasConfig):
             raise ValueError("guard_steps must be 0 or more")
         if self.method not in SEARCH_METHODS:
             raise ValueError(f"search method must be one of {SEARCH_METHODS}, got {self.method!r}")
+        if self.scoring not in SCORINGS:
+            raise ValueError(f"search scoring must be one of {SCORINGS}, got {self.scoring!r}")
         if self.candidates < 1 or self.rescore < 1 or self.calibration_pairs < 1:
             raise ValueError("candidates, rescore and calibration_pairs must be at least 1")
 
@@ -159,11 +167,20 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
     def train_epoch(sample, epoch):
         trainer.run(config.steps_per_epoch, f"{desc} {epoch + 1}/{config.epochs}", progress)
 
-    def score(sample):
-        supernet.eval()
-        recalibrate_batchnorm(supernet.active_modules(), supernet, calibration, config.recalibrate, device)
-        d1 = trainer.validate(val_pairs, desc)["d1"]
-        return 1.0 - d1, {"val_d1": d1}
+    if config.scoring == "epe":  # every path judged alike: the same full-size calibration, every held-out pair
+        from ragstereo.search.forward import score_path
+
+        shared = list(eval_batches(list(train)[: config.calibration_pairs], train_config.eval_batch))
+
+        def score(sample):
+            result = score_path(supernet, sample_genotype(sample), shared, list(val), device, train_config.eval_batch)
+            return -result["epe"], {"val_epe": result["epe"], "val_d1": result["d1"]}
+    else:
+        def score(sample):
+            supernet.eval()
+            recalibrate_batchnorm(supernet.active_modules(), supernet, calibration, config.recalibrate, device)
+            d1 = trainer.validate(val_pairs, desc)["d1"]
+            return 1.0 - d1, {"val_d1": d1}
 
     history = run_mdenas(search, config, lambda s: supernet.sample(sample_genotype(s)), train_epoch, score,
                          active_choices)
