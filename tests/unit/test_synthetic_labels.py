@@ -63,3 +63,24 @@ def test_a_world_of_the_benchmark_labels_its_cars_pedestrians_and_poles():
         kinds |= {b.kind for b in world.boxes}
         assert all(lab.cls in ("Car", "Pedestrian", "Pole") for lab in labels_of(*world.boxes))
     assert {"Car", "Pedestrian", "Pole"} <= kinds
+
+
+def test_an_object_set_is_read_by_the_kitti_object_loader(tmp_path):
+    from ragstereo.data.benchmarks import BENCHMARKS
+    from ragstereo.data.layouts import kitti_object
+    from ragstereo.data.synthetic import RenderSize
+    from ragstereo.data.synthetic.objects import write_object_set
+
+    spec = next(s for s in BENCHMARKS["synthetic-weather"].synthetic if s.name == "sunny")
+    size = RenderSize(48, 96, 4, 2)
+    write_object_set(tmp_path / "objects", spec, size, seed=0)
+    splits = [kitti_object.scene_split(tmp_path / "objects", s) for s in kitti_object.SCENES]
+    assert sum(len(s.train) + len(s.test) for s in splits) == 6
+    record = splits[0].train[0]
+    projection = kitti_object.read_projection(record.meta["calib"], "P3")
+    assert projection[0, 0] == size.camera().focal
+    assert projection[0, 3] == pytest.approx(-size.camera().focal * size.camera().baseline)
+    labels = [lab for s in splits for r in s.train + s.test for lab in kitti_object.read_labels(r.meta["labels"])]
+    assert labels and {lab.cls for lab in labels} <= {"Car", "Pedestrian", "Pole"}
+    with pytest.raises(FileExistsError, match="not empty"):
+        write_object_set(tmp_path / "objects", spec, size)

@@ -24,6 +24,7 @@ from tqdm import tqdm
 from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
+from ragstereo.data.synthetic.labels import object_labels
 from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_pair  # noqa: F401 (re-exported)
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
@@ -77,7 +78,8 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> d
     Returns ``left``/``right`` (styled, then through each camera's lens and sensor, (H, W, 3) in
     [0, 1]), ``left_clean``/``right_clean`` (as rendered, before weather and camera),
     ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right`` of the right
-    view (for occlusion tests), and ``depth`` of the left view. A scene of road type :data:`DOTS`
+    view (for occlusion tests), ``depth`` of the left view and ``objects``, the KITTI labels of the
+    cars, pedestrians and poles the left view sees (:func:`~ragstereo.data.synthetic.labels.object_labels`). A scene of road type :data:`DOTS`
     or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world
     (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather).
     """
@@ -103,7 +105,7 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> d
         "left": np.clip(styled[0], 0.0, 1.0), "right": np.clip(styled[1], 0.0, 1.0),
         "left_clean": left.image, "right_clean": right.image,
         "disparity": disp, "valid": valid, "disparity_right": disp_r, "valid_right": valid_r,
-        "depth": left.depth, "road_type": road,
+        "depth": left.depth, "road_type": road, "objects": object_labels(world, left, cam, camera_x),
     }
 
 
