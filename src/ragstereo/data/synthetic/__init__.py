@@ -72,14 +72,16 @@ def _pair_seed(seed: int, scene: str, index: int) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, zlib.crc32(scene.encode()), index])
 
 
-def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> dict[str, np.ndarray]:
+def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int,
+                       labels: bool = False) -> dict[str, np.ndarray]:
     """Render pair ``index`` of a scene.
 
     Returns ``left``/``right`` (styled, then through each camera's lens and sensor, (H, W, 3) in
     [0, 1]), ``left_clean``/``right_clean`` (as rendered, before weather and camera),
     ``disparity``/``valid`` of the left view, ``disparity_right``/``valid_right`` of the right
-    view (for occlusion tests), ``depth`` of the left view and ``objects``, the KITTI labels of the
-    cars, pedestrians and poles the left view sees (:func:`~ragstereo.data.synthetic.labels.object_labels`). A scene of road type :data:`DOTS`
+    view (for occlusion tests), ``depth`` of the left view and, with ``labels``, ``objects``: the KITTI
+    labels of the cars, pedestrians and poles the left view sees
+    (:func:`~ragstereo.data.synthetic.labels.object_labels`; none for dots). A scene of road type :data:`DOTS`
     or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world
     (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather).
     """
@@ -101,12 +103,15 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int) -> d
     camera = sample_camera(camera_rng)
     styled = [apply_camera(style.apply(view.image, view.depth, params, rng), camera, i, rng)
               for i, (view, rng) in enumerate(((left, left_rng), (right, right_rng)))]
-    return {
+    pair = {
         "left": np.clip(styled[0], 0.0, 1.0), "right": np.clip(styled[1], 0.0, 1.0),
         "left_clean": left.image, "right_clean": right.image,
         "disparity": disp, "valid": valid, "disparity_right": disp_r, "valid_right": valid_r,
-        "depth": left.depth, "road_type": road, "objects": object_labels(world, left, cam, camera_x),
+        "depth": left.depth, "road_type": road,
     }
+    if labels:
+        pair["objects"] = object_labels(world, left, cam, camera_x)
+    return pair
 
 
 def _meta(specs: Sequence[SceneSpec], size: RenderSize, seed: int) -> dict:

@@ -103,4 +103,4 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
     depth = np.where(disp > 0.25, cam.focal * cam.baseline / np.maximum(disp, 0.25), np.inf)
     return {"left": styled[0], "right": styled[1], "left_clean": clean[0], "right_clean": clean[1],
             "disparity": disp, "valid": valid, "disparity_right": disp_right.astype(np.float32),
-            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": kind, "objects": []}
+            "valid_right": valid_right, "depth": depth.astype(np.float32), "road_type": kind}

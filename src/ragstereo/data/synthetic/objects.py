@@ -45,9 +45,9 @@ def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, 
     with formats.staged_directory(out) as tmp:
         base = tmp / "training"
         for index in range(size.train + size.test if frames is None else frames):
-            pair, name = render_stereo_pair(spec, cam, seed, index), f"{index:06d}"
+            pair, name = render_stereo_pair(spec, cam, seed, index, labels=True), f"{index:06d}"
             formats.write_image(base / "image_2" / f"{name}.png", pair["left"])
             formats.write_image(base / "image_3" / f"{name}.png", pair["right"])
-            write_labels(base / "label_2" / f"{name}.txt", pair["objects"])
+            write_labels(base / "label_2" / f"{name}.txt", pair.get("objects", []))
             write_text(base / "calib" / f"{name}.txt", calib_text(cam))
     return out
