@@ -149,7 +149,7 @@ def test_export_gives_an_onnx_graph_that_agrees_with_pytorch(trained, tmp_path, 
     assert "multiple of the stride" in capsys.readouterr().err
     from ragstereo.core.locks import folder_lock
 
-    with folder_lock(out):  # another writer in the folder: refused before anything is written
+    with folder_lock(out, "export folder"):  # another writer in the folder: refused before anything is written
         assert main(["export", "--model", str(trained), "--out", str(out), "--size", "48x96"]) == 2
     assert "in use by process" in capsys.readouterr().err
 
@@ -196,7 +196,7 @@ def test_predict_at_half_scale_answers_at_the_input_size(trained, tmp_path, caps
     with pytest.raises(SystemExit) as refused:
         main(args + ["--out", str(tmp_path / "x.npy"), "--scale", "0"])
     assert refused.value.code == 2
-    assert "--scale: more than 0 expected" in capsys.readouterr().err and not (tmp_path / "x.npy").exists()
+    assert "--scale: at least 0.0625 expected" in capsys.readouterr().err and not (tmp_path / "x.npy").exists()
 
 
 def test_evaluate_at_a_scale_names_it(trained, capsys):

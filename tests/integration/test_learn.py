@@ -35,7 +35,7 @@ def test_learn_adds_a_scene_and_leaves_the_old_paths_bit_identical(run_dir, tmp_
     manifest = json.loads((out / "model" / "manifest.json").read_text())
     assert manifest["model"]["scenes"] == ["cloudy", "foggy", "rainy", "sunny", "city"]
     learned = manifest["run"]["learned"][0]
-    assert learned["scene"] == "city" and learned["split_seed"] == 0 and learned["supervision"] == supervision
+    assert learned["scene"] == "city" and learned["split_seed"] == 0 and learned["supervision"] == {"gt": "supervised"}.get(supervision, supervision)
     assert len(learned["held_out"]) >= 1 and learned["train"] + len(learned["held_out"]) == len(city.train + city.test)
     old, _ = load_model(run_dir / "model")
     new, _ = load_model(out / "model")

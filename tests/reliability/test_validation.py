@@ -171,7 +171,7 @@ def test_an_image_too_large_is_refused_from_its_header(tmp_path):
     from ragstereo.data import formats
 
     Image.new("RGB", (400, 300)).save(tmp_path / "big.png")
-    with pytest.raises(formats.FormatError, match="400 x 300 is more than the 100,000 pixels allowed"):
+    with pytest.raises(formats.FormatError, match="400 x 300 = 120,000 pixels, more than --max-pixels 100000"):
         formats.read_image(tmp_path / "big.png", max_pixels=100_000)
     assert formats.read_image(tmp_path / "big.png", max_pixels=120_000).shape == (300, 400, 3)
 

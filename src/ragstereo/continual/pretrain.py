@@ -186,7 +186,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
                       logger=JsonlLog(out / "metrics.jsonl", kind=kind))
     _load_optimizer(folder.parent, done, trainer)
     with warnings.catch_warnings():  # stepping the schedule without an optimizer step is the point here
-        warnings.filterwarnings("ignore", "Detected call of `lr_scheduler.step()`", UserWarning)
+        warnings.filterwarnings("ignore", "Detected call of", UserWarning)
         for _ in range(done):  # the schedule goes on where the interrupted run stopped
             trainer.scheduler.step()
     trainer.step = done

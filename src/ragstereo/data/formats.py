@@ -43,15 +43,18 @@ def _open_image(path: str | os.PathLike, max_pixels: int | None = None) -> Image
         raise FormatError(path, "a folder, not an image file" if path.is_dir() else "no such file")
     try:
         img = Image.open(path)
-        if max_pixels is not None and img.size[0] * img.size[1] > max_pixels:  # from the header, before decoding
-            raise FormatError(path, f"{img.size[0]} x {img.size[1]} is more than the {max_pixels:,} pixels allowed")
-        img.load()
+        size = img.size
+        if max_pixels is None or size[0] * size[1] <= max_pixels:  # from the header, before decoding
+            img.load()
     except UnidentifiedImageError as exc:
         raise FormatError(path, "not an image file (corrupt or unknown format)") from exc
     except Image.DecompressionBombError as exc:
         raise FormatError(path, f"image too large to decode safely ({exc})") from None
     except (OSError, SyntaxError, ValueError) as exc:
         raise FormatError(path, f"cannot decode image ({exc})") from exc
+    if max_pixels is not None and size[0] * size[1] > max_pixels:
+        raise FormatError(path, f"{size[0]} x {size[1]} = {size[0] * size[1]:,} pixels, more than --max-pixels "
+                                f"{max_pixels}")
     return img
 
 
