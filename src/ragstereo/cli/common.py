@@ -132,4 +132,6 @@ def load_stream(name: str, data_root, preset: str, seed: int):
 
 
 def model_dir(path: Path) -> Path:
-    return path / "model" if (path / "model" / "manifest.json").is_file() else path
+    from ragstereo.inference.model import model_folder
+
+    return model_folder(path)

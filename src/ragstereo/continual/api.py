@@ -5,7 +5,7 @@ them directly::
 
     import ragstereo
     results = ragstereo.run("rag", preset="smoke", out="runs/try")   # a RunResults
-    print(results.fae["epe"], results.bwt["epe"])
+    results.fae.epe, results.bwt.epe                              # the final average error, backward transfer
 """
 
 from __future__ import annotations
@@ -32,14 +32,15 @@ def _preset(preset: str | Preset, steps: int | None = None) -> Preset:
 
 
 def resolved_run(method: str, preset: Preset, scenes: list[str], *, benchmark: str, seed: int, supervision: str,
-                 device: torch.device | str, init: str | None = "pretrained") -> dict:
-    """The settings a run records in its ``config.yaml`` (everything that decides its numbers)."""
-    from ragstereo.inference.pretrained import resolve_initialisation
+                 device: torch.device | str, init="pretrained") -> dict:
+    """The settings a run records in its ``config.yaml`` (everything that decides its numbers); ``init`` is
+    what ``--init`` names, or the :class:`Initialisation` (or None) it already resolved to."""
+    from ragstereo.inference.pretrained import Initialisation, resolve_initialisation
 
+    start = init if isinstance(init, Initialisation) else resolve_initialisation(init or "pretrained", preset.net)
     resolved = {"command": "run", "benchmark": benchmark, "method": method, "preset": preset.name,
                 "supervision": supervision, "seed": seed, "device": str(device), "scenes": list(scenes),
                 "settings": json.loads(json.dumps(asdict(preset)))}
-    start = resolve_initialisation(init or "pretrained", preset.net)
     if start is not None:
         resolved["init"] = start.describe()
     return resolved
@@ -59,8 +60,9 @@ def run_scenes(method: str, preset: Preset, stream: list, out: str | os.PathLike
 
     strategy_cls, out, device = get_strategy(method), Path(out), torch.device(device)
     out.mkdir(parents=True, exist_ok=True)
+    start = resolve_initialisation(init or "pretrained", preset.net)  # once, for the config and the strategies
     config = resolved_run(method, preset, [s.name for s in stream], benchmark=benchmark, seed=seed,
-                          supervision=supervision, device=device, init=init)
+                          supervision=supervision, device=device, init=start if start is not None else "scratch")
     proxy = load_benchmark(preset.selfsup.proxy, None, preset.name, seed)[0] if supervision == "self" else None
     mirror = None
     if tensorboard and is_main():
@@ -69,7 +71,7 @@ def run_scenes(method: str, preset: Preset, stream: list, out: str | os.PathLike
         mirror = TensorBoardMirror(out / "tensorboard")
     context = StrategyContext(preset, device, seed, JsonlLog(out / "metrics.jsonl", mirror, method=method),
                               progress=progress and is_main(), supervision=supervision, proxy=proxy,
-                              init=resolve_initialisation(init or "pretrained", preset.net))
+                              init=start)
     try:
         return run_stream(strategy_cls(context), stream, out, benchmark, preset.name, seed,
                           progress=progress and is_main(), config=config)
@@ -115,8 +117,9 @@ def learn(model: str | os.PathLike, frames: str | os.PathLike, scene: str, out: 
     if supervision not in ("self", "supervised", "gt"):
         raise ValueError(f"supervision must be self or supervised, got {supervision!r}")
     checked_name(scene)
-    model = Path(model)
-    model = model / "model" if (model / "model" / "manifest.json").is_file() else model
+    from ragstereo.inference.model import model_folder
+
+    model = model_folder(model)
     read = read_frames(frames)
     with folder_lock(out, "learn folder"):
         return learn_scene(model, read, scene, Path(out), supervision=supervision,

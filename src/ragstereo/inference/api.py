@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from ragstereo.inference.adaptation import refined
-from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed
+from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed, model_folder
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
@@ -115,9 +115,7 @@ class Model:
 def load_model(path: str | os.PathLike = "pretrained", device: str | torch.device = "cpu") -> Model:
     """A model from a folder (a run folder or its ``model/``), or ``"pretrained"``: the base network
     that ships with ragstereo."""
-    folder = shipped_base_model() if str(path) == "pretrained" else Path(path)
-    if (folder / "model" / "manifest.json").is_file():
-        folder = folder / "model"
+    folder = shipped_base_model() if str(path) == "pretrained" else model_folder(path)
     device = torch.device(device)
     network, manifest = load_checkpointed(folder, device)
     return Model(network, manifest, device)
@@ -136,8 +134,7 @@ def stream(model: str | os.PathLike, frames: str | os.PathLike, out: str | os.Pa
     Returns the stream's summary (with ``adaptation`` when adapting)."""
     from ragstereo.inference.streaming import infer_stream, read_frames
 
-    source = Path(model)
-    source = source / "model" if (source / "model" / "manifest.json").is_file() else source
+    source = model_folder(model)
     if save is not None and adapt == "none":
         raise ValueError("--save writes an adapted model: it needs --adapt mad or full")
     if save is not None and (Path(save) / "manifest.json").is_file():
