@@ -91,13 +91,14 @@ def _sgbm_options(p: argparse.ArgumentParser) -> None:
 
 @command("sgbm", "evaluate OpenCV StereoSGBM on a scene with the same metrics")(_sgbm_options)
 def cmd_sgbm(args: argparse.Namespace) -> int:
-    from ragstereo.inference.sgbm import check_block, evaluate_sgbm
     from ragstereo.continual.presets import get_preset
+    from ragstereo.data.benchmarks import disparity_range
+    from ragstereo.inference.sgbm import check_block, evaluate_sgbm
 
     check_block(args.block)  # even sizes, before any scene is read
     scene = pick_scene(args)
-    maxdisp = get_preset(args.preset).net.maxdisp
-    res = evaluate_sgbm(getattr(scene, args.split), maxdisp, args.block)
+    span = disparity_range(args.benchmark, get_preset(args.preset).net.maxdisp)
+    res = evaluate_sgbm(getattr(scene, args.split), span, args.block)
     print(f"SGBM on {args.benchmark}/{scene.name} {args.split}: EPE {res['epe']:.3f} px, D1 {100 * res['d1']:.2f} % "
           f"over {res['images']} pairs ({res['ms_per_pair']:.0f} ms per pair)")
     return 0

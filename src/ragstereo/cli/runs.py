@@ -162,7 +162,9 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
                 res = _run_method(method, preset, stream, run_dir, args, device)
             results.append(res if res.seed is not None else res.replace(seed=seed))
         if sgbm is None and not args.no_sgbm and task == "stereo" and is_main():  # the classical row on the first seed's rendering
-            sgbm = _sgbm_rows(stream, preset.net.maxdisp, args.out / "sgbm.json")
+            from ragstereo.data.benchmarks import disparity_range
+
+            sgbm = _sgbm_rows(stream, disparity_range(args.benchmark, preset.net.maxdisp), args.out / "sgbm.json")
     seeds = [seed for seed, _ in runs]
     meta = {"benchmark": args.benchmark, "preset": args.preset, "seed": seeds[0] if len(seeds) == 1 else seeds,
             "seeds": seeds, "methods": methods, "supervision": args.supervision, "task": task}
@@ -174,23 +176,28 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
     return 0
 
 
-def _sgbm_rows(stream, maxdisp: int, cache: Path) -> dict | None:
-    """SGBM's error on every scene's test split (cached beside the comparison); None without OpenCV."""
+def _sgbm_rows(stream, span: int, cache: Path) -> dict | None:
+    """SGBM's error on every scene's test split with the default settings over the benchmark's range ``span``
+    (cached beside the comparison, reused while the settings are the same); None without OpenCV."""
     import importlib.util
+    from dataclasses import asdict
 
-    if cache.is_file():
-        return json.loads(cache.read_text())
     if importlib.util.find_spec("cv2") is None:
         print("OpenCV is not installed (pip install 'ragstereo[sgbm]'): no SGBM row")
         return None
-    from ragstereo.inference.sgbm import evaluate_sgbm
+    from ragstereo.inference.sgbm import SgbmSettings, evaluate_sgbm
 
+    settings = {**asdict(SgbmSettings()), "range": span}
+    if cache.is_file():
+        saved = json.loads(cache.read_text())
+        if saved.get("settings") == settings:
+            return saved
     start = time.perf_counter()
-    rows = [evaluate_sgbm(scene.test, maxdisp) for scene in stream]
+    rows = [evaluate_sgbm(scene.test, span) for scene in stream]
     epe, d1 = [r["epe"] for r in rows], [r["d1"] for r in rows]
     data = {"scenes": [s.name for s in stream], "epe": epe, "d1": d1,
             "fae": {"epe": sum(epe) / len(epe), "d1": sum(d1) / len(d1)},
-            "seconds": round(time.perf_counter() - start, 2)}
+            "seconds": round(time.perf_counter() - start, 2), "settings": settings}
     write_text(cache, json.dumps(data, indent=2))
     return data
 

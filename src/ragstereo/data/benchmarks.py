@@ -38,6 +38,8 @@ class BenchmarkSpec:
     scenes: tuple[SceneRef, ...]
     synthetic: tuple[SceneSpec, ...] | None = None  # rendered on first use when set
     prepare: Callable[[Path], Path] | None = None   # writes shipped data into the cache on first use
+    max_disparity: int | None = None  # the largest disparity of its pairs at the evaluated size (None: the
+                                      # preset network's maxdisp, which procedural renders respect)
 
 
 @dataclass
@@ -114,7 +116,14 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   _ds(("bremen", "dusseldorf", "hamburg", "strasbourg"), "cityscapes")),
     BenchmarkSpec("middlebury-motorcycle", "Middlebury 2014 Motorcycle (scikit-image's quarter-size copy), one "
                   "test pair evaluated at 250 x 370, where its disparities (up to 30 px) fit the cpu preset's maxdisp",
-                  (SceneRef("motorcycle", "middlebury", "motorcycle", resize=(250, 370)),), prepare=ensure_motorcycle),
+                  (SceneRef("motorcycle", "middlebury", "motorcycle", resize=(250, 370)),), prepare=ensure_motorcycle,
+                  max_disparity=30),
+    BenchmarkSpec("middlebury-motorcycle-full", "the Motorcycle pair at the size scikit-image ships, 500 x 741 "
+                  "(disparities up to 60 px)",
+                  (SceneRef("motorcycle", "middlebury", "motorcycle"),), prepare=ensure_motorcycle, max_disparity=60),
+    BenchmarkSpec("middlebury-motorcycle-quarter", "the Motorcycle pair at 125 x 185 (disparities up to 15 px)",
+                  (SceneRef("motorcycle", "middlebury", "motorcycle", resize=(125, 185)),), prepare=ensure_motorcycle,
+                  max_disparity=15),
     BenchmarkSpec("cross-dataset", "KITTI 2012/2015 -> DrivingStereo cloudy -> KITTI raw campus -> "
                   "CityScapes bremen (the paper's cross-dataset stream)",
                   (SceneRef("kitti", "kitti-stereo", "kitti", "kitti-stereo"),
@@ -167,6 +176,12 @@ def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: s
             shutil.rmtree(root)
         write_scenes(root, spec.synthetic, size, seed, progress=progress)
     return root
+
+
+def disparity_range(name: str, maxdisp: int) -> int:
+    """The disparity range of benchmark ``name``'s pairs: its own, else the network's ``maxdisp``
+    (what a classical matcher is told to search, as a user sets it for a dataset)."""
+    return get_benchmark(name).max_disparity or maxdisp
 
 
 def load_benchmark(name: str, data_root: str | os.PathLike | None = None, preset: str = "cpu", seed: int = 0,
