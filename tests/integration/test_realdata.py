@@ -37,3 +37,22 @@ def test_sgbm_on_the_real_pair_is_far_better_than_chance(motorcycle, capsys):
     out = capsys.readouterr().out
     epe = float(out.split("EPE ")[1].split(" px")[0])
     assert epe < 3.0, out
+
+
+def test_evaluate_puts_sgbm_and_the_error_by_disparity_band_beside_the_network(motorcycle, capsys):
+    pytest.importorskip("cv2")
+    from ragstereo.inference.pretrained import shipped_base_model
+
+    assert main(["evaluate", "--model", str(shipped_base_model()), "--benchmark", "middlebury-motorcycle-quarter",
+                 "--sgbm", "--bands", "0,4,8,12,16", "--auto-scale"]) == 0
+    out = capsys.readouterr().out
+    line = lambda start: next(text.strip() for text in out.splitlines() if text.strip().startswith(start))
+    value = lambda text: float(text.split("EPE")[1].split("px")[0])
+    epe, sgbm = value(line("motorcycle")), value(line("SGBM"))
+    assert 0 < sgbm < 3.0 and "range 15 px" in line("SGBM"), out
+    assert "scale chosen per pair (1.00)" in out  # 15 px fits the network's 36
+    shares = [float(v) for v in line("share of the pixels").split("pixels")[1].split("%") if v.strip()]
+    assert sum(shares) == pytest.approx(100, abs=0.3)  # every valid pixel is below 16 px at quarter size
+    cells = line("network EPE / bias").split("bias")[1].split()
+    network = [float(c) for c in cells[::3]]  # "0.93 / +0.74" per band
+    assert len(network) == 4 and sum(s / 100 * e for s, e in zip(shares, network)) == pytest.approx(epe, abs=0.02)

@@ -117,3 +117,30 @@ def test_depth_metrics_known_answers():
     batch = metrics.depth_metrics(np.stack([pred, pred]), np.stack([target, np.zeros_like(target)]))
     assert batch["rmse"] == pytest.approx(m["rmse"])
     assert math.isnan(metrics.depth_metrics(pred, np.zeros_like(target))["rel"])
+
+
+def test_band_meter_known_answers_and_its_sum_is_the_pooled_epe():
+    target = np.array([[2.0, 6.0, 10.0, 14.0]])
+    pred = np.array([[3.0, 5.0, 13.0, 14.5]])
+    meter = metrics.BandMeter([0, 8, 16])
+    meter.update(pred, target)
+    low, high = meter.result()
+    assert (low["share"], low["epe"], low["bias"]) == (0.5, 1.0, 0.0)  # +1 and -1
+    assert (high["share"], high["epe"], high["bias"]) == (0.5, 1.75, 1.75)  # +3 and +0.5
+    pooled = metrics.epe(pred, target, reduction="pooled")
+    assert sum(b["share"] * b["epe"] for b in (low, high)) == pytest.approx(pooled)
+
+
+def test_band_meter_leaves_out_pixels_outside_its_bands_and_invalid_ones():
+    meter = metrics.BandMeter([0, 4])
+    meter.update(np.array([[1.0, 9.0, 2.0]]), np.array([[1.5, 20.0, 3.0]]), np.array([[True, True, False]]))
+    (band,) = meter.result()
+    assert band["share"] == 1.0 and band["epe"] == 0.5 and band["bias"] == -0.5
+    empty = metrics.BandMeter([0, 4, 8])
+    assert all(math.isnan(b["epe"]) for b in empty.result())
+
+
+@pytest.mark.parametrize("edges", [[8], [0, 8, 8], [8, 0], [-1, 4]])
+def test_band_edges_must_rise_from_zero_up(edges):
+    with pytest.raises(ValueError, match="band edges"):
+        metrics.BandMeter(edges)

@@ -245,46 +245,115 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--limit", type=number(int, at_least=1), metavar="N", help="the first N pairs of each scene's "
                    "split only (default: all)")
     scale_option(p)
+    p.add_argument("--auto-scale", action="store_true", help="choose the scale per pair as predict does without "
+                   "--scale (a coarse pass at quarter size estimates the pair's largest disparity)")
     refine_options(p, "each pair")
+    p.add_argument("--sgbm", action="store_true", help="OpenCV SGBM on the same pairs beside it (the benchmark's "
+                   "disparity range, the default settings of ragstereo sgbm; extra ragstereo[sgbm])")
+    p.add_argument("--bands", metavar="EDGES", help="the error by true disparity in these bands too, px, e.g. "
+                   "0,8,16,24,32,48,64 (pixels outside them are left out of the bands only)")
 
 
 @command("evaluate", "EPE / D1 of a trained model on every scene of a benchmark")(_evaluate_options)
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
+    from ragstereo.data.benchmarks import disparity_range
     from ragstereo.inference.adaptation import refined
     from ragstereo.inference.model import load_model, model_scenes
-    from ragstereo.inference.tiling import rescaled
+    from ragstereo.inference.tiling import auto_scaled, rescaled
+    from ragstereo.tasks.metrics import BandMeter
     from ragstereo.train.trainer import evaluate
 
     device = resolve_device(args.device)
+    edges = _band_edges(args.bands)
+    if args.auto_scale and args.scale != 1:
+        raise ValueError("--auto-scale chooses the scale per pair; leave --scale out")
     model, manifest = load_model(model_dir(args.model), device)
-    if model.config.task == "depth" and args.refine:
+    depth_task = model.config.task == "depth"
+    if depth_task and args.refine:
         raise ValueError(DEPTH_REFINE)
+    if depth_task and (args.sgbm or args.bands or args.auto_scale):
+        raise ValueError("--sgbm, --bands and --auto-scale are for stereo models (disparities); this one answers depth")
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
-    rows = {}
-    predict = rescaled(refined(model, model, args.refine, args.refine_lr), args.scale,
-                       disparity=model.config.task != "depth")
+    network = refined(model, model, args.refine, args.refine_lr)
+    predict = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
+        rescaled(network, args.scale, disparity=not depth_task)
+    rows, beside = {}, {}
     with torch.inference_mode():
         for scene in stream:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
             records = list(getattr(scene, args.split))[:args.limit]
+            bands = [BandMeter(edges)] if edges else []
             rows[scene.name] = evaluate(predict, records, device, desc=f"{args.split} {scene.name}",
-                                        bf16=args.bf16, net=model.config)
+                                        bf16=args.bf16, net=model.config, meters=bands)
+            rows[scene.name]["bands"] = bands[0].result() if bands else None
+            if args.sgbm:
+                beside[scene.name] = _sgbm_beside(records, disparity_range(args.benchmark, model.config.maxdisp),
+                                                  edges, device)
     scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
+    if args.auto_scale:
+        scaled += f", scale chosen per pair ({', '.join(f'{s:.2f}' for s in sorted(set(predict.scales)))})"
     scaled += f", refined on each pair for {args.refine} steps (lr {args.refine_lr:g})" if args.refine else ""
     scaled += f", the first {args.limit} pairs of each scene" if args.limit else ""
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():
-        if model.config.task == "depth":
+        if depth_task:
             print(f"{name:14s} RMSE {r['rmse']:7.3f} m   REL {r['rel']:.3f}   log10 {r['log10']:.3f}   "
                   f"δ<1.25 {100 * r['delta1']:6.2f} %   δ<1.25² {100 * r['delta2']:6.2f} %   "
                   f"δ<1.25³ {100 * r['delta3']:6.2f} %   ({r['images']} pairs)")
-        else:
-            print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+            continue
+        print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
+        if name in beside:
+            g = beside[name]
+            print(f"{'  SGBM':14s} EPE {g['epe']:7.3f} px   D1 {100 * g['d1']:6.2f} %   (range {g['range']} px; "
+                  f"the network's EPE is {r['epe'] / g['epe']:.2f}x SGBM's)")
+        if r["bands"]:
+            _print_bands(r["bands"], beside.get(name, {}).get("bands"))
     return 0
+
+
+def _band_edges(text: str | None) -> list[float] | None:
+    from ragstereo.tasks.metrics import BandMeter
+
+    if text is None:
+        return None
+    try:
+        edges = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"--bands takes comma-separated disparities in px, e.g. 0,8,16,32; got {text!r}") from None
+    BandMeter(edges)  # refuses edges that do not rise
+    return edges
+
+
+def _sgbm_beside(records, span: int, edges, device) -> dict:
+    """SGBM's EPE, D1 and bands on ``records``, through the same evaluation as the network's."""
+    import torch
+
+    from ragstereo.inference.sgbm import sgbm_disparity
+    from ragstereo.tasks.metrics import BandMeter
+    from ragstereo.train.trainer import evaluate
+
+    def sgbm(left, right):
+        view = lambda x: x[0].permute(1, 2, 0).cpu().numpy()
+        return torch.from_numpy(sgbm_disparity(view(left), view(right), span))[None]
+
+    bands = [BandMeter(edges)] if edges else []
+    result = evaluate(sgbm, records, device, progress=False, meters=bands)
+    return {**result, "range": span, "bands": bands[0].result() if bands else None}
+
+
+def _print_bands(network: list[dict], sgbm: list[dict] | None) -> None:
+    def line(label: str, cells) -> None:
+        print(f"  {label:24s}" + "".join(f"{cell:>14s}" for cell in cells))
+
+    line("true disparity (px)", ["{:g}-{:g}".format(b["low"], b["high"]) for b in network])
+    line("share of the pixels", ["{:.1f} %".format(100 * b["share"]) for b in network])
+    for label, bands in (("network EPE / bias", network), ("SGBM EPE / bias", sgbm)):
+        if bands:
+            line(label, ["{:.2f} / {:+.2f}".format(b["epe"], b["bias"]) for b in bands])
 
 
 def _export_options(p: argparse.ArgumentParser) -> None:

@@ -133,15 +133,16 @@ def rescaled(predict, scale: float, disparity: bool = True):
 
 
 PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale
-PROBE_QUANTILE = 0.995  # its estimate: this quantile of the coarse answer
+PROBE_QUANTILE = 0.95   # its estimate: this quantile of the coarse answer (0.995 caught a 3 % patch the
+                       # quarter-size pass had answered at its ceiling, 125 px, on Motorcycle at full size, true 60)
 PROBE_MIN_SIDE = 48    # a pair shorter or narrower than this at the probe's scale is not probed (scale 1)
 FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
 
 
 def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
     """The scale to run ``predict`` (a network answering up to ``maxdisp`` px) at on this pair, and the
-    coarse estimate of its largest disparity (px at the input size; None where the pair is too small
-    to probe). A pass at :data:`PROBE_SCALE` (answering up to ``maxdisp / PROBE_SCALE`` px) estimates the
+    coarse estimate of its disparity range (the :data:`PROBE_QUANTILE` quantile, px at the input size;
+    None where the pair is too small to probe). A pass at :data:`PROBE_SCALE` (answering up to ``maxdisp / PROBE_SCALE`` px) estimates the
     range; where it exceeds ``FILL * maxdisp`` the pair runs at the scale that brings it there (never
     below the probe's), else at scale 1."""
     height, width = left.shape[-2:]
@@ -153,3 +154,17 @@ def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int)
     if estimate <= FILL * maxdisp:
         return 1.0, estimate
     return max(PROBE_SCALE, FILL * maxdisp / estimate), estimate
+
+
+def auto_scaled(predict, maxdisp: int):
+    """A predictor that runs ``predict`` at the scale :func:`choose_scale` picks for each pair (one pair
+    per call), as ``ragstereo predict`` does without ``--scale``; ``run.scales`` lists the scales used."""
+    def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        if left.shape[0] != 1:
+            raise ValueError("the scale is chosen per pair: one pair at a time")
+        scale, _ = choose_scale(predict, left, right, maxdisp)
+        run.scales.append(scale)
+        return rescaled(predict, scale)(left, right)
+
+    run.scales = []
+    return run

@@ -169,6 +169,34 @@ class StereoMeter:
         return {"epe": float(np.mean(self.epe)), "d1": float(np.mean(self.d1)), "images": len(self.epe)}
 
 
+class BandMeter:
+    """Error by true disparity: per band ``[edges[k], edges[k + 1])`` (px), pooled over every valid pixel
+    of every image, the share of pixels in it, the EPE and the bias (mean signed error, + too near)."""
+
+    def __init__(self, edges: Sequence[float]) -> None:
+        self.edges = [float(e) for e in edges]
+        if len(self.edges) < 2 or any(b <= a for a, b in zip(self.edges, self.edges[1:])) or self.edges[0] < 0:
+            raise ValueError(f"band edges must be at least two rising disparities from 0 up, got {list(edges)}")
+        bands = len(self.edges) - 1
+        self.count, self.abs, self.signed = np.zeros(bands), np.zeros(bands), np.zeros(bands)
+
+    def update(self, pred: Array, target: Array, valid: Array | None = None) -> None:
+        p, t, m = _as_batch(pred, target, valid)
+        p, t = p[m].numpy(), t[m].numpy()
+        band = np.searchsorted(self.edges, t, side="right") - 1
+        inside = (band >= 0) & (band < len(self.count))
+        error = p[inside] - t[inside]
+        np.add.at(self.count, band[inside], 1)
+        np.add.at(self.abs, band[inside], np.abs(error))
+        np.add.at(self.signed, band[inside], error)
+
+    def result(self) -> list[dict[str, float]]:
+        total = max(self.count.sum(), 1)
+        return [{"low": lo, "high": hi, "share": n / total, "epe": a / n if n else math.nan,
+                 "bias": b / n if n else math.nan}
+                for lo, hi, n, a, b in zip(self.edges, self.edges[1:], self.count, self.abs, self.signed)]
+
+
 class DepthMeter:
     """Accumulates :func:`depth_metrics` per image over batches (depth in metres).
 

@@ -361,11 +361,12 @@ def eval_batches(records: Sequence[StereoRecord], batch_size: int) -> Iterator[d
 @torch.no_grad()
 def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.device,
              progress: bool = True, desc: str = "eval", module: torch.nn.Module | None = None,
-             bf16: bool = False, batch_size: int = 1, net: NetConfig | None = None) -> dict:
+             bf16: bool = False, batch_size: int = 1, net: NetConfig | None = None, meters: Sequence = ()) -> dict:
     """Per-image EPE and D1 (averaged over images) of ``predict`` on full-size ``records``
     (``bf16``: under bfloat16 autocast; ``batch_size`` pairs of one size per forward pass). For a
     depth network (``net``, default ``module.config``) the depth metrics of
     :class:`~ragstereo.tasks.metrics.DepthMeter`, whose ``epe`` and ``d1`` are RMSE and 1 - delta1.
+    Each of ``meters`` (a :class:`~ragstereo.tasks.metrics.BandMeter`, say) sees every prediction too.
 
     Under torch.distributed each rank evaluates its share and the per-image metrics are gathered,
     so every rank returns the same result.
@@ -381,6 +382,8 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
         for batch in eval_batches(records, batch_size):
             with precision(device, bf16):
                 pred = predict(batch["left"].to(device), batch["right"].to(device)).float().cpu()
-            meter.update(pred, *ground_truth(batch, task))
+            truth = ground_truth(batch, task)
+            for m in (meter, *meters):
+                m.update(pred, *truth)
             bar.update(len(pred))
     return meter.gathered().result()
