@@ -112,6 +112,8 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, max_disp: int | None = N
                                     mode=getattr(cv2, MODES[settings.mode]))
     raw = matcher.compute(prepared(left), prepared(right))[:, pad:].astype(np.float32) / 16.0
     valid = raw > 0
+    if pad:  # a match that lands in the padding has no partner in the right view: a gap, filled below
+        valid &= np.arange(raw.shape[1])[None, :] - raw >= 0
     return fill_gaps(raw, valid) if fill else np.where(valid, raw, 0.0).astype(np.float32)
 
 
