@@ -7,7 +7,7 @@ from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import NetConfig, count_parameters
 from ragstereo.search.cells import CHOICES, derive_genotype
-from ragstereo.search.growth import initial_state, validation_score
+from ragstereo.search.growth import GrowthConfig, initial_state, validation_score
 from ragstereo.search.mdenas import MultinomialSearch
 
 TINY = NetConfig(maxdisp=24, feature_width=2, matching_width=2)
@@ -242,3 +242,63 @@ def test_derive_genotype_takes_each_nodes_most_probable_input_pair():
     feature_node2 = len(CHOICES) + 2  # INPUTS: feature nodes 0, 1, 2, then matching
     search.probs[feature_node2] = torch.tensor([0.05, 0.05, 0.05, 0.05, 0.05, 0.75], dtype=torch.float64)
     assert derive_genotype(search).feature[2] == ((2, "conv"), (3, "conv"))  # pair 5 of (0..3 choose 2)
+
+
+def _reuse(seeds=range(8), **settings):
+    from dataclasses import replace
+
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.search.simulation import simulate_growth
+
+    growth = replace(get_preset("cpu").growth, **settings)
+    return [simulate_growth(growth, seed=s) for s in seeds]
+
+
+def test_c0_10_and_20_give_identical_growth_at_the_cpu_budget_read_literally_and_differ_read_relative():
+    # 28 updates: no new unit's record reaches an old unit's 10, so c0 cannot change a dominance comparison
+    assert _reuse(c0=10.0) == _reuse(c0=20.0)
+    relative = _reuse(budget="relative", c0=10.0), _reuse(budget="relative", c0=20.0)
+    assert relative[0] != relative[1] and sum(relative[1]) <= sum(relative[0])  # more record, less reuse
+
+
+def test_the_relative_budget_scales_c0_by_the_updates_and_leaves_alpha():
+    growth = GrowthConfig(epochs=8, steps_per_epoch=8, samples_per_epoch=4, grace_epochs=1, budget="relative")
+    run = growth.at_budget()
+    assert growth.updates == 28 and run.c0 == pytest.approx(10 * 28 / 360) and run.alpha == growth.alpha
+    assert run.budget == "literal" and GrowthConfig().at_budget() == GrowthConfig()
+
+
+def test_the_paper_budget_is_the_paper_presets_growth():
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.search.growth import PAPER_UPDATES
+
+    assert get_preset("paper").growth.updates == PAPER_UPDATES
+    assert get_preset("paper").growth.at_budget().c0 == get_preset("paper").growth.c0  # relative is literal there
+
+
+def test_a_capped_target_lets_phi_change_the_growth_and_an_open_one_barely():
+    low, high = _reuse(target="cap", phi_ratio=1 / 3), _reuse(target="cap", phi_ratio=1.0)
+    assert sum(low) < sum(high) - 1.0  # a larger target, more reuse (the paper's direction), by layers
+    # capped: reuse past the target scores as the target, so accuracy alone ranks such paths
+    assert validation_score("reuse", 0.1, 90, 50, cap=True) == validation_score("reuse", 0.1, 50, 50, cap=True)
+    assert validation_score("reuse", 0.0, 90, 50, cap=True) > validation_score("reuse", 0.1, 90, 50, cap=True)
+
+
+def test_the_reference_floor_ranks_all_new_paths_by_their_error():
+    assert validation_score("reuse", 0.05, 0, 100) == validation_score("reuse", 0.40, 0, 100) == 0.0  # eq. 9
+    better, worse = (validation_score("reuse", s, 0, 100, offset=1.5) for s in (0.05, 0.40))
+    assert better > worse > 0 and better == pytest.approx(math.sqrt(0.95) * math.log(1.5))
+
+
+@pytest.mark.parametrize("bad", [dict(budget="paper"), dict(target="soft"), dict(reuse_offset=0.5)])
+def test_growth_readings_it_does_not_know_are_refused(bad):
+    with pytest.raises(ValueError):
+        GrowthConfig(**bad)
+
+
+def test_a_run_recorded_before_a_setting_existed_resumes_where_the_setting_is_at_its_default():
+    from ragstereo.continual.runner import differences
+
+    saved = {"settings": {"growth": {"c0": 10.0}}}
+    assert differences(saved, {"settings": {"growth": {"c0": 10.0, "budget": "literal", "target": "open"}}}) == []
+    assert differences(saved, {"settings": {"growth": {"c0": 10.0, "budget": "relative"}}}) == ["settings.growth.budget"]

@@ -110,6 +110,11 @@ def _search_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
+    p.add_argument("--growth-budget", choices=["literal", "relative"], help="growth: c0 as given (literal, "
+                   "default) or as the paper's at its budget of 360 updates, scaled to this run's (relative: at the "
+                   "cpu preset's 28 updates c0 10 acts as 0.78)")
+    p.add_argument("--growth-target", choices=["open", "cap"], help="growth: the reuse term of the score grows with "
+                   "every reused parameter (open, equation 9 as written, default) or up to the target phi only (cap)")
 
 
 def apply_config(args) -> None:
@@ -204,7 +209,8 @@ def _growth_overrides(args) -> dict:
     """The growth settings the command line sets (the search's shared loop settings apart)."""
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"),
-                                               ("new_head", "new_head"))
+                                               ("new_head", "new_head"), ("budget", "growth_budget"),
+                                               ("target", "growth_target"))
               if getattr(args, a, None) is not None}
     if getattr(args, "grow", None) is not None:
         growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)

@@ -105,6 +105,23 @@ _SECTIONS = {"synthetic": RenderSize, "net": NetConfig, "train": TrainConfig, "s
              "growth": GrowthConfig, "router": RouterConfig, "baselines": BaselineConfig, "selfsup": SelfSupConfig}
 
 
+def added_at_default(key: str, value) -> bool:
+    """Whether the dotted settings ``key`` (``...growth.budget``) names a field of a preset section at its
+    dataclass default: a setting added after a run was recorded, at the value that computes as before
+    (a new option defaults to the old behaviour; a change of what a default computes bumps the runner's
+    NUMERICS instead)."""
+    from dataclasses import MISSING, fields
+
+    parts = key.split(".")
+    if len(parts) < 2 or parts[-2] not in _SECTIONS:
+        return False
+    for field in fields(_SECTIONS[parts[-2]]):
+        if field.name == parts[-1] and field.default is not MISSING:
+            default = list(field.default) if isinstance(field.default, tuple) else field.default
+            return default == value
+    return False
+
+
 LARGEST = 10 ** 7  # no count of steps, pairs or pixels is larger: a bigger one is a typo
 
 

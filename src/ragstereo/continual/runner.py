@@ -115,10 +115,14 @@ def resolved_settings(strategy: Strategy, benchmark: str, preset: str) -> dict:
 
 
 def differences(saved, now, prefix: str = "") -> list[str]:
-    """Dotted keys where two plain-data trees differ."""
+    """Dotted keys where two plain-data trees differ. A setting that ``saved`` lacks and ``now`` holds at
+    its default (added to the code after ``saved`` was written) is no difference."""
+    from ragstereo.continual.presets import added_at_default
+
     if isinstance(saved, dict) and isinstance(now, dict):
         keys = sorted(set(saved) | set(now))
-        return [d for k in keys for d in differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
+        return [d for k in keys if not (k not in saved and added_at_default(f"{prefix}{k}", now[k]))
+                for d in differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
     return [] if saved == now else [prefix.rstrip(".")]
 
 

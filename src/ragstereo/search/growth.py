@@ -11,6 +11,8 @@ weights, each after its new units' BatchNorm statistics were rebuilt (the loop o
 - ``linear`` (eq. 8): mu sqrt(1 - sigma) + (1 - mu) log(phi_m / phi + 1)
 - ``reuse``  (eq. 9, default): sqrt(1 - sigma) log(phi_m / phi + 1)
 
+(``reuse_offset`` replaces the 1 inside the logarithm: 1.5 is the RAG reference's floor.)
+
 with sigma the validation D1, phi_m the parameters of the sampled path that come from reused
 (old) units, counted from the real units, and phi the target (``phi_ratio`` times the base
 model's parameters: 1/2 supervised, 1 self-supervised). Finally the most probable unit of each
@@ -42,6 +44,9 @@ from ragstereo.search.loop import MdenasConfig, run_mdenas
 from ragstereo.train.trainer import JsonlLog, TrainConfig, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
 
 SCORES = ("error", "linear", "reuse")
+BUDGETS = ("literal", "relative")
+TARGETS = ("open", "cap")
+PAPER_UPDATES = 360  # updates of each layer's probabilities in the paper preset's growth: (100 - 10) epochs x 4
 
 
 @dataclass(frozen=True)
@@ -54,6 +59,13 @@ class GrowthConfig(MdenasConfig):
     ranking: str = "dominance"  # MdeNAS's count-aware rule: the old units' record c0 keeps its meaning
     parts: tuple[str, ...] = PARTS  # the parts that grow; the others reuse the first scene's units, frozen
     new_head: bool = False          # every scene its own new head, outside the growth choice (as the RAG reference)
+    budget: str = "literal"         # literal: c0 as given | relative: c0 as given at the paper's budget
+                                    # (PAPER_UPDATES updates), scaled to this one (see at_budget)
+    target: str = "open"            # open: log(phi_m / phi + 1) as equation 9 is written, more reuse always scores
+                                    # more | cap: phi is a target, reuse beyond it earns nothing (min(phi_m, phi))
+    reuse_offset: float = 1.0       # the reuse term is log(phi_m / phi + reuse_offset): 1 as equation 9 is
+                                    # written (an all-new path scores 0 whatever its error); 1.5 as the RAG
+                                    # reference's floor (never below log 1.5, so accuracy still ranks such paths)
 
     def __post_init__(self):
         super().__post_init__()
@@ -62,19 +74,46 @@ class GrowthConfig(MdenasConfig):
             raise ValueError(f"growth parts must be distinct names of {PARTS}, got {list(self.parts)}")
         if self.score not in SCORES:
             raise ValueError(f"growth score must be one of {SCORES}, got {self.score!r}")
-        for name in ("c0", "gamma", "mu", "phi_ratio"):
+        if self.budget not in BUDGETS:
+            raise ValueError(f"growth budget must be one of {BUDGETS}, got {self.budget!r}")
+        if self.target not in TARGETS:
+            raise ValueError(f"growth target must be one of {TARGETS}, got {self.target!r}")
+        for name in ("c0", "gamma", "mu", "phi_ratio", "reuse_offset"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"growth {name} must be a finite number, got {getattr(self, name)}")
-        if self.gamma <= 0 or self.phi_ratio <= 0 or self.c0 < 0:
-            raise ValueError("growth needs gamma > 0, phi_ratio > 0 and c0 >= 0")
+        if self.gamma <= 0 or self.phi_ratio <= 0 or self.c0 < 0 or self.reuse_offset < 1:
+            raise ValueError("growth needs gamma > 0, phi_ratio > 0, c0 >= 0 and reuse_offset >= 1")
+
+    @property
+    def updates(self) -> int:
+        """How often each layer's probabilities move: every scored sample of every epoch after the grace."""
+        return max(self.epochs - self.grace_epochs, 0) * self.samples_per_epoch
+
+    def at_budget(self) -> "GrowthConfig":
+        """The settings growth runs with. ``literal``: these. ``relative``: c0 read as the paper's record
+        at its budget of :data:`PAPER_UPDATES` updates and scaled to this one's (c0 times updates /
+        PAPER_UPDATES), so the old units' record is the same share of the visits a growth makes. Under the
+        dominance ranking a new unit can only gain while its record is below an old unit's, and only
+        lose once above it; with c0 10 or 20 at the cpu preset's 28 updates no new unit's record ever
+        reaches an old one's, so c0 10 and 20 give identical growth. Relative, c0 10 -> 0.78 and 20 ->
+        1.56. alpha is not scaled: scaled as well (x 360 / 28) it outweighs the gamma prior and turns
+        gamma's effect around (benchmarks/bench_growth_simulation.py)."""
+        from dataclasses import replace
+
+        if self.budget == "literal" or not self.updates:
+            return self
+        return replace(self, budget="literal", c0=self.c0 * self.updates / PAPER_UPDATES)
 
 
-def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: float = 0.9) -> float:
-    """The growth score of a sampled path with validation D1 ``sigma`` (a share in [0, 1])."""
+def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: float = 0.9,
+                     offset: float = 1.0, cap: bool = False) -> float:
+    """The growth score of a sampled path with validation D1 ``sigma`` (a share in [0, 1]) whose reused
+    units hold ``phi_m`` parameters, against the target ``phi``; ``offset`` inside the logarithm; with
+    ``cap`` reuse beyond the target counts as the target."""
     accuracy = 1.0 - sigma
     if kind == "error":
         return accuracy
-    reuse = math.log(phi_m / phi + 1.0)
+    reuse = math.log((min(phi_m, phi) if cap else phi_m) / phi + offset)
     if kind == "linear":
         return mu * math.sqrt(accuracy) + (1.0 - mu) * reuse
     if kind == "reuse":
@@ -130,6 +169,7 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     """
     if not val:
         raise ValueError("growth needs held-out validation pairs")
+    given, config = config, config.at_budget()
     num_old, grows, new_units = _add_candidates(model, genotype, scene, config, new_units, device)
     # a fixed layer (the head, with new_head) has one candidate, its new unit: choice index 0 is bank index n
     fixed = {i: n for i, (name, n, g) in enumerate(zip(model.layers, num_old, grows)) if g and config.new_head
@@ -173,13 +213,15 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
         recalibrate_batchnorm(on_path(), predict, calibration, config.recalibrate, device)  # new units only
         sigma = trainer.validate(val_pairs, desc)["d1"]
         _, phi_m = model.path_parameters(bank_path(path), scene)
-        return validation_score(config.score, sigma, phi_m, phi, config.mu), {"val_d1": sigma, "phi_m": phi_m}
+        value = validation_score(config.score, sigma, phi_m, phi, config.mu, config.reuse_offset,
+                                 config.target == "cap")
+        return value, {"val_d1": sigma, "phi_m": phi_m}
 
     history = run_mdenas(search, config, apply, train_epoch, score)
     path = bank_path(search.best())
     for name, k, n, growing in zip(model.layers, path, num_old, grows):
         if growing and k != n:  # the new unit of this layer lost: delete it
             model.remove_unit(name, n)
-    return path, {"config": config.to_dict(), "phi": phi, "epochs": history, "path": path,
+    return path, {"config": given.to_dict(), "run_with": {"c0": config.c0}, "phi": phi, "epochs": history, "path": path,
                   "layers": list(model.layers), "grows": grows,
                   "reused_layers": [name for name, k, n in zip(model.layers, path, num_old) if k < n]}

@@ -63,3 +63,39 @@ REFERENCE_READING = dict(update="sampled", rule="softmax", estimator="latest", r
 
 def reference(config: MdenasConfig) -> MdenasConfig:
     return replace(config, **REFERENCE_READING)
+
+
+@dataclass(frozen=True)
+class SimulatedGrowth:
+    """A growth choice in miniature: ``layers`` layers of ``params`` parameters each, one old unit and one
+    new per layer. The validation D1 of a path is ``floor`` plus, for every layer that reuses its old unit,
+    that layer's cost (``cost`` on average: spread evenly from 0 to twice it over the layers), plus
+    Gaussian noise; the old units are a fixed share of the parameters, so the reuse term rewards reuse."""
+
+    layers: int = 13
+    params: int = 46_000
+    floor: float = 0.05
+    cost: float = 0.004     # D1 a layer costs by reusing (13 layers: an all-old path 5.2 points above an all-new)
+    noise: float = 0.005
+
+
+def simulate_growth(config, world: SimulatedGrowth = SimulatedGrowth(), seed: int = 0) -> float:
+    """The share of the parameters reused by the path one growth (a :class:`GrowthConfig`) keeps in ``world``."""
+    from ragstereo.search.growth import initial_state, validation_score
+
+    run = config.at_budget()
+    costs = [2 * world.cost * k / max(world.layers - 1, 1) for k in range(world.layers)]
+    probs, counts = initial_state([1] * world.layers, run.c0, run.gamma)
+    search = run.new_search([2] * world.layers, torch.Generator().manual_seed(seed), probs, counts)
+    noise = torch.Generator().manual_seed(20_000 + seed)
+    phi = run.phi_ratio * world.layers * world.params
+
+    def score(path):
+        reused = [k == 0 for k in path]
+        sigma = world.floor + sum(c for c, r in zip(costs, reused) if r)
+        sigma = min(max(sigma + world.noise * float(torch.randn(1, generator=noise)), 0.0), 1.0)
+        return validation_score(run.score, sigma, sum(reused) * world.params, phi, run.mu, run.reuse_offset,
+                                run.target == "cap"), {}
+
+    run_mdenas(search, run, lambda path: None, lambda path, epoch: None, score)
+    return sum(k == 0 for k in search.best()) / world.layers
