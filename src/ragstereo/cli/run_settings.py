@@ -113,6 +113,9 @@ def _search_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--growth-budget", choices=["literal", "relative"], help="growth: c0 as given (literal, "
                    "default) or as the paper's at its budget of 360 updates, scaled to this run's (relative: at the "
                    "cpu preset's 28 updates c0 10 acts as 0.78)")
+    p.add_argument("--adapters", action="store_const", const=True, default=None, help="growth: each layer also offers "
+                   "the previous scene's unit with BatchNorm of the new scene's own (its convolutions frozen), beside "
+                   "reusing it as it is and a new unit")
     p.add_argument("--growth-target", choices=["open", "cap"], help="growth: the reuse term of the score grows with "
                    "every reused parameter (open, equation 9 as written, default) or up to the target phi only (cap)")
 
@@ -210,7 +213,7 @@ def _growth_overrides(args) -> dict:
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"),
                                                ("new_head", "new_head"), ("budget", "growth_budget"),
-                                               ("target", "growth_target"))
+                                               ("target", "growth_target"), ("adapters", "adapters"))
               if getattr(args, a, None) is not None}
     if getattr(args, "grow", None) is not None:
         growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)

@@ -61,6 +61,8 @@ class GrowthConfig(MdenasConfig):
     new_head: bool = False          # every scene its own new head, outside the growth choice (as the RAG reference)
     budget: str = "literal"         # literal: c0 as given | relative: c0 as given at the paper's budget
                                     # (PAPER_UPDATES updates), scaled to this one (see at_budget)
+    adapters: bool = False          # each growing layer also offers the previous scene's unit with BatchNorm of
+                                    # the new scene's own (GrowingNet.add_adapter), beside reusing it frozen
     target: str = "open"            # open: log(phi_m / phi + 1) as equation 9 is written, more reuse always scores
                                     # more | cap: phi is a target, reuse beyond it earns nothing (min(phi_m, phi))
     reuse_offset: float = 1.0       # the reuse term is log(phi_m / phi + reuse_offset): 1 as equation 9 is
@@ -121,19 +123,22 @@ def validation_score(kind: str, sigma: float, phi_m: float, phi: float, mu: floa
     raise ValueError(f"unknown growth score {kind!r}; known: {SCORES}")
 
 
-def initial_state(num_old: Sequence[int], c0: float, gamma: float,
-                  grows: Sequence[bool] | None = None) -> tuple[list[list[float]], list[list[float]]]:
+def initial_state(num_old: Sequence[int], c0: float, gamma: float, grows: Sequence[bool] | None = None,
+                  adapted: Sequence[bool] | None = None) -> tuple[list[list[float]], list[list[float]]]:
     """Per layer: probabilities (old units gamma times the new one, normalised) and records; a layer
-    that does not grow (``grows`` False) has its old units only, equally likely."""
+    that does not grow (``grows`` False) has its old units only, equally likely. A layer with an adapter
+    candidate (``adapted``, after the new unit) gives it the new unit's probability and record 0: it is
+    trained on the scene like the new unit."""
     probs, counts = [], []
-    for n, growing in zip(num_old, grows or [True] * len(num_old)):
+    for n, growing, adapter in zip(num_old, grows or [True] * len(num_old), adapted or [False] * len(num_old)):
         if not growing:
             probs.append([1.0 / n] * n)
             counts.append([c0] * n)
             continue
-        new = 1.0 / (gamma * n + 1.0)
-        probs.append([gamma * new] * n + [new])
-        counts.append([c0] * n + [0.0])
+        fresh = 2 if adapter else 1
+        new = 1.0 / (gamma * n + fresh)
+        probs.append([gamma * new] * n + [new] * fresh)
+        counts.append([c0] * n + [0.0] * fresh)
     return probs, counts
 
 
@@ -143,8 +148,10 @@ def layer_part(layer: str) -> str:
 
 
 def _add_candidates(model: GrowingNet, genotype: Genotype, scene: int, config: GrowthConfig,
-                    new_units: dict[str, torch.nn.Module] | None, device) -> tuple[list[int], list[bool], dict]:
-    """Add the new units of the growing parts' layers; per layer the old units' count and whether it grows."""
+                    new_units: dict[str, torch.nn.Module] | None, device) -> tuple[list[int], list[bool], dict, list]:
+    """Add the new units of the growing parts' layers (and, with ``config.adapters``, after each an adapter
+    of the previous scene's unit); per layer the old units' count, whether it grows, the new units and
+    whether it has an adapter."""
     num_old = [len(model.banks[name]) for name in model.layers]
     grows = [layer_part(name) in config.parts for name in model.layers]
     new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
@@ -153,7 +160,12 @@ def _add_candidates(model: GrowingNet, genotype: Genotype, scene: int, config: G
         raise RuntimeError(f"begin_scene() for scene {scene} before its growth")
     for name, unit in new_units.items():
         model.add_new_unit(name, unit.to(device))
-    return num_old, grows, new_units
+    adapted = [config.adapters and g and not (config.new_head and name == "matching_head")
+               for name, g in zip(model.layers, grows)]
+    for k, (name, a) in enumerate(zip(model.layers, adapted)):
+        if a:
+            model.add_adapter(name, model.paths[-1][k])
+    return num_old, grows, new_units, adapted
 
 
 def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[StereoRecord],
@@ -170,16 +182,16 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     if not val:
         raise ValueError("growth needs held-out validation pairs")
     given, config = config, config.at_budget()
-    num_old, grows, new_units = _add_candidates(model, genotype, scene, config, new_units, device)
+    num_old, grows, new_units, adapted = _add_candidates(model, genotype, scene, config, new_units, device)
     # a fixed layer (the head, with new_head) has one candidate, its new unit: choice index 0 is bank index n
     fixed = {i: n for i, (name, n, g) in enumerate(zip(model.layers, num_old, grows)) if g and config.new_head
              and name == "matching_head"}
-    probs, counts = initial_state(num_old, config.c0, config.gamma, grows)
+    probs, counts = initial_state(num_old, config.c0, config.gamma, grows, adapted)
     for i in fixed:
         probs[i], counts[i] = [1.0], [0.0]
     sampler = torch.Generator().manual_seed(derive_seed(seed, "sampler"))
-    search = config.new_search([1 if i in fixed else n + g for i, (n, g) in enumerate(zip(num_old, grows))],
-                               sampler, probs, counts)
+    search = config.new_search([1 if i in fixed else n + g + a for i, (n, g, a) in
+                                enumerate(zip(num_old, grows, adapted))], sampler, probs, counts)
     phi = config.phi_ratio * base_params
     state = {"path": [n if g else 0 for n, g in zip(num_old, grows)]}  # the sampled path the predictor runs
 
@@ -193,7 +205,8 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
     def on_path():
         return model.owned_units(state["path"], scene)
 
-    params = [p for unit in new_units.values() for p in unit.parameters()]
+    params = [p for name, n, g, a in zip(model.layers, num_old, grows, adapted) if g
+              for unit in model.banks[name][n:n + 1 + a] for p in unit.parameters() if p.requires_grad]
     phase = config.phase_training(train_config)
     target = TrainTarget(model, predict, params, lambda: model.train_only(on_path()))
     trainer = Trainer(target, train, phase, device=device, seed=seed, logger=logger,
@@ -219,9 +232,12 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
 
     history = run_mdenas(search, config, apply, train_epoch, score)
     path = bank_path(search.best())
-    for name, k, n, growing in zip(model.layers, path, num_old, grows):
-        if growing and k != n:  # the new unit of this layer lost: delete it
-            model.remove_unit(name, n)
-    return path, {"config": given.to_dict(), "run_with": {"c0": config.c0}, "phi": phi, "epochs": history, "path": path,
-                  "layers": list(model.layers), "grows": grows,
-                  "reused_layers": [name for name, k, n in zip(model.layers, path, num_old) if k < n]}
+    for i, (name, n, growing, a) in enumerate(zip(model.layers, num_old, grows, adapted)):
+        for index in (n + 1, n) if a else (n,):  # this scene's candidates of the layer that lost: deleted
+            if growing and path[i] != index:
+                model.remove_unit(name, index)
+                path[i] -= path[i] > index
+    return path, {"config": given.to_dict(), "run_with": {"c0": config.c0}, "phi": phi, "epochs": history,
+                  "path": path, "layers": list(model.layers), "grows": grows, "adapted": adapted,
+                  "reused_layers": [name for name, k in zip(model.layers, path) if model.reuses(name, k, scene)],
+                  "adapters": [name for name, k in zip(model.layers, path) if model.adapts[name][k] >= 0]}

@@ -92,7 +92,7 @@ class RAG(Strategy):
             result = self._train_units(new, path, scene, index, (search_train, search_val))
         self.model.eval()
         self.scenes.append(scene.name)
-        reused = [name for name, i in zip(self.model.layers, path) if self.model.owners[name][i] < index]
+        reused = [name for name, i in zip(self.model.layers, path) if self.model.reuses(name, i, index)]
         router_log = self._add_to_routers(scene, self.seed_of(index, "router"), features)
         log = {"scene": scene.name, "genotype": genotype.to_dict(), "path": path, "reused_layers": reused,
                "search": search_log, "guard": guard_log, "base_tensors": inherited, "growth": growth_log,
@@ -149,7 +149,8 @@ class RAG(Strategy):
         ctx, results = self.context, {}
         for stage in self.view.unit_stages(scene, labelled):
             target = TrainTarget(self.model, lambda l, r: self.model.forward_path(path, l, r),
-                                 [p for unit in new for p in unit.parameters()], lambda: self.model.train_only(new))
+                                 [p for unit in new for p in unit.parameters() if p.requires_grad],
+                                 lambda: self.model.train_only(new))
             trainer = Trainer(target, stage.records, stage.config, device=ctx.device,
                               seed=self.seed_of(index, stage.key), logger=ctx.logger)
             results[stage.key] = trainer.run(stage.config.steps, stage.desc, ctx.progress, stage.val,
@@ -199,4 +200,4 @@ class RAG(Strategy):
             total, old = self.model.path_parameters(path, i)
             per_scene.append(total)
             reused.append(old)
-        return {"total": count_parameters(self.model), "per_scene": per_scene, "reused": reused}
+        return {"total": self.model.unique_parameters(), "per_scene": per_scene, "reused": reused}
