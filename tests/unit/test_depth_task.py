@@ -9,7 +9,8 @@ import torch
 
 from ragstereo.data import formats
 from ragstereo.tasks.losses import silog_loss
-from ragstereo.tasks.metrics import DepthMeter, depth_metrics, ground_truth
+from ragstereo.tasks.metrics import DepthMeter, depth_metrics
+from ragstereo.tasks.task import DEPTH as DEPTH_TASK
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
 
 DEPTH = NetConfig(maxdisp=24, feature_width=2, matching_width=2, task="depth", max_depth=50.0)
@@ -67,7 +68,7 @@ def test_depth_meter_is_the_per_image_mean_of_the_metrics_and_names_epe_and_d1()
     assert result["epe"] == result["rmse"] and result["d1"] == pytest.approx(1 - result["delta1"])
     assert result["images"] == 3
     with pytest.raises(ValueError, match="depth maps"):
-        ground_truth({"disparity": torch.zeros(1, 2, 2), "valid": torch.ones(1, 2, 2)}, "depth")
+        DEPTH_TASK.ground_truth({"disparity": torch.zeros(1, 2, 2), "valid": torch.ones(1, 2, 2)})
 
 
 def test_kitti_depth_png_round_trip_leaves_far_and_sky_invalid(tmp_path):

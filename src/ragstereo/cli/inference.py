@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ragstereo.cli.common import (command, device_option, load_stream, model_dir, number, preset_option,
                                    resolve_device, size_type)
+from ragstereo.tasks.task import task_of
 
 
 def _predict_options(p: argparse.ArgumentParser) -> None:
@@ -97,13 +98,13 @@ def cmd_predict(args: argparse.Namespace) -> int:
 
     api = load_model(model_dir(args.model) if args.model else "pretrained", resolve_device(args.device))
     model, manifest, device = api.network, api.manifest, api.device
-    depth_task = model.config.task == "depth"
+    task = task_of(model.config)
     camera = resolve_camera(args)
-    if args.right is None and not depth_task:
+    if args.right is None and task.views == 2:
         raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")
-    if depth_task and args.refine:
+    if args.refine and not task.photometric:
         raise ValueError(DEPTH_REFINE)
-    if depth_task and camera is not None:
+    if task.output != "disparity" and camera is not None:
         raise ValueError("the camera options turn disparity into depth; a depth model answers in metres already")
     left = formats.read_image(args.left, args.max_pixels)
     right = formats.read_image(args.right, args.max_pixels) if args.right is not None else left
@@ -131,7 +132,7 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if rows is not None:
         note += f"; in {-(-height // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
     formats.write_disparity(out, disp, fmt=fmt)  # a depth model's metres: the PNG code of KITTI depth is the same
-    if depth_task:
+    if task.output == "depth":
         formats.write_color_disparity(colour, 1.0 / np.maximum(disp, 1e-3), max_disp=1.0)  # inverse depth: near is warm
         print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, depth {disp.min():.2f}..{disp.max():.2f} m, "
               f"{seconds * 1000:.0f} ms on {device}{note})")
@@ -270,16 +271,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.auto_scale and args.scale != 1:
         raise ValueError("--auto-scale chooses the scale per pair; leave --scale out")
     model, manifest = load_model(model_dir(args.model), device)
-    depth_task = model.config.task == "depth"
-    if depth_task and args.refine:
+    task = task_of(model.config)
+    if args.refine and not task.photometric:
         raise ValueError(DEPTH_REFINE)
-    if depth_task and (args.sgbm or args.bands or args.auto_scale):
-        raise ValueError("--sgbm, --bands and --auto-scale are for stereo models (disparities); this one answers depth")
+    if task.output != "disparity" and (args.sgbm or args.bands or args.auto_scale):
+        raise ValueError(f"--sgbm, --bands and --auto-scale are for stereo models (disparities); this one answers "
+                         f"{task.output}")
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     network = refined(model, model, args.refine, args.refine_lr)
     predict = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
-        rescaled(network, args.scale, disparity=not depth_task)
+        rescaled(network, args.scale, disparity=task.scales_with_width)
     rows, beside = {}, {}
     with torch.inference_mode():
         for scene in stream:
@@ -300,7 +302,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scaled += f", the first {args.limit} pairs of each scene" if args.limit else ""
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():
-        if depth_task:
+        if task.output == "depth":
             print(f"{name:14s} RMSE {r['rmse']:7.3f} m   REL {r['rel']:.3f}   log10 {r['log10']:.3f}   "
                   f"δ<1.25 {100 * r['delta1']:6.2f} %   δ<1.25² {100 * r['delta2']:6.2f} %   "
                   f"δ<1.25³ {100 * r['delta3']:6.2f} %   ({r['images']} pairs)")
@@ -388,7 +390,7 @@ def cmd_export(args: argparse.Namespace) -> int:
                 print(f"router.onnx: onnxruntime against PyTorch, largest reconstruction-error difference "
                       f"{diff:.2e} of the largest error, on a random left image of {args.size[0]}x{args.size[1]}")
                 continue
-            what = "depth difference {:.2e} m" if model.config.task == "depth" else "disparity difference {:.2e} px"
-            print(f"{scene}: onnxruntime against PyTorch, largest {what.format(diff)} "
+            task = task_of(model.config)
+            print(f"{scene}: onnxruntime against PyTorch, largest {task.output} difference {diff:.2e} {task.unit} "
                   f"over noise and shifted-texture pairs of {', '.join(f'{h}x{w}' for h, w in sizes)}")
     return 0

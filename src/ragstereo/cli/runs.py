@@ -14,6 +14,7 @@ from ragstereo.cli.common import (command, device_option, load_stream, number, p
 from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
 from ragstereo.core.locks import folder_lock
 from ragstereo.core.seeds import seed_everything
+from ragstereo.tasks.task import task_of
 
 
 def _run_method(method: str, preset, stream, out: Path, args, device):
@@ -161,7 +162,8 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
                 seed_everything(seed)
                 res = _run_method(method, preset, stream, run_dir, args, device)
             results.append(res if res.seed is not None else res.replace(seed=seed))
-        if sgbm is None and not args.no_sgbm and task == "stereo" and is_main():  # the classical row on the first seed's rendering
+        if sgbm is None and not args.no_sgbm and task_of(task).photometric and is_main():  # the classical row, on
+            # the first seed's rendering
             from ragstereo.data.benchmarks import disparity_range
 
             sgbm = _sgbm_rows(stream, disparity_range(args.benchmark, preset.net.maxdisp), args.out / "sgbm.json")

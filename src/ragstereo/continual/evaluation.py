@@ -14,7 +14,8 @@ from tqdm import tqdm
 from ragstereo.core import distributed
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
-from ragstereo.tasks.metrics import StereoMeter, ground_truth, meter_for
+from ragstereo.tasks.metrics import StereoMeter
+from ragstereo.tasks.task import STEREO, Task, task_of
 from ragstereo.train.trainer import eval_batches, precision
 
 
@@ -32,14 +33,14 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
     train, net = strategy.context.preset.train, strategy.context.preset.net
     with torch.inference_mode(), precision(device, train.bf16):
         for j in range(n):
-            oracle = meter_for(net.task, net.max_depth)
-            routed = {name: meter_for(net.task, net.max_depth) for name in routers}
+            oracle = task_of(net).meter(net.max_depth)
+            routed = {name: task_of(net).meter(net.max_depth) for name in routers}
             desc = f"after {stream[learned].name}: test {stream[j].name}"
             records = distributed.shard(stream[j].test)  # each rank its share; metrics gathered below
             with tqdm(total=len(records), desc=desc, unit="pair", leave=False,
                       disable=not progress or not distributed.is_main()) as bar:
                 for batch in eval_batches(records, train.eval_batch):
-                    _evaluate_batch(strategy, routers, j, batch, device, oracle, routed, result["routers"], net.task)
+                    _evaluate_batch(strategy, routers, j, batch, device, oracle, routed, result["routers"], task_of(net))
                     bar.update(len(batch["left"]))
             for res, meter in [(result, oracle)] + [(result["routers"][m], routed[m]) for m in routers]:
                 value = meter.gathered().result()
@@ -52,11 +53,11 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
 
 
 def _evaluate_batch(strategy: Strategy, routers: dict, scene: int, batch: dict, device: torch.device,
-                    oracle: StereoMeter, routed: dict[str, StereoMeter], counts: dict, task: str = "stereo") -> None:
+                    oracle: StereoMeter, routed: dict[str, StereoMeter], counts: dict, task: Task = STEREO) -> None:
     """One batch of scene ``scene``'s test pairs: the oracle's prediction, then each router's, which
     runs another path only for the frames it sends elsewhere."""
     left, right = batch["left"].to(device), batch["right"].to(device)
-    target, valid = ground_truth(batch, task)
+    target, valid = task.ground_truth(batch)
     oracle_pred = strategy.predict(left, right, scene).float().cpu()
     oracle.update(oracle_pred, target, valid)
     for name, route in routers.items():

@@ -21,6 +21,7 @@ from pathlib import Path
 import torch
 
 from ragstereo.core.files import checked_name, make_folder, write_text
+from ragstereo.tasks.task import task_of
 from ragstereo.core import distributed
 from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
 from ragstereo.continual.evaluation import evaluate_seen, routing_summary
@@ -74,7 +75,7 @@ def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: 
         bwt=Errors(backward_transfer(epe_m), backward_transfer(d1_m)) if continual else None,
         arr=average_reuse_rate(params["reused"], params["per_scene"]),
         params=Params(params["total"], params["per_scene"], params["reused"]),
-        routing=routing, seconds=seconds, **extra)
+        routing=routing, seconds=seconds, **{"metric": task_of(extra.get("task", "stereo")).metric, **extra})
 
 
 def _write_json(path: Path, data: dict) -> None:

@@ -20,6 +20,7 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.continual.presets import Preset
 from ragstereo.search.growth import GrowthConfig
 from ragstereo.train.trainer import TrainConfig
+from ragstereo.tasks.task import task_of
 
 MODES = ("supervised", "self")
 
@@ -46,8 +47,8 @@ class Supervision:
             raise ValueError(f"supervision must be supervised or self, got {self.mode!r}")
         if self.self_supervised and self.proxy is None:
             raise ValueError("self-supervised mode needs a proxy source with ground truth")
-        if self.self_supervised and self.preset.net.task == "depth":
-            raise ValueError("the depth task has no self-supervised mode: it trains on ground-truth depth")
+        if self.self_supervised and not task_of(self.preset.net).photometric:
+            raise ValueError(f"the {self.preset.net.task} task has no self-supervised mode: it trains on ground truth")
 
     @property
     def self_supervised(self) -> bool:

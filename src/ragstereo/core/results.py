@@ -76,6 +76,8 @@ class RunResults:
     environment: dict | None = None
     task: str = "stereo"           # depth: ``epe`` holds RMSE (m), ``d1`` 1 - delta1 (a share)
     depth: dict | None = None      # depth: a matrix per metric (rmse, rel, log10, delta1, delta2, delta3)
+    metric: dict | None = None     # what ``epe`` and ``d1`` hold, in words (the task's; None in files written
+                                   # before results named it: EPE (px) and D1 for stereo, as relabel reads)
 
     def replace(self, **changes) -> "RunResults":
         return replace(self, **changes)
@@ -118,7 +120,9 @@ class RunResults:
                           routing=None if data.get("routing") is None else _routing(data["routing"], n),
                           seconds=dict(data.get("seconds") or {}), task=str(data.get("task", "stereo")),
                           depth=None if data.get("depth") is None else {
-                              str(k): _matrix(v, n, f"depth {k}") for k, v in data["depth"].items()})
+                              str(k): _matrix(v, n, f"depth {k}") for k, v in data["depth"].items()},
+                          metric=None if data.get("metric") is None else {str(k): str(v) for k, v in
+                                                                         dict(data["metric"]).items()})
             unknown = sorted(set(values) - FIELDS)
             if unknown:
                 raise ValueError(f"unknown key {unknown[0]!r}")

@@ -22,6 +22,7 @@ from ragstereo.inference.model import ContinualModel, load_model as load_checkpo
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
+from ragstereo.tasks.task import task_of
 from ragstereo.train.trainer import precision
 
 
@@ -73,11 +74,11 @@ class Model:
         strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs."""
         import time
 
-        depth_task = self.network.config.task == "depth"
-        if right is None and not depth_task:
+        task = task_of(self.network.config)
+        if right is None and task.views == 2:
             raise ValueError("a stereo model needs both views (only a depth model reads the left alone)")
-        if depth_task and refine:
-            raise ValueError("--refine adapts with the photometric loss of a stereo pair; a depth model has none")
+        if refine and not task.photometric:
+            raise ValueError(f"--refine adapts with the photometric loss of a stereo pair; a {task.name} model has none")
         pair = self._tensor(left), self._tensor(left if right is None else right)
         if pair[0].shape != pair[1].shape:
             raise ValueError(f"left {tuple(pair[0].shape[2:])} and right {tuple(pair[1].shape[2:])} differ in size")
@@ -88,7 +89,7 @@ class Model:
         chosen, estimate = scale is None, None
         if chosen:
             scale = 1.0
-            if not depth_task:
+            if task.scales_with_width:  # a depth model runs at 1
                 with precision(self.device, bf16):
                     scale, estimate = choose_scale(self.network, *pair, self.maxdisp)
         height, width = scaled_size(*pair[0].shape[2:], scale)  # what the network runs on
@@ -100,7 +101,7 @@ class Model:
         run = refined(run, self.network, refine, refine_lr, progress=True)
         start = time.perf_counter()
         with torch.inference_mode(), precision(self.device, bf16):
-            disp = rescaled(run, scale, disparity=not depth_task)(*pair)[0].float().cpu().numpy()
+            disp = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen)
         return np.clip(finite_answer(disp, "refine_lr" if refine else None), 0.0, None)
 
@@ -142,8 +143,8 @@ def stream(model: str | os.PathLike, frames: str | os.PathLike, out: str | os.Pa
     device = torch.device(device)
     read = read_frames(frames)
     network, _ = load_checkpointed(source, device)
-    if network.config.task == "depth":
-        raise ValueError(f"{model} is a depth model; stream runs stereo models (predict reads one frame of a "
+    if task_of(network.config).views != 2:
+        raise ValueError(f"{model} is a {network.config.task} model; stream runs stereo models (predict reads one frame of a "
                          "depth model)")
     if scene:
         network.select(scene)

@@ -21,6 +21,7 @@ import torch
 
 from ragstereo.core.files import atomic_path, checked_name
 from ragstereo.inference.model import ContinualModel
+from ragstereo.tasks.task import task_of
 
 
 class PathGraph(torch.nn.Module):
@@ -56,7 +57,8 @@ def export_path(model: ContinualModel, path: int, file: str | os.PathLike, size:
     graph = PathGraph(model.eval(), path)
     with torch.no_grad():
         program = torch.onnx.export(graph, (left, right), input_names=["left", "right"],
-                                    output_names=["depth" if model.config.task == "depth" else "disparity"], dynamo=True, dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
+                                    output_names=[task_of(model.config).output], dynamo=True,
+                                    dynamic_shapes=({2: h, 3: w}, {2: h, 3: w}),
                                     verbose=False)
     file = Path(file)
     with atomic_path(file) as tmp:
@@ -114,12 +116,13 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
         file = f"path-{scene}.onnx"
         export_path(model, names.index(scene), out / file, size)
         files[scene] = file
+    task = task_of(model.config)
     manifest = {"format": "ragstereo-onnx", "version": 1, "paths": files, "stride": model.config.stride,
                 "maxdisp": model.config.maxdisp,
                 "inputs": "left, right: float32 (1, 3, H, W) in [0, 1]; H, W multiples of the stride "
                           "(pad bottom and right by replication, crop the output)",
-                "output": ("depth: float32 (1, H, W) in metres (the right input is not read)"
-                           if model.config.task == "depth" else "disparity: float32 (1, H, W) in pixels"),
+                "output": f"{task.output}: float32 (1, H, W) in {'metres' if task.unit == 'm' else 'pixels'}"
+                          + ("" if task.views == 2 else " (the right input is not read)"),
                 "routing": "one path"}
     if model.routed and set(scenes) == set(names):  # every path is there for the router to pick from
         export_router(model, out / "router.onnx", size)

@@ -29,9 +29,9 @@ import torch.nn.functional as F
 from ragstereo.nn.cell import Cell, SuperCell, inherit_weights, resample
 from ragstereo.nn.genotype import BASE_GENOTYPE, STEPS, Genotype
 from ragstereo.nn.ops import ConvBNReLU
+from ragstereo.tasks.task import task_of
 
 LAYOUTS = {"dhw": (2, 3, 4), "whd": (4, 3, 2), "hwd": (3, 4, 2)}  # axes of (B, C, D, H, W) kept, in order
-TASKS = ("stereo", "depth")
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,7 @@ class NetConfig:
                 raise ValueError(f"a path moves at most one level per layer, got {path}")
         if self.volume_layout not in LAYOUTS:
             raise ValueError(f"volume_layout must be one of {sorted(LAYOUTS)}")
-        if self.task not in TASKS:
-            raise ValueError(f"task must be one of {TASKS}, got {self.task!r}")
+        task_of(self.task)  # a ValueError naming the tasks there are
         if not self.max_depth > 0:
             raise ValueError(f"max_depth must be positive, got {self.max_depth}")
 
@@ -146,7 +145,7 @@ class Stem(nn.Module):
 def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, supernet: bool = False) -> nn.Module:
     """The unit for ``layer``: stems and head are fixed; cells follow the genotype (or are supernet cells)."""
     cf, cm, md = config.feature_width, config.matching_width, config.matching_dims
-    views = 2 if config.task == "stereo" else 1  # the cost volume concatenates both views' features
+    views = task_of(config).views  # the cost volume concatenates both views' features
     stems = {"feature_stem0": (3, 2 * cf, 2, 1), "feature_stem1": (2 * cf, 4 * cf, 2, 3),
              "feature_stem2": (4 * cf, 4 * cf, 2, 1), "matching_stem0": (views * STEPS * cf, STEPS * cm, md, 1),
              "matching_stem1": (STEPS * cm, STEPS * cm, md, 1)}

@@ -234,21 +234,6 @@ class DepthMeter:
         return {"epe": out["rmse"], "d1": 1.0 - out["delta1"], **out, "images": len(self.rows)}
 
 
-def meter_for(task: str = "stereo", max_depth: float = 80.0):
-    """The meter of a task: :class:`StereoMeter` (disparity) or :class:`DepthMeter`."""
-    return DepthMeter(max_depth) if task == "depth" else StereoMeter()
-
-
-def ground_truth(batch: dict, task: str = "stereo"):
-    """A batch's target and validity mask for ``task``: its disparity, or its depth map."""
-    if task == "depth":
-        if "depth" not in batch:
-            raise ValueError("the depth task needs depth maps: these pairs have none (the synthetic benchmarks "
-                             "and DrivingStereo-layout data with a depth-map-half-size folder do)")
-        return batch["depth"], batch["depth_valid"]
-    return batch["disparity"], batch["valid"]
-
-
 # ----------------------------------------------------------------------------------------------
 # Result-matrix metrics
 

@@ -28,7 +28,7 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.data.retexture import retexture
 from ragstereo.data.transforms import color_augment, random_crop
 from ragstereo.tasks.losses import self_supervised_loss, silog_loss, supervised_loss
-from ragstereo.tasks.metrics import ground_truth, meter_for
+from ragstereo.tasks.task import DEPTH, STEREO, task_of
 from ragstereo.nn.network import NetConfig
 
 log = logging.getLogger(__name__)
@@ -163,10 +163,10 @@ def recalibrate_batchnorm(modules: Iterable[torch.nn.Module], predict: Predictor
 def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, net: NetConfig) -> torch.Tensor:
     """The training loss of the network ``net`` describes: smooth L1 on disparity (or the
     self-supervised loss), or for the depth task the scale-invariant log loss on depth."""
-    if net.task == "depth":
+    if task_of(net) is DEPTH:
         if config.supervision != "supervised":
             raise ValueError("the depth task trains with ground-truth depth only (no self-supervised mode)")
-        target, valid = ground_truth(batch, "depth")
+        target, valid = DEPTH.ground_truth(batch)
         return silog_loss(pred, target, valid, net.max_depth)
     if config.supervision == "supervised":
         return supervised_loss(pred, batch["disparity"], batch["valid"], net.maxdisp)
@@ -374,15 +374,15 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
     if module is not None:
         module.eval()
     net = net or (module.config if module is not None else None)
-    task = "stereo" if net is None else net.task
-    meter = meter_for(task) if net is None else meter_for(task, net.max_depth)
+    task = STEREO if net is None else task_of(net)
+    meter = task.meter() if net is None else task.meter(net.max_depth)
     quiet = not progress or not distributed.is_main()
     records = distributed.shard(records)
     with tqdm(total=len(records), desc=desc, unit="pair", disable=quiet, leave=False) as bar:
         for batch in eval_batches(records, batch_size):
             with precision(device, bf16):
                 pred = predict(batch["left"].to(device), batch["right"].to(device)).float().cpu()
-            truth = ground_truth(batch, task)
+            truth = task.ground_truth(batch)
             for m in (meter, *meters):
                 m.update(pred, *truth)
             bar.update(len(pred))
