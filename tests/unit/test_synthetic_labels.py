@@ -84,3 +84,47 @@ def test_an_object_set_is_read_by_the_kitti_object_loader(tmp_path):
     assert labels and {lab.cls for lab in labels} <= {"Car", "Pedestrian", "Pole"}
     with pytest.raises(FileExistsError, match="not empty"):
         write_object_set(tmp_path / "objects", spec, size)
+
+
+def test_a_turned_box_renders_as_the_turned_solid():
+    from dataclasses import replace
+
+    from ragstereo.data.synthetic.render import _intersect_box, _intersect_turned, _ray_grid
+
+    a, b = _ray_grid(CAM)
+    straight = car(-1.0, 1.0, 10.0, 14.0)
+    t_fast, axis_fast = _intersect_box(0.0, a, b, straight)
+    t_slab, axis_slab = _intersect_turned(0.0, a, b, straight)  # the general slab test at heading 0
+    assert np.allclose(np.where(np.isfinite(t_fast), t_fast, -1), np.where(np.isfinite(t_slab), t_slab, -1))
+    assert (axis_fast[np.isfinite(t_fast)] == axis_slab[np.isfinite(t_fast)]).all()
+    # turned a quarter about its centre (0, 12): the box 4 m wide and 2 m long, seen from the camera
+    quarter = replace(straight, heading=math.pi / 2)
+    wide = car(-2.0, 2.0, 11.0, 13.0)
+    depth = lambda box: render_view(World(ground=[(-1e9, 1e9, GREY)], boxes=[box]), CAM, 0.0).depth
+    assert np.allclose(depth(quarter), depth(wide), atol=1e-6)
+
+
+def test_a_turned_car_is_labelled_with_its_heading_and_its_turned_footprint():
+    from dataclasses import replace
+
+    heading = 0.4
+    box = replace(car(-1.0, 1.0, 10.0, 14.0), heading=heading)
+    (label,) = labels_of(box)
+    assert label.rotation_y == pytest.approx(HEADING + heading) and label.dimensions == pytest.approx((1.5, 2.0, 4.0))
+    assert label.location == pytest.approx((0.0, 1.65, 12.0))
+    footprint = sorted((round(x, 6), round(z, 6)) for x, z in bev_corners(label))
+    corners = sorted({(round(x, 6), round(z, 6)) for x, _, z in box.corners()})
+    assert footprint == corners  # KITTI's rotation of the label and the renderer's of the box agree
+
+
+def test_turned_vehicles_change_the_cars_only_and_leave_the_default_rendering_alone():
+    from ragstereo.data.synthetic import RENDER_SIZES, SceneSpec, render_stereo_pair
+
+    spec, cam = SceneSpec("c", "cloudy", ("city",)), RENDER_SIZES["smoke"].camera()
+    plain = render_stereo_pair(spec, cam, 0, 3, labels=True)
+    again = render_stereo_pair(spec, cam, 0, 3, labels=True)
+    turned = render_stereo_pair(spec, cam, 0, 3, labels=True, turn_vehicles=True)
+    assert np.array_equal(plain["left"], again["left"])
+    cars = [o for o in turned["objects"] if o.cls == "Car"]
+    assert cars and any(abs(o.rotation_y - HEADING) > 1e-3 for o in cars)
+    assert [o for o in turned["objects"] if o.cls != "Car"] == [o for o in plain["objects"] if o.cls != "Car"]

@@ -29,6 +29,7 @@ from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_p
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world
+from ragstereo.data.synthetic.worlds import turn_vehicles as turn_vehicles_of
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +74,7 @@ def _pair_seed(seed: int, scene: str, index: int) -> np.random.SeedSequence:
 
 
 def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int,
-                       labels: bool = False) -> dict[str, np.ndarray]:
+                       labels: bool = False, turn_vehicles: bool = False) -> dict[str, np.ndarray]:
     """Render pair ``index`` of a scene.
 
     Returns ``left``/``right`` (styled, then through each camera's lens and sensor, (H, W, 3) in
@@ -83,7 +84,9 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int,
     labels of the cars, pedestrians and poles the left view sees
     (:func:`~ragstereo.data.synthetic.labels.object_labels`; none for dots). A scene of road type :data:`DOTS`
     or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world
-    (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather).
+    (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather). With ``turn_vehicles`` the cars
+    take headings of their own (:func:`~ragstereo.data.synthetic.worlds.turn_vehicles`, from a random
+    stream of their own, so the rest of the world is the same as without).
     """
     seq = _pair_seed(seed, spec.name, index)
     if len(spec.road_types) == 1 and spec.road_types[0] in DOT_KINDS:
@@ -92,6 +95,8 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int,
     road = spec.road_types[int(world_rng.integers(len(spec.road_types)))]
     camera_x = float(world_rng.uniform(-1.5, 1.5))
     world = build_world(road, world_rng, camera_x)
+    if turn_vehicles:
+        turn_vehicles_of(world, np.random.default_rng(seq.spawn(1)[0]))  # the sixth child: the five above are taken
     style = get_weather(spec.weather)
     params = style.sample(style_rng)
     light = params["lighting"]

@@ -1,8 +1,8 @@
 """KITTI object labels for a rendered view: every labelled box of the world (cars, pedestrians, poles)
 that the view sees, with its exact 3D box, its 2D box, truncation and occlusion.
 
-The world's boxes are axis-aligned with their length along the road (z), so every label has
-``rotation_y`` = -pi/2 (KITTI's heading for an object facing away from the camera). Truncation is the
+A box's length is along the road (z) turned by its heading, so its label has ``rotation_y`` = heading
+- pi/2 (KITTI's -pi/2: an object facing away from the camera, length along +z). Truncation is the
 share of the projected 2D box outside the image; occlusion KITTI's levels from the share of the
 box's pixels that the view sees (0: at least 80 %, 1: at least 40 %, 2: less). A box the view does
 not see at all gets no label.
@@ -22,8 +22,7 @@ VISIBLE_LEVELS = (0.8, 0.4)  # the least visible share of occlusion levels 0 and
 
 
 def _corners(box, origin_x: float) -> np.ndarray:
-    return np.array([[x - origin_x, y, z] for x in (box.lo[0], box.hi[0]) for y in (box.lo[1], box.hi[1])
-                     for z in (box.lo[2], box.hi[2])])
+    return box.corners() - np.array([origin_x, 0.0, 0.0])
 
 
 def object_labels(world: World, view: View, cam: Camera, origin_x: float = 0.0) -> list[Object3D]:
@@ -54,8 +53,9 @@ def object_labels(world: World, view: View, cam: Camera, origin_x: float = 0.0) 
         share = seen / would
         occluded = 0 if share >= VISIBLE_LEVELS[0] else 1 if share >= VISIBLE_LEVELS[1] else 2
         (x0, y0, z0), (x1, y1, z1) = box.lo, box.hi
-        location = ((x0 + x1) / 2 - origin_x, y1, (z0 + z1) / 2)
-        alpha = math.remainder(HEADING - math.atan2(location[0], location[2]), 2 * math.pi)  # in [-pi, pi]
+        location = ((x0 + x1) / 2 - origin_x, y1, (z0 + z1) / 2)  # the bottom centre; turning keeps it
+        rotation_y = math.remainder(HEADING + box.heading, 2 * math.pi)
+        alpha = math.remainder(rotation_y - math.atan2(location[0], location[2]), 2 * math.pi)  # in [-pi, pi]
         labels.append(Object3D(box.kind, round(min(max(truncated, 0.0), 1.0), 4), occluded, alpha, clipped,
-                               (y1 - y0, x1 - x0, z1 - z0), location, HEADING))
+                               (y1 - y0, x1 - x0, z1 - z0), location, rotation_y))
     return labels

@@ -35,9 +35,10 @@ def calib_text(cam: Camera) -> str:
 
 
 def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, seed: int = 0,
-                     frames: int | None = None) -> Path:
+                     frames: int | None = None, turn_vehicles: bool = True) -> Path:
     """Render ``frames`` pairs of ``spec`` (default the size's train + test pairs) with their labels into
-    ``out`` (absent or empty; written whole or not at all); returns ``out``."""
+    ``out`` (absent or empty; written whole or not at all); returns ``out``. The cars take headings of
+    their own (``turn_vehicles``): along the road either way, and some across it."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; choose an empty folder for the object set")
@@ -45,7 +46,8 @@ def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, 
     with formats.staged_directory(out) as tmp:
         base = tmp / "training"
         for index in range(size.train + size.test if frames is None else frames):
-            pair, name = render_stereo_pair(spec, cam, seed, index, labels=True), f"{index:06d}"
+            pair = render_stereo_pair(spec, cam, seed, index, labels=True, turn_vehicles=turn_vehicles)
+            name = f"{index:06d}"
             formats.write_image(base / "image_2" / f"{name}.png", pair["left"])
             formats.write_image(base / "image_3" / f"{name}.png", pair["right"])
             write_labels(base / "label_2" / f"{name}.txt", pair.get("objects", []))

@@ -42,12 +42,26 @@ class Camera:
 
 @dataclass(frozen=True)
 class Box:
-    """An axis-aligned box [lo, hi] (metres, world frame) with one material on every face."""
+    """A box [lo, hi] (metres, world frame) with one material on every face, turned by ``heading``
+    radians about the vertical axis through its centre (0: axis-aligned; positive turns +z towards +x)."""
 
     lo: tuple[float, float, float]
     hi: tuple[float, float, float]
     material: Material
     kind: str = ""  # the object class it is labelled as (Car, Pedestrian, Pole); "" for scenery
+    heading: float = 0.0
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(centre, rotation R, half extents): a world point is centre + R @ local."""
+        lo, hi = np.asarray(self.lo, dtype=np.float64), np.asarray(self.hi, dtype=np.float64)
+        c, s = np.cos(self.heading), np.sin(self.heading)
+        return (lo + hi) / 2, np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]), (hi - lo) / 2
+
+    def corners(self) -> np.ndarray:
+        """The 8 corners in the world frame."""
+        centre, rotation, half = self.frame()
+        local = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)]) * half
+        return centre + local @ rotation.T
 
 
 @dataclass(frozen=True)
@@ -103,8 +117,33 @@ def _ray_grid(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
     return (u - cam.cx) / cam.focal, (v - cam.cy) / cam.focal
 
 
+def _local_rays(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
+    """Rays o + t (a, b, 1) in the turned box's own frame: origin (3,) and directions (..., 3)."""
+    centre, rotation, _ = box.frame()
+    dirs = np.stack([a, b, np.ones_like(a)], axis=-1) @ rotation  # R^T d, row-wise
+    return (np.array([ox, 0.0, 0.0]) - centre) @ rotation, dirs
+
+
+def _intersect_turned(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
+    """:func:`_intersect_box` for a box with a heading: the slab test in its own frame (entry axis local)."""
+    origin, dirs = _local_rays(ox, a, b, box)
+    _, _, half = box.frame()
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - origin) / dirs, (half - origin) / dirs
+    near, far = np.fmin(t1, t2), np.fmax(t1, t2)
+    inside = np.abs(origin) <= half
+    near = np.where(dirs == 0, np.where(inside, -np.inf, np.inf), near)
+    far = np.where(dirs == 0, np.where(inside, np.inf, -np.inf), far)
+    t_near, t_far = near.max(axis=-1), far.min(axis=-1)
+    axis = near.argmax(axis=-1)
+    hit = (t_near <= t_far) & (t_near > 1e-6)
+    return np.where(hit, t_near, np.inf), axis
+
+
 def _intersect_box(ox: float, a: np.ndarray, b: np.ndarray, box: Box):
     """Slab test for rays o + t (a, b, 1). Returns t of entry (inf on miss) and the entry axis."""
+    if box.heading:
+        return _intersect_turned(ox, a, b, box)
     lo, hi = box.lo, box.hi
     with np.errstate(divide="ignore", invalid="ignore"):
         tx1, tx2 = (lo[0] - ox) / a, (hi[0] - ox) / a
@@ -142,7 +181,7 @@ def _screen_window(shape: Box | Quad, cam: Camera, origin_x: float):
 
     Shapes reaching behind the image plane may project anywhere and get the whole image.
     """
-    if isinstance(shape, Quad):
+    if isinstance(shape, Quad) or shape.heading:
         corners = shape.corners()
     else:
         corners = np.array([[x, y, z] for x in (shape.lo[0], shape.hi[0]) for y in (shape.lo[1], shape.hi[1])
@@ -220,14 +259,20 @@ def render_view(world: World, cam: Camera, origin_x: float) -> View:
         if not sel.any():
             continue
         t, ax = depth[sel], axis[sel]
-        p = np.stack([origin_x + t * a[sel], t * b[sel], t], axis=1)
-        dirs = np.stack([a[sel], b[sel], np.ones_like(t)], axis=1)
-        # texture coordinates on the face hit: the two world axes spanning it
+        if box.heading:  # the hit point and ray in the box's own frame, the normal turned back
+            origin, dirs = _local_rays(origin_x, a[sel], b[sel], box)
+            p = origin + t[:, None] * dirs
+        else:
+            p = np.stack([origin_x + t * a[sel], t * b[sel], t], axis=1)
+            dirs = np.stack([a[sel], b[sel], np.ones_like(t)], axis=1)
+        # texture coordinates on the face hit: the two (box) axes spanning it
         u = np.where(ax == 0, p[:, 2], p[:, 0])
         v = np.where(ax == 1, p[:, 2], p[:, 1])
-        fp_u, fp_v = _footprints(t, a[sel], b[sel], ax, cam.focal)
+        fp_u, fp_v = _footprints(t, a[sel], b[sel], ax, cam.focal)  # a turned face: as the nearest axis's
         normals = np.zeros_like(p)
         normals[np.arange(t.size), ax] = -np.sign(dirs[np.arange(t.size), ax])
+        if box.heading:
+            normals = normals @ box.frame()[1].T
         col = albedo(box.material, u, v, fp_u, fp_v)
         image[sel] = shade(col, normals, light, world.ambient, world.diffuse)
     for k, (quad, found) in enumerate(zip(world.quads, quad_hits)):

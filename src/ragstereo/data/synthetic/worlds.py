@@ -12,6 +12,7 @@ down a straight road. The types differ in what lines the road and how close it s
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -273,3 +274,20 @@ def build_world(road_type: str, rng: Rng, camera_x: float = 0.0) -> World:
     except KeyError:
         raise ValueError(f"unknown road type {road_type!r}; known: {sorted(ROAD_TYPES)}") from None
     return builder(rng, camera_x)
+
+
+HEADINGS = ((0.6, 0.0, 0.25), (0.25, math.pi, 0.25), (0.15, math.pi / 2, 0.6))  # share, mean, spread (rad)
+
+
+def turn_vehicles(world: World, rng: Rng) -> None:
+    """Give every car of ``world`` a heading of its own, in place: most along the road (either way, within
+    about 15 degrees), some across it (turning, at junctions), each about its own centre."""
+    from dataclasses import replace
+
+    shares = [share for share, _, _ in HEADINGS]
+    for k, box in enumerate(world.boxes):
+        if box.kind != "Car":
+            continue
+        _, mean, spread = HEADINGS[int(rng.choice(len(HEADINGS), p=shares))]
+        heading = math.remainder(mean + float(rng.uniform(-spread, spread)), 2 * math.pi)
+        world.boxes[k] = replace(box, heading=heading)
