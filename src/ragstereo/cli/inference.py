@@ -247,7 +247,7 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
                    "split only (default: all)")
     scale_option(p)
     p.add_argument("--auto-scale", action="store_true", help="choose the scale per pair as predict does without "
-                   "--scale (a coarse pass at quarter size estimates the pair's largest disparity)")
+                   "--scale (a coarse pass at quarter size estimates the pair's disparities)")
     refine_options(p, "each pair")
     p.add_argument("--sgbm", action="store_true", help="OpenCV SGBM on the same pairs beside it (the benchmark's "
                    "disparity range, the default settings of ragstereo sgbm; extra ragstereo[sgbm])")
@@ -294,7 +294,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             rows[scene.name]["bands"] = bands[0].result() if bands else None
             if args.sgbm:
                 beside[scene.name] = _sgbm_beside(records, disparity_range(args.benchmark, model.config.maxdisp),
-                                                  edges, device)
+                                                  edges)
     scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
     if args.auto_scale:
         scaled += f", scale chosen per pair ({', '.join(f'{s:.2f}' for s in sorted(set(predict.scales)))})"
@@ -330,20 +330,13 @@ def _band_edges(text: str | None) -> list[float] | None:
     return edges
 
 
-def _sgbm_beside(records, span: int, edges, device) -> dict:
-    """SGBM's EPE, D1 and bands on ``records``, through the same evaluation as the network's."""
-    import torch
-
-    from ragstereo.inference.sgbm import sgbm_disparity
+def _sgbm_beside(records, span: int, edges) -> dict:
+    """SGBM's EPE, D1 and bands on ``records`` (the metrics of ``ragstereo sgbm``)."""
+    from ragstereo.inference.sgbm import evaluate_sgbm
     from ragstereo.tasks.metrics import BandMeter
-    from ragstereo.train.trainer import evaluate
-
-    def sgbm(left, right):
-        view = lambda x: x[0].permute(1, 2, 0).cpu().numpy()
-        return torch.from_numpy(sgbm_disparity(view(left), view(right), span))[None]
 
     bands = [BandMeter(edges)] if edges else []
-    result = evaluate(sgbm, records, device, progress=False, meters=bands)
+    result = evaluate_sgbm(records, span, meters=bands)
     return {**result, "range": span, "bands": bands[0].result() if bands else None}
 
 

@@ -118,9 +118,9 @@ def sgbm_disparity(left: np.ndarray, right: np.ndarray, max_disp: int | None = N
 
 
 def evaluate_sgbm(records, max_disp: int | None = None, block: int | None = None,
-                  settings: SgbmSettings | None = None) -> dict:
+                  settings: SgbmSettings | None = None, meters=()) -> dict:
     """Per-image EPE / D1 of SGBM (gaps filled) on labelled records, and its speed (``max_disp``: see
-    :func:`sgbm_disparity`)."""
+    :func:`sgbm_disparity`); each of ``meters`` (a ``BandMeter``, say) sees every answer too."""
     import time
 
     from ragstereo.data.dataset import load_record
@@ -134,7 +134,8 @@ def evaluate_sgbm(records, max_disp: int | None = None, block: int | None = None
         start = time.perf_counter()
         pred = sgbm_disparity(left, right, max_disp, block, settings=settings)
         seconds += time.perf_counter() - start
-        meter.update(pred, sample["disparity"].numpy(), sample["valid"].numpy())
+        for m in (meter, *meters):
+            m.update(pred, sample["disparity"].numpy(), sample["valid"].numpy())
     res = meter.result()
     res["ms_per_pair"] = 1000 * seconds / max(len(records), 1)
     return res
