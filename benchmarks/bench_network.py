@@ -3,14 +3,20 @@ and their share of a plain fp32 matmul measured in the same run, peak memory, an
 the ops that take the time.
 
     python benchmarks/bench_network.py [--presets smoke,cpu] [--precisions fp32,bf16]
-        [--against 94ddcfc] [--infer-size 120x264] [--repeats 5] [--profile]
+        [--against 94ddcfc] [--infer-size 120x264,375x1242,500x740] [--repeats 5] [--profile]
+        [--stream 8]
 
 The training step is the one the runner takes: its Adam, smooth L1 against a target disparity, a batch
-of the preset's crops, channels-last volumes. Inference is one pair at ``--infer-size`` under
-``torch.inference_mode``. ``bf16`` wraps both in ``torch.autocast("cpu", torch.bfloat16)``
-(fp32 weights). ``--against REV`` measures the same with the package as it was at commit REV
-(``git archive`` into a temporary folder), each measurement in its own subprocess, alternating,
-so the speed-up column compares runs on the same machine at the same time.
+of the preset's crops, channels-last volumes. Inference is one pair at each ``--infer-size`` (H x W:
+the size the speed work started at, a KITTI frame, the Middlebury Motorcycle pair) under
+``torch.inference_mode``. ``bf16`` runs both in the package's autocast context
+(``train.precision.precision``: bfloat16 with fp32 weights, or float32 where the CPU has no
+bfloat16 instructions, marked ``fp32*``; plain ``torch.autocast`` for revisions without it).
+``--against REV`` measures the same with the package as it was at commit REV (``git archive`` into
+a temporary folder), each measurement in its own subprocess, alternating, so the speed-up column
+compares runs on the same machine at the same time. ``--stream N`` also times ``ragstereo.stream``
+with the shipped base over N frames of 375 x 1242 (this tree only): frames per second after the
+first frame.
 """
 
 from __future__ import annotations
@@ -70,7 +76,8 @@ def _count_mkldnn_convolutions() -> None:
         return conv_flop_count(x_shape, w_shape, out_shape, transposed=False)
 
 
-def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repeats: int, profile: bool) -> dict:
+def measure(preset_name: str, precision: str, infer_sizes: list[tuple[int, int]], repeats: int,
+            profile: bool) -> dict:
     import torch
     import torch.nn.functional as F
     from torch.utils.flop_counter import FlopCounterMode
@@ -93,10 +100,17 @@ def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repea
         opt = torch.optim.Adam(net.parameters(), preset.train.lr)
     x = torch.rand(bs, 3, h, w)
     target = torch.rand(bs, h, w) * (cfg.maxdisp - 1)
-    autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16")
+    bf16 = precision == "bf16"
+    try:  # the package's context: falls back to float32 on a CPU without bfloat16 instructions
+        from ragstereo.train.precision import cpu_has_fast_bf16, precision as context
+        fell_back = bf16 and not cpu_has_fast_bf16()
+        autocast = lambda: context(torch.device("cpu"), bf16)  # noqa: E731
+    except ImportError:
+        fell_back = False
+        autocast = lambda: torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16)  # noqa: E731
 
     def step():
-        with autocast:
+        with autocast():
             loss = F.smooth_l1_loss(net(x, x).float(), target)
         opt.zero_grad()
         loss.backward()
@@ -110,29 +124,59 @@ def measure(preset_name: str, precision: str, infer_size: tuple[int, int], repea
     train_ops = _top_ops(step) if profile else []
 
     net.eval()
-    xi = torch.rand(1, 3, *infer_size)
+    infer = []
+    for size in infer_sizes:
+        xi = torch.rand(1, 3, *size)
 
-    def infer():
-        with torch.inference_mode(), autocast:
-            net(xi, xi)
+        def run():
+            with torch.inference_mode(), autocast():
+                net(xi, xi)
 
-    infer_s = _median_time(infer, repeats)
-    with FlopCounterMode(display=False) as counter:
-        infer()
-    infer_flops = counter.get_total_flops()
-    infer_ops = _top_ops(infer) if profile else []
-    return {"preset": preset_name, "precision": precision, "params": count_parameters(net), "crop": [h, w],
-            "batch": bs, "maxdisp": cfg.maxdisp, "infer_size": list(infer_size), "train_step_s": train_s,
-            "train_gflop": train_flops / 1e9, "infer_s": infer_s, "infer_gflop": infer_flops / 1e9,
-            "train_ops": train_ops, "infer_ops": infer_ops, "source": str(Path(ragstereo.__file__).parents[1]),
+        seconds = _median_time(run, repeats if size[0] * size[1] <= 200_000 else min(repeats, 3))
+        with FlopCounterMode(display=False) as counter:
+            run()
+        infer.append({"size": list(size), "s": seconds, "gflop": counter.get_total_flops() / 1e9,
+                      "ops": _top_ops(run) if profile else []})
+    return {"preset": preset_name, "precision": "fp32*" if fell_back else precision, "params": count_parameters(net),
+            "crop": [h, w], "batch": bs, "maxdisp": cfg.maxdisp, "train_step_s": train_s,
+            "train_gflop": train_flops / 1e9, "infer": infer, "train_ops": train_ops,
+            "source": str(Path(ragstereo.__file__).parents[1]),
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
+def measure_stream(frames: int, size: tuple[int, int] = (375, 1242)) -> dict:
+    """``ragstereo.stream`` with the shipped base over ``frames`` pairs of ``size`` (textured noise, the
+    right view shifted by 16 px): the whole call's wall time (loading, reading, the passes, writing) and
+    the median of the per-frame network times its ``frames.csv`` records after the first frame."""
+    import csv
+
+    import numpy as np
+    from PIL import Image
+
+    import ragstereo
+    from ragstereo.inference.pretrained import shipped_base_model
+
+    base = np.random.default_rng(0).integers(0, 256, (size[0], size[1] + 16, 3), dtype=np.uint8)
+    with tempfile.TemporaryDirectory() as tmp:
+        for view, cols in (("left", slice(16, None)), ("right", slice(None, -16))):
+            (Path(tmp) / view).mkdir()
+            for k in range(frames):
+                Image.fromarray(np.roll(base, k, axis=1)[:, cols]).save(Path(tmp) / view / f"{k:04d}.png")
+        start = time.perf_counter()
+        ragstereo.stream(shipped_base_model(), tmp, Path(tmp) / "out", progress=False)
+        wall = time.perf_counter() - start
+        with open(Path(tmp) / "out" / "frames.csv") as fh:
+            per_frame = [float(row["total_ms"]) / 1000 for row in csv.DictReader(fh)]
+    return {"frames": frames, "size": list(size), "wall_s": wall,
+            "frame_s": statistics.median(per_frame[1:] or per_frame)}
 
 
 def _child(job: str, args, src: Path | None) -> dict | str:
     env = dict(os.environ)
     if src is not None:
         env["PYTHONPATH"] = os.pathsep.join([str(src), env.get("PYTHONPATH", "")])
-    cmd = [sys.executable, __file__, "--child", job, "--repeats", str(args.repeats), "--infer-size", args.infer_size]
+    cmd = [sys.executable, __file__, "--child", job, "--repeats", str(args.repeats), "--infer-size", args.infer_size,
+           "--stream", str(args.stream)]
     if args.profile:
         cmd.append("--profile")
     res = subprocess.run(cmd, capture_output=True, text=True, env=env)
@@ -150,18 +194,25 @@ def _export(rev: str, into: Path) -> Path:
 
 def _row(label: str, r: dict, peak: float, base: dict | None) -> str:
     train_rate = r["train_gflop"] / r["train_step_s"]
-    infer_rate = r["infer_gflop"] / r["infer_s"]
-    speed = ""
+    cells = [f"{r['preset']:6s} {r['precision']:5s} {label:10s} {r['params']:9,d} {r['train_step_s']:8.3f} "
+             f"{train_rate:7.1f} {100 * train_rate / peak:5.1f}"]
     if base is not None:
-        speed = f" {base['train_step_s'] / r['train_step_s']:6.2f}x {base['infer_s'] / r['infer_s']:6.2f}x"
-    return (f"{r['preset']:6s} {r['precision']:5s} {label:10s} {r['params']:9,d} {r['train_step_s']:8.3f} "
-            f"{train_rate:8.1f} {100 * train_rate / peak:5.1f} {r['infer_s']:8.3f} {infer_rate:8.1f} "
-            f"{100 * infer_rate / peak:5.1f} {r['peak_rss_mb']:7.0f}{speed}")
+        cells.append(f"{base['train_step_s'] / r['train_step_s']:5.2f}x")
+    small = r["infer"][0]
+    for k, inf in enumerate(r["infer"]):
+        h, w = inf["size"]
+        per_px = inf["s"] / (h * w) / (small["s"] / (small["size"][0] * small["size"][1]))
+        cells.append(f"| {inf['s']:7.3f} {1e6 * inf['s'] / (h * w):6.2f} {per_px:5.2f} {100 * inf['gflop'] / inf['s'] / peak:5.1f}")
+        if base is not None:
+            cells.append(f"{base['infer'][k]['s'] / inf['s']:5.2f}x")
+    cells.append(f"| {r['peak_rss_mb']:7.0f}")
+    return " ".join(cells)
 
 
 def _print_ops(label: str, r: dict) -> None:
-    for part in ("train", "infer"):
-        ops = ", ".join(f"{name.removeprefix('aten::')} {100 * share:.0f} %" for name, share in r[f"{part}_ops"])
+    parts = [("train", r["train_ops"])] + [("x".join(map(str, i["size"])), i["ops"]) for i in r["infer"]]
+    for part, top in parts:
+        ops = ", ".join(f"{name.removeprefix('aten::')} {100 * share:.0f} %" for name, share in top)
         print(f"  {label} {r['preset']} {r['precision']} {part}: {ops}")
 
 
@@ -170,23 +221,32 @@ def main() -> None:
     parser.add_argument("--presets", default="smoke,cpu")
     parser.add_argument("--precisions", default="fp32,bf16")
     parser.add_argument("--against", help="also measure the package at this git revision (e.g. 94ddcfc)")
-    parser.add_argument("--infer-size", default="120x264", help="H x W of the batch-1 inference pair")
+    parser.add_argument("--infer-size", default="120x264,375x1242,500x740",
+                        help="H x W of the batch-1 inference pairs, comma-separated (the first is the per-pixel reference)")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--profile", action="store_true", help="print the top ops of each measurement")
+    parser.add_argument("--stream", type=int, default=0, metavar="N",
+                        help="also time ragstereo.stream with the shipped base over N frames of 375 x 1242")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    size = tuple(int(v) for v in args.infer_size.lower().split("x"))
+    sizes = [tuple(int(v) for v in size.lower().split("x")) for size in args.infer_size.split(",")]
     if args.child:
+        if args.child == "stream":
+            print(json.dumps(measure_stream(args.stream)))
+            return
         preset, precision = args.child.split(":")
-        print(json.dumps(measure(preset, precision, size, args.repeats, args.profile)))
+        print(json.dumps(measure(preset, precision, sizes, args.repeats, args.profile)))
         return
     import torch
 
     peak = matmul_gflops()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; fp32 matmul 1024^3: {peak:.1f} GFLOP/s; "
-          f"train step: batch of the preset's crops; inference: batch 1 at {size[0]} x {size[1]}")
-    print(f"{'preset':6s} {'prec':5s} {'code':10s} {'params':>9s} {'step s':>8s} {'GFLOP/s':>8s} {'% mm':>5s} "
-          f"{'infer s':>8s} {'GFLOP/s':>8s} {'% mm':>5s} {'peak MB':>7s}" + ("  step  infer" if args.against else ""))
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
+          f"{torch.backends.cpu.get_cpu_capability()}; fp32 matmul 1024^3: {peak:.1f} GFLOP/s; train step: batch of "
+          f"the preset's crops; inference: batch 1, per size: s, us/px, per-px vs the first size, % of matmul; "
+          f"fp32* = bf16 asked, float32 run (no bfloat16 instructions)")
+    vs = "  vs" if args.against else ""
+    print(f"{'preset':6s} {'prec':5s} {'code':10s} {'params':>9s} {'step s':>8s} {'GFLOP/s':>7s} {'% mm':>5s}{vs}"
+          + "".join(f" | {'x'.join(map(str, sz)):>27s}{vs}" for sz in sizes) + " | peak MB")
     with tempfile.TemporaryDirectory() as tmp:
         old_src = _export(args.against, Path(tmp)) if args.against else None
         for preset in args.presets.split(","):
@@ -204,6 +264,15 @@ def main() -> None:
                 for label, r in ((args.against, base), ("this tree", now)):
                     if isinstance(r, dict) and args.profile:
                         _print_ops(label, r)
+    if args.stream:
+        r = _child("stream", args, None)
+        if isinstance(r, str):
+            print(f"stream failed: {r}")
+        else:
+            print(f"stream, shipped base, {r['frames']} frames of {r['size'][0]} x {r['size'][1]}: "
+                  f"{r['frames'] / r['wall_s']:.2f} frames/s over the whole call ({r['wall_s']:.1f} s, loading and "
+                  f"files included), {1 / r['frame_s']:.2f} frames/s from the network's time per frame "
+                  f"({r['frame_s']:.3f} s, median after the first)")
 
 
 if __name__ == "__main__":

@@ -262,3 +262,50 @@ def test_the_export_cost_volume_equals_the_view_based_one(monkeypatch):
     fast = cost_volume(left, right, levels=5, layout="whd")
     monkeypatch.setattr(torch.compiler, "is_compiling", lambda: True)  # the branch torch.export traces
     assert torch.equal(cost_volume(left, right, levels=5, layout="whd"), fast)
+
+
+def _with_running_statistics(module: torch.nn.Module, seed: int = 0) -> torch.nn.Module:
+    """``module`` in eval mode with BatchNorm statistics and affines far from the identity."""
+    gen = torch.Generator().manual_seed(seed)
+    for m in module.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.running_mean.copy_(torch.randn(m.num_features, generator=gen))
+            m.running_var.copy_(torch.rand(m.num_features, generator=gen) + 0.5)
+            m.weight.data.copy_(torch.randn(m.num_features, generator=gen))
+            m.bias.data.copy_(torch.randn(m.num_features, generator=gen))
+    return module.eval()
+
+
+@pytest.mark.parametrize("dims", [2, 3])
+def test_inference_folds_batchnorm_into_the_convolution(dims):
+    torch.manual_seed(0)
+    unit = _with_running_statistics(ConvBNReLU(4, 5, dims))
+    x = torch.randn(1, 4, *([6] * dims))
+    with torch.no_grad():
+        assert unit.folds()
+        folded = unit(x)
+    assert not unit.folds()  # gradients are on: the modules run as they are
+    assert torch.allclose(folded, unit(x), atol=1e-5)
+    unit.train()
+    with torch.no_grad():
+        assert not unit.folds()  # batch statistics cannot be folded
+
+
+@pytest.mark.parametrize("scale", [0.5, 2.0])
+def test_an_inference_pass_of_a_resampling_cell_is_the_training_graphs_function(scale):
+    # upsampling, the cell maps its inputs before resampling them: the same function (up to rounding)
+    torch.manual_seed(0)
+    cell = _with_running_statistics(Cell("matching", BASE_GENOTYPE.matching, 5, 7, 3, scale))
+    s0, s1 = torch.randn(1, 5, 6, 8, 4), torch.randn(1, 7, 6, 8, 4)
+    with torch.inference_mode():
+        fast = cell(s0, s1)
+    assert torch.allclose(fast, cell(s0, s1), atol=1e-5)
+
+
+def test_inference_of_a_network_is_the_training_graphs_function():
+    torch.manual_seed(0)
+    net = _with_running_statistics(StereoNet(TINY), seed=1)
+    left, right = torch.rand(1, 3, 24, 48), torch.rand(1, 3, 24, 48)
+    with torch.inference_mode():
+        fast = net(left, right)
+    assert torch.allclose(fast, net(left, right), atol=1e-4)

@@ -2,6 +2,8 @@
 
 import logging
 
+import pytest
+
 import torch
 
 from ragstereo.train import precision as trainer
@@ -41,3 +43,44 @@ def test_the_cpu_flags_decide(monkeypatch, tmp_path):
         assert trainer.cpu_has_fast_bf16()
     finally:
         trainer.cpu_has_fast_bf16.cache_clear()
+
+
+SLOW_KERNELS = ("slow_conv", "thnn_conv")  # PyTorch's native fallbacks, 30-100x slower than oneDNN's
+
+
+def _kernels_of_a_forward(bf16: bool, train: bool = False) -> set[str]:
+    """The op names a small network's forward pass (and, ``train``, backward) runs at a size past the
+    batch-1 oneDNN shortcut of ``nn.ops.Conv3d``, through the runner's autocast context."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from ragstereo.nn.network import NetConfig, StereoNet
+
+    torch.manual_seed(0)
+    net = StereoNet(NetConfig(maxdisp=24, feature_width=2, matching_width=2)).train(train)
+    left, right = torch.rand(1, 3, 120, 264), torch.rand(1, 3, 120, 264)
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        if train:
+            with trainer.precision(torch.device("cpu"), bf16):
+                out = net(left, right)
+            out.float().mean().backward()
+        else:
+            with torch.inference_mode(), trainer.precision(torch.device("cpu"), bf16):
+                net(left, right)
+    return {e.key for e in prof.key_averages()}
+
+
+def test_no_op_of_the_network_falls_to_a_slow_kernel_under_the_runners_autocast():
+    for bf16 in (False, True):
+        for train in (False, True):
+            names = _kernels_of_a_forward(bf16, train)
+            assert "aten::mkldnn_convolution" in names or "aten::convolution" in names
+            slow = sorted(n for n in names if any(k in n for k in SLOW_KERNELS))
+            assert not slow, f"bf16={bf16} train={train}: {slow}"
+
+
+def test_without_the_guard_this_cpu_would_take_the_slow_kernel(monkeypatch):
+    # the test above means something on this CPU: bf16 autocast without bf16 instructions is slow
+    if trainer.cpu_has_fast_bf16():
+        pytest.skip("this CPU has bfloat16 instructions")
+    monkeypatch.setattr(trainer, "cpu_has_fast_bf16", lambda: True)
+    assert any(k in n for n in _kernels_of_a_forward(True) for k in SLOW_KERNELS)

@@ -39,6 +39,18 @@ def resample(x: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
     return F.interpolate(x, size=size, mode=mode, align_corners=False)
 
 
+def _mapped(pre: ConvBNReLU, x: torch.Tensor, size: tuple[int, ...]) -> torch.Tensor:
+    """``pre`` (a 1x1 conv + BN + ReLU) of ``x`` resampled to ``size``. Where that upsamples and the
+    BatchNorm folds (inference), the affine 1x1 map runs before the resampling, which commutes with it
+    (linear interpolation's weights sum to 1): on the coarse level and at the cell's width rather than
+    the input's (3x the previous cell's width), the same function in a fraction of the time."""
+    if tuple(x.shape[2:]) == size:
+        return pre(x)
+    if pre.folds() and all(n >= m for n, m in zip(size, x.shape[2:])):
+        return pre.activate(resample(pre.affine(x), size))
+    return pre(resample(x, size))
+
+
 class _CellBase(nn.Module):
     def __init__(self, part: str, c_prev_prev: int, c_prev: int, width: int, scale: float, dims: int | None = None):
         super().__init__()
@@ -51,9 +63,9 @@ class _CellBase(nn.Module):
         if self.scale != 1:
             # integer arithmetic (ceil of a half, or a multiple), so an exported graph keeps its sizes symbolic
             size = tuple((n + 1) // 2 if self.scale < 1 else n * int(self.scale) for n in s1.shape[2:])
-            s1 = resample(s1, size)
-        s0 = resample(s0, tuple(s1.shape[2:]))
-        return [self.pre0(s0), self.pre1(s1)]
+        else:
+            size = tuple(s1.shape[2:])
+        return [_mapped(self.pre0, s0, size), _mapped(self.pre1, s1, size)]
 
     def _edge(self, node: int, state: int, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
@@ -64,7 +76,10 @@ class _CellBase(nn.Module):
     def forward(self, s0: torch.Tensor, s1: torch.Tensor) -> torch.Tensor:
         states = self._inputs(s0, s1)
         for j in range(STEPS):
-            states.append(sum(self._edge(j, i, states[i]) for i in self._inputs_of(j)))
+            first, *rest = (self._edge(j, i, states[i]) for i in self._inputs_of(j))
+            for x in rest:  # not sum(): its 0 + first is one more pass over the volume
+                first = first + x
+            states.append(first)
         return torch.cat(states[2:], dim=1)
 
 

@@ -167,17 +167,24 @@ def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: st
     """Concatenation cost volume, built with views (no loop over shifts).
 
     ``left``, ``right``: (B, C, H, W). Returns (B, 2C, *axes) with the axes of (D, H, W) in the
-    order of ``layout``; entry d at column w holds left[w] and right[w - d], zero where w < d.
+    order of ``layout``, stored channels-last; entry d at column w holds left[w] and right[w - d],
+    zero where w < d. Each half is written once into the volume's own memory (no concatenation or
+    re-layout pass over it).
     """
     b, c, h, w = left.shape
     if torch.compiler.is_compiling():  # export: one slice per shift (the exporters lower unfold with fixed sizes)
         shifted = torch.stack([F.pad(right[..., : w - d], (d, 0)) for d in range(levels)], 3)
-    else:
-        shifted = F.pad(right, (levels - 1, 0)).unfold(3, w, 1).flip(3)  # (B, C, H, D, W): right[w - d]
-    mask = (torch.arange(w, device=left.device)[None, :] >= torch.arange(levels, device=left.device)[:, None])
-    left_vol = left[:, :, :, None, :] * mask.to(left.dtype)   # (B, C, H, D, W)
-    vol = torch.cat([left_vol, shifted], dim=1).permute(0, 1, 3, 2, 4)  # (B, 2C, D, H, W)
-    return to_layout(vol, layout)
+        mask = (torch.arange(w, device=left.device)[None, :] >= torch.arange(levels, device=left.device)[:, None])
+        vol = torch.cat([left[:, :, :, None, :] * mask.to(left.dtype), shifted], dim=1).permute(0, 1, 3, 2, 4)
+        return to_layout(vol, layout)
+    axes = [(levels, h, w)[axis - 2] for axis in LAYOUTS[layout]]
+    stored = torch.empty(b, *axes, 2 * c, dtype=left.dtype, device=left.device)  # channels-last memory
+    vol = from_layout(stored.permute(0, 4, 1, 2, 3), layout)  # a (B, 2C, D, H, W) view of it
+    vol[:, :c] = left[:, :, None]
+    for d in range(1, levels):
+        vol[:, :c, d, :, :d] = 0
+    vol[:, c:] = F.pad(right, (levels - 1, 0)).unfold(3, w, 1).flip(3).transpose(2, 3)  # right[w - d], 0 left of 0
+    return stored.permute(0, 4, 1, 2, 3)
 
 
 def to_layout(vol: torch.Tensor, layout: str) -> torch.Tensor:

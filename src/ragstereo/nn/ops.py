@@ -32,8 +32,22 @@ class Conv3d(nn.Conv3d):
         return F.conv3d(x, weight, bias, self.stride, self.padding, self.dilation, self.groups)
 
 
+def inference_folds() -> bool:
+    """Whether a forward pass may fold BatchNorm into the convolution before it: no gradients are
+    taken (``torch.inference_mode`` or ``no_grad``) and no graph is being traced or exported (those
+    see the modules as they are)."""
+    return not (torch.is_grad_enabled() or torch.compiler.is_compiling() or torch.jit.is_tracing()
+                or torch.onnx.is_in_onnx_export())
+
+
 class ConvBNReLU(nn.Sequential):
-    """k x k (x k) convolution, BatchNorm, ReLU. ``dims`` is 2 or 3."""
+    """k x k (x k) convolution, BatchNorm, ReLU. ``dims`` is 2 or 3.
+
+    Without gradients and with BatchNorm in eval mode (inference) the BatchNorm is folded into the
+    convolution's weights and bias (one pass over the output instead of two; the same function up to
+    float rounding). :meth:`affine` and :meth:`activate` split the unit at its one non-linearity, so a
+    cell can resample between them (:func:`ragstereo.nn.cell.resample` commutes with an affine map).
+    """
 
     def __init__(self, c_in: int, c_out: int, dims: int, kernel: int = 3, stride: int = 1,
                  bn: bool = True, relu: bool = True):
@@ -46,6 +60,44 @@ class ConvBNReLU(nn.Sequential):
         if relu:
             layers.append(nn.ReLU(inplace=False))
         super().__init__(*layers)
+
+    @property
+    def conv(self) -> nn.Module:
+        return self[0]
+
+    @property
+    def bn(self) -> nn.Module | None:
+        return self[1] if len(self) > 1 and isinstance(self[1], nn.modules.batchnorm._BatchNorm) else None
+
+    def folds(self) -> bool:
+        """Whether this forward pass folds the BatchNorm (see the class)."""
+        bn = self.bn
+        return bn is not None and not bn.training and bn.track_running_stats and inference_folds()
+
+    def affine(self, x: torch.Tensor) -> torch.Tensor:
+        """The convolution and the BatchNorm, without the ReLU."""
+        bn = self.bn
+        if bn is None:
+            return self.conv(x)
+        if not self.folds():
+            return bn(self.conv(x))
+        scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
+        weight = self.conv.weight * scale.view(-1, *([1] * (self.conv.weight.dim() - 1)))
+        bias = bn.bias - bn.running_mean * scale
+        if self.conv.bias is not None:
+            bias = bias + self.conv.bias * scale
+        return self.conv._conv_forward(x, weight, bias)
+
+    def activate(self, x: torch.Tensor) -> torch.Tensor:
+        """The ReLU where the unit has one (in place on an inference pass's own output)."""
+        if not isinstance(self[-1], nn.ReLU):
+            return x
+        return torch.relu_(x) if not torch.is_grad_enabled() else torch.relu(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.folds():
+            return super().forward(x)
+        return self.activate(self.affine(x))
 
 
 def _conv(channels: int, dims: int) -> nn.Module:
