@@ -124,18 +124,27 @@ def measure(preset_name: str, precision: str, infer_sizes: list[tuple[int, int]]
     train_ops = _top_ops(step) if profile else []
 
     net.eval()
-    infer = []
+    runs = []
     for size in infer_sizes:
         xi = torch.rand(1, 3, *size)
 
-        def run():
+        def run(xi=xi):
             with torch.inference_mode(), autocast():
                 net(xi, xi)
 
-        seconds = _median_time(run, repeats if size[0] * size[1] <= 200_000 else min(repeats, 3))
+        run()  # warm-up
+        runs.append(run)
+    times = [[] for _ in runs]
+    for _ in range(repeats):  # the sizes in turn, so a slow spell of the machine touches each size alike
+        for run, spent in zip(runs, times):
+            start = time.perf_counter()
+            run()
+            spent.append(time.perf_counter() - start)
+    infer = []
+    for size, run, spent in zip(infer_sizes, runs, times):
         with FlopCounterMode(display=False) as counter:
             run()
-        infer.append({"size": list(size), "s": seconds, "gflop": counter.get_total_flops() / 1e9,
+        infer.append({"size": list(size), "s": statistics.median(spent), "gflop": counter.get_total_flops() / 1e9,
                       "ops": _top_ops(run) if profile else []})
     return {"preset": preset_name, "precision": "fp32*" if fell_back else precision, "params": count_parameters(net),
             "crop": [h, w], "batch": bs, "maxdisp": cfg.maxdisp, "train_step_s": train_s,
