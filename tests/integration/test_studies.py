@@ -9,11 +9,15 @@ import yaml
 from ragstereo.cli import main
 from ragstereo.analysis.studies import ABLATION, REUSABILITY, difficulty_orders
 
+TWO_SCENES = "--order cloudy,rainy"  # what the tables need (a scene that grows on another) at half the runs' cost
+
 
 @pytest.mark.slow
 def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, capsys):
     out = tmp_path / "ablation"
-    assert main(["study", "ablation", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0
+    study = ["study", "ablation", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu",
+             "--run-options", TWO_SCENES]
+    assert main(study) == 0
     table = (out / "study.md").read_text()
     # the paper's six rows: cells search / Fea. Net grow / Mat. Net grow
     for row in ("| - | - | - |", "| yes | - | - |", "| yes | yes | - |", "| yes | - | yes |", "| - | yes | yes |",
@@ -31,7 +35,7 @@ def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, cap
     assert config["settings"]["growth"]["parts"] == ["feature"] and config["method"] == "rag"
     assert (out / "study.png").stat().st_size > 1000 and (out / "pareto.png").stat().st_size > 1000
     # run again: every variant is a finished run, reused, and the table is the same
-    assert main(["study", "ablation", "--preset", "smoke", "--steps", "1", "--out", str(out), "--device", "cpu"]) == 0
+    assert main(study) == 0
     assert (out / "study.md").read_text() == table
 
 
@@ -39,13 +43,13 @@ def test_study_ablation_runs_every_variant_and_has_the_papers_rows(tmp_path, cap
 def test_study_reusability_has_a_sub_table_per_factor(tmp_path):
     out = tmp_path / "reuse"
     assert main(["study", "reusability", "--preset", "smoke", "--steps", "1", "--out", str(out),
-                 "--device", "cpu", "--run-options", "--guard-steps 2 --grace-epochs 0"]) == 0
+                 "--device", "cpu", "--run-options", f"--guard-steps 2 --grace-epochs 0 {TWO_SCENES}"]) == 0
     table = (out / "study.md").read_text()
     for variant in ("default", "c0-20"):  # every variant ran with the options, beside its own flags
         settings = yaml.safe_load((out / variant / "config.yaml").read_text())["settings"]
         assert settings["search"]["guard_steps"] == 2 and settings["growth"]["grace_epochs"] == 0
     assert settings["growth"]["c0"] == 20
-    assert json.loads((out / "study.json").read_text())["run_options"] == "--guard-steps 2 --grace-epochs 0"
+    assert json.loads((out / "study.json").read_text())["run_options"] == f"--guard-steps 2 --grace-epochs 0 {TWO_SCENES}"
     for factor in ("**c0**", "**gamma**", "**validation score**", "**target phi**"):
         assert factor in table
     for row in ("| 0 |", "| 10 (default) |", "| 20 |", "| 1 |", "| 2 (default) |", "| 5 |", "| Phi/3 |",

@@ -38,10 +38,18 @@ def test_the_parsers_source_and_curriculum_names_are_the_real_ones():
     assert SOURCE_NAMES == PRETRAINING_SOURCES and CURRICULUM_NAMES == tuple(CURRICULA)
 
 
+def test_the_parsers_study_names_are_the_studies():
+    from ragstereo.analysis.studies import STUDIES
+    from ragstereo.cli.common import STUDY_NAMES
+
+    assert STUDY_NAMES == STUDIES
+
+
 def test_the_command_line_parses_without_torch():
     import subprocess
     import sys
 
-    code = "import sys, ragstereo.cli; ragstereo.cli.build_parser(); print('torch' in sys.modules)"
+    heavy = ("torch", "numpy", "matplotlib", "cv2", "ragstereo.analysis.studies")  # each costs a command's start-up
+    code = f"import sys, ragstereo.cli; ragstereo.cli.build_parser(); print([m for m in {heavy} if m in sys.modules])"
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() \
-        == "False"
+        == "[]"

@@ -57,6 +57,8 @@ PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.continual.presets.PRESETS,
 SOURCE_NAMES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots",  # data.benchmarks.PRETRAINING_SOURCES
                 "synthetic-dots-surfaces")
 CURRICULUM_NAMES = ("dots",)  # continual.pretrain.CURRICULA
+STUDY_NAMES = ("ablation", "reusability", "growth-trend", "router", "task-order", "permutations",  # analysis.studies.STUDIES
+               "unseen", "repetition")
 
 
 def scene_name(text: str) -> str:

@@ -8,13 +8,11 @@ from pathlib import Path
 
 from ragstereo.core.files import write_text
 from ragstereo.core.locks import folder_lock
-from ragstereo.cli.common import command, device_option, number, preset_option
+from ragstereo.cli.common import STUDY_NAMES, command, device_option, number, preset_option
 
 
 def _study_options(p: argparse.ArgumentParser) -> None:
-    from ragstereo.analysis.studies import STUDIES
-
-    p.add_argument("name", nargs="?", choices=STUDIES, metavar="NAME", help=", ".join(STUDIES))
+    p.add_argument("name", nargs="?", choices=STUDY_NAMES, metavar="NAME", help=", ".join(STUDY_NAMES))
     p.add_argument("--list", action="store_true", help="describe every study and exit")
     p.add_argument("--benchmark", default="synthetic-weather")
     preset_option(p)

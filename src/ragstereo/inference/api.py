@@ -23,7 +23,7 @@ from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_ans
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
 from ragstereo.tasks.task import task_of
-from ragstereo.train.trainer import precision
+from ragstereo.train.precision import precision
 
 
 @dataclass
