@@ -16,7 +16,7 @@ printed as a row of one table; a failing step is reported with its error and the
 5. an ONNX export of the cpu network, checked with onnxruntime's CUDA provider where it is
    installed (else the CPU's).
 
-``--quick`` runs the same steps at smoke sizes (the smoke network, small crops and frames): on a
+``--quick`` runs the same steps at smoke sizes (the smoke network, small crops and frames, two scenes): on a
 CPU it finishes in about a minute, and a test runs it. The table goes to stdout and, as
 markdown, to ``OUT/gpu_check.md``.
 """
@@ -189,7 +189,7 @@ def main() -> None:
         network_steps("paper-scale step", "smoke", device, (48, 96), 2, 1)
         network_steps("cpu-preset step", "smoke", device, (36, 72), 2, 1)
         inference_step("smoke", device, (48, 144))
-        run_extra = ["--steps", "1"]
+        run_extra = ["--steps", "1", "--order", "cloudy,foggy"]  # two scenes: one grows on the other
     else:
         paper = get_preset("paper").train
         network_steps("paper-scale step", "paper", device, paper.crop, paper.batch_size, 3)
