@@ -1,4 +1,12 @@
+import os
+
 import pytest
+
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # one worker per core (pyproject's -n): each worker, and every process a test starts, computes on one
+    # thread, before torch is imported; two 2-thread workers on two cores would spin against each other
+    for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[_var] = "1"
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -45,12 +45,14 @@ def test_the_cpu_flags_decide(monkeypatch, tmp_path):
         trainer.cpu_has_fast_bf16.cache_clear()
 
 
-SLOW_KERNELS = ("slow_conv", "thnn_conv")  # PyTorch's native fallbacks, 30-100x slower than oneDNN's
+SLOW_KERNELS = ("slow_conv", "thnn_conv")  # PyTorch's native fallbacks: 30-100x slower than oneDNN's under bf16
 
 
-def _kernels_of_a_forward(bf16: bool, train: bool = False) -> set[str]:
-    """The op names a small network's forward pass (and, ``train``, backward) runs at a size past the
-    batch-1 oneDNN shortcut of ``nn.ops.Conv3d``, through the runner's autocast context."""
+def _slow_share(bf16: bool, train: bool = False) -> float:
+    """The share of a small network's forward pass (and, ``train``, backward) spent in PyTorch's native
+    convolution kernels, at a size past the batch-1 oneDNN shortcut of ``nn.ops.Conv3d``, through the
+    runner's autocast context. (At one thread PyTorch itself sends a few small float32 convolutions
+    there, a few per cent of the time; emulated bfloat16 sends nearly everything.)"""
     from torch.profiler import ProfilerActivity, profile
 
     from ragstereo.nn.network import NetConfig, StereoNet
@@ -58,6 +60,8 @@ def _kernels_of_a_forward(bf16: bool, train: bool = False) -> set[str]:
     torch.manual_seed(0)
     net = StereoNet(NetConfig(maxdisp=24, feature_width=2, matching_width=2)).train(train)
     left, right = torch.rand(1, 3, 120, 264), torch.rand(1, 3, 120, 264)
+    with torch.inference_mode(), trainer.precision(torch.device("cpu"), bf16):
+        net(left, right)  # warm-up
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         if train:
             with trainer.precision(torch.device("cpu"), bf16):
@@ -66,16 +70,16 @@ def _kernels_of_a_forward(bf16: bool, train: bool = False) -> set[str]:
         else:
             with torch.inference_mode(), trainer.precision(torch.device("cpu"), bf16):
                 net(left, right)
-    return {e.key for e in prof.key_averages()}
+    events = prof.key_averages()
+    slow = sum(e.self_cpu_time_total for e in events if any(k in e.key for k in SLOW_KERNELS))
+    return slow / sum(e.self_cpu_time_total for e in events)
 
 
 def test_no_op_of_the_network_falls_to_a_slow_kernel_under_the_runners_autocast():
     for bf16 in (False, True):
         for train in (False, True):
-            names = _kernels_of_a_forward(bf16, train)
-            assert "aten::mkldnn_convolution" in names or "aten::convolution" in names
-            slow = sorted(n for n in names if any(k in n for k in SLOW_KERNELS))
-            assert not slow, f"bf16={bf16} train={train}: {slow}"
+            share = _slow_share(bf16, train)
+            assert share < 0.25, f"bf16={bf16} train={train}: {share:.0%} of the time in native convolution kernels"
 
 
 def test_without_the_guard_this_cpu_would_take_the_slow_kernel(monkeypatch):
@@ -83,4 +87,4 @@ def test_without_the_guard_this_cpu_would_take_the_slow_kernel(monkeypatch):
     if trainer.cpu_has_fast_bf16():
         pytest.skip("this CPU has bfloat16 instructions")
     monkeypatch.setattr(trainer, "cpu_has_fast_bf16", lambda: True)
-    assert any(k in n for n in _kernels_of_a_forward(True) for k in SLOW_KERNELS)
+    assert _slow_share(True) > 0.5
