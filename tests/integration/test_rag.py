@@ -194,3 +194,33 @@ def test_with_new_head_every_scene_has_its_own_head_and_old_paths_stay(stream, w
     head = rag.model.layers.index("matching_head")
     assert [path[head] for path in rag.model.paths] == [0, 1] and rag.model.owners["matching_head"] == [0, 1]
     assert weight_hashes(rag.model.scene_units(0)) == first  # the first scene's path is untouched
+
+
+@pytest.mark.parametrize("winner", ["grown", "new"])
+def test_the_reuse_guard_keeps_the_grown_path_or_gives_the_scene_new_units(stream, weight_hashes, monkeypatch, winner):
+    # growth that favours old units (c0 10, gamma 20), so the guard has reused layers to weigh
+    import ragstereo.continual.strategies.rag as rag_module
+
+    preset = replace(SMOKE, growth=replace(SMOKE.growth, epochs=2, c0=10.0, gamma=20.0, guard_steps=2),
+                     search=replace(SMOKE.search, epochs=0))
+    rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=3, progress=False))
+    rag.learn(stream[0], 0)
+    first = weight_hashes(rag.model.scene_units(0))
+    real_choose, seen = rag_module.choose, {}
+
+    def rigged(candidates, *args, frozen=None, **kwargs):
+        kept, log = real_choose(candidates, *args, frozen=frozen, **kwargs)  # the trials run for real
+        seen.update(frozen=frozen, names=list(candidates), log=log)
+        return winner, {**log, "kept": winner}
+
+    monkeypatch.setattr(rag_module, "choose", rigged)
+    info = rag.learn(stream[1], 1)
+    assert seen["names"] == ["grown", "new"] and seen["frozen"]["grown"]  # reused layers train frozen in the trial
+    assert set(seen["log"]["val"]) == {"grown", "new"} and info["growth"]["guard"]["kept"] == winner
+    owners = [rag.model.owners[n][k] for n, k in zip(rag.model.layers, rag.model.paths[1])]
+    if winner == "new":  # a network of the scene's own: nothing reused, one new unit per layer
+        assert owners == [1] * len(owners) and not info["reused_layers"]
+        assert all(len(bank) == 2 for bank in rag.model.banks.values())
+    else:
+        assert info["reused_layers"] == seen["frozen"]["grown"] and 0 in owners
+    assert weight_hashes(rag.model.scene_units(0)) == first  # the first scene's path is untouched either way

@@ -116,6 +116,9 @@ def _search_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--adapters", action="store_const", const=True, default=None, help="growth: each layer also offers "
                    "the previous scene's unit with BatchNorm of the new scene's own (its convolutions frozen), beside "
                    "reusing it as it is and a new unit")
+    p.add_argument("--growth-guard-steps", type=number(int, at_least=0), help="growth: the reuse guard (ours): "
+                   "the grown path, reused units frozen, and a path of new units only each train this many steps, "
+                   "and the scene keeps the new path where it validates better (0, default: the grown path)")
     p.add_argument("--growth-target", choices=["open", "cap"], help="growth: the reuse term of the score grows with "
                    "every reused parameter (open, equation 9 as written, default) or up to the target phi only (cap)")
 
@@ -213,7 +216,8 @@ def _growth_overrides(args) -> dict:
     growth = {k: getattr(args, a) for k, a in (("epochs", "growth_epochs"), ("c0", "c0"), ("gamma", "gamma"),
                                                ("score", "score"), ("phi_ratio", "phi_ratio"),
                                                ("new_head", "new_head"), ("budget", "growth_budget"),
-                                               ("target", "growth_target"), ("adapters", "adapters"))
+                                               ("target", "growth_target"), ("adapters", "adapters"),
+                                               ("guard_steps", "growth_guard_steps"))
               if getattr(args, a, None) is not None}
     if getattr(args, "grow", None) is not None:
         growth["parts"] = ("feature", "matching") if args.grow == "both" else (args.grow,)

@@ -84,10 +84,11 @@ def _write_json(path: Path, data: dict) -> None:
     write_text(path, json.dumps(data, indent=2))
 
 
-# Bumped by every change that alters what a run computes for the same settings and seed (1: until
-# 2026-12-14; 2: the seed scheme of ``seeds.derive_seed``). A run is resumed only by the same version,
-# so no run mixes scenes learned by two versions of the code.
-NUMERICS = 2
+# Bumped by every change that alters what a run computes for the same settings and seed (1: the first
+# scheme; 2: the seed scheme of ``seeds.derive_seed``; 3: evaluation folds BatchNorm into the convolutions,
+# the same function rounded differently, which can move a growth or guard comparison). A run is resumed
+# only by the same version, so no run mixes scenes learned by two versions of the code.
+NUMERICS = 3
 
 
 def run_stream(strategy: Strategy, stream: TaskStream, out: Path, benchmark: str, preset: str,

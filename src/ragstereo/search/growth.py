@@ -68,6 +68,9 @@ class GrowthConfig(MdenasConfig):
     reuse_offset: float = 1.0       # the reuse term is log(phi_m / phi + reuse_offset): 1 as equation 9 is
                                     # written (an all-new path scores 0 whatever its error); 1.5 as the RAG
                                     # reference's floor (never below log 1.5, so accuracy still ranks such paths)
+    guard_steps: int = 0            # the reuse guard (search.guard, ours): > 0 trains the grown path (reused
+                                    # units frozen) and a path of new units only this many steps each, and keeps
+                                    # the new one where it validates better; 0: the grown path, as the paper
 
     def __post_init__(self):
         super().__post_init__()
@@ -85,6 +88,8 @@ class GrowthConfig(MdenasConfig):
                 raise ValueError(f"growth {name} must be a finite number, got {getattr(self, name)}")
         if self.gamma <= 0 or self.phi_ratio <= 0 or self.c0 < 0 or self.reuse_offset < 1:
             raise ValueError("growth needs gamma > 0, phi_ratio > 0, c0 >= 0 and reuse_offset >= 1")
+        if self.guard_steps < 0:
+            raise ValueError(f"growth guard_steps must be 0 or more, got {self.guard_steps}")
 
     @property
     def updates(self) -> int:

@@ -26,6 +26,7 @@ by :meth:`RAG.predict`) and ``expert-gate`` (the plain autoencoder, for the comp
 
 from __future__ import annotations
 
+import copy
 from dataclasses import replace
 
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
@@ -82,9 +83,13 @@ class RAG(Strategy):
             path = [self.model.add_new_unit(name, unit.to(ctx.device)) for name, unit in units.items()]
             growth_log = None
         else:
+            fresh = {name: copy.deepcopy(unit) for name, unit in units.items()} if growth_config.guard_steps else None
             path, growth_log = grow(self.model, genotype, index, search_train, search_val, preset.train,
                                     growth_config, self.base_params, ctx.device, self.seed_of(index, "growth"),
                                     ctx.logger, ctx.progress, f"growth {scene.name}", new_units=units)
+            if fresh is not None and growth_log["reused_layers"]:
+                path, growth_log["guard"] = self._reuse_guard(path, genotype, fresh, index, scene,
+                                                              (search_train, search_val))
         self.model.commit_path(path)
         new = self.model.owned_units(path, index)
         result = {}
@@ -102,6 +107,24 @@ class RAG(Strategy):
         if proxy_log:
             log["self_supervised"] = {**proxy_log, "pretrain_val": result.get("pretrain_val")}
         return log
+
+    def _reuse_guard(self, path, genotype, fresh, index: int, scene: Scene, labelled) -> tuple[list[int], dict]:
+        """The grown ``path`` (its reused units frozen) against new units only (``fresh``: the scene's new
+        units as they were before growth), each trained ``guard_steps`` steps (:func:`search.guard.choose`);
+        where the new path validates better, the scene's grown units go and ``fresh`` becomes its path."""
+        ctx, preset = self.context, self.context.preset
+        layers = self.model.layers
+        grown = {name: self.model.banks[name][k] for name, k in zip(layers, path)}
+        reused = [name for name, k in zip(layers, path) if self.model.owners[name][k] < index]  # not adapters
+        kept, log = choose({"grown": (genotype, grown), "new": (genotype, fresh)}, preset.net, *labelled,
+                           preset.train, preset.growth.guard_steps, ctx.device, self.seed_of(index, "reuse-guard"),
+                           ctx.logger, ctx.progress, f"reuse guard {scene.name}", frozen={"grown": reused})
+        if kept == "new":
+            for name, k in zip(layers, path):
+                if self.model.owners[name][k] == index:  # the scene's grown unit (new, or an adapter)
+                    self.model.remove_unit(name, k)
+            path = [self.model.add_new_unit(name, unit.to(ctx.device)) for name, unit in fresh.items()]
+        return path, log
 
     def _most_related(self, features) -> dict | None:
         """The earlier scene whose plain autoencoder reconstructs this scene's router features best (the
