@@ -44,21 +44,21 @@ def trial(units: Mapping[str, nn.Module], genotype: Genotype, net_config: NetCon
     net.commit_path(path)
     net = net.to(device)
     short = replace(config, steps=steps, warmup=min(config.warmup, steps // 4))  # a short run of the schedule
-    if frozen:
-        own = [net.banks[name][i] for name, i in zip(net.layers, path) if name not in frozen]
-        for name, i in zip(net.layers, path):
-            if name in frozen:
-                net.banks[name][i].requires_grad_(False)
-        if not any(p.requires_grad for unit in own for p in unit.parameters()):  # an all-reused path: nothing trains
-            net.eval()
-            result = evaluate(lambda left, right: net.forward_path(path, left, right), val, device, progress=False,
-                              bf16=config.bf16, batch_size=config.eval_batch, net=net_config)
-            return {**result, "parameters": count_parameters(net)}
-        target = TrainTarget(net, lambda left, right: net.forward_path(path, left, right),
-                             [p for unit in own for p in unit.parameters() if p.requires_grad],
-                             lambda: net.train_only(own))
-    else:  # fresh units: every parameter requires a gradient
-        target = TrainTarget(net, lambda left, right: net.forward_path(path, left, right))
+
+    def predict(left, right):
+        return net.forward_path(path, left, right)
+
+    own = [net.banks[name][i] for name, i in zip(net.layers, path) if name not in frozen]
+    for name, i in zip(net.layers, path):
+        if name in frozen:
+            net.banks[name][i].requires_grad_(False)
+    params = [p for unit in own for p in unit.parameters() if p.requires_grad]
+    if not params:  # an all-reused path: nothing trains
+        net.eval()
+        result = evaluate(predict, val, device, progress=False, bf16=config.bf16, batch_size=config.eval_batch,
+                          net=net_config)
+        return {**result, "parameters": count_parameters(net)}
+    target = TrainTarget(net, predict, params, lambda: net.train_only(own))
     trainer = Trainer(target, train, short, device=device, seed=seed, logger=logger)
     trainer.run(steps, desc, progress)
     return {**trainer.validate(val, desc), "parameters": count_parameters(net)}
