@@ -47,7 +47,7 @@ def _mapped(pre: ConvBNReLU, x: torch.Tensor, size: tuple[int, ...]) -> torch.Te
     if tuple(x.shape[2:]) == size:
         return pre(x)
     if pre.folds() and all(n >= m for n, m in zip(size, x.shape[2:])):
-        return pre.activate(resample(pre.affine(x), size))
+        return pre.activate(resample(pre.folded_affine(x), size))
     return pre(resample(x, size))
 
 

@@ -179,12 +179,13 @@ def cost_volume(left: torch.Tensor, right: torch.Tensor, levels: int, layout: st
         return to_layout(vol, layout)
     axes = [(levels, h, w)[axis - 2] for axis in LAYOUTS[layout]]
     stored = torch.empty(b, *axes, 2 * c, dtype=left.dtype, device=left.device)  # channels-last memory
-    vol = from_layout(stored.permute(0, 4, 1, 2, 3), layout)  # a (B, 2C, D, H, W) view of it
+    volume = stored.permute(0, 4, 1, 2, 3)  # (B, 2C, *axes)
+    vol = from_layout(volume, layout)  # a (B, 2C, D, H, W) view of it
     vol[:, :c] = left[:, :, None]
     for d in range(1, levels):
         vol[:, :c, d, :, :d] = 0
     vol[:, c:] = F.pad(right, (levels - 1, 0)).unfold(3, w, 1).flip(3).transpose(2, 3)  # right[w - d], 0 left of 0
-    return stored.permute(0, 4, 1, 2, 3)
+    return volume
 
 
 def to_layout(vol: torch.Tensor, layout: str) -> torch.Tensor:

@@ -76,11 +76,13 @@ class ConvBNReLU(nn.Sequential):
 
     def affine(self, x: torch.Tensor) -> torch.Tensor:
         """The convolution and the BatchNorm, without the ReLU."""
-        bn = self.bn
-        if bn is None:
+        if self.bn is None:
             return self.conv(x)
-        if not self.folds():
-            return bn(self.conv(x))
+        return self.folded_affine(x) if self.folds() else self.bn(self.conv(x))
+
+    def folded_affine(self, x: torch.Tensor) -> torch.Tensor:
+        """:meth:`affine` with the BatchNorm folded into the convolution (only where :meth:`folds`)."""
+        bn = self.bn
         scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
         weight = self.conv.weight * scale.view(-1, *([1] * (self.conv.weight.dim() - 1)))
         bias = bn.bias - bn.running_mean * scale
@@ -97,7 +99,7 @@ class ConvBNReLU(nn.Sequential):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.folds():
             return super().forward(x)
-        return self.activate(self.affine(x))
+        return self.activate(self.folded_affine(x))
 
 
 def _conv(channels: int, dims: int) -> nn.Module:
