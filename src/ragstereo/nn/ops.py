@@ -45,8 +45,8 @@ class ConvBNReLU(nn.Sequential):
 
     Without gradients and with BatchNorm in eval mode (inference) the BatchNorm is folded into the
     convolution's weights and bias (one pass over the output instead of two; the same function up to
-    float rounding). :meth:`affine` and :meth:`activate` split the unit at its one non-linearity, so a
-    cell can resample between them (:func:`ragstereo.nn.cell.resample` commutes with an affine map).
+    float rounding). :meth:`folded_affine` and :meth:`activate` split the unit at its one non-linearity, so
+    a cell can resample between them (:func:`ragstereo.nn.cell.resample` commutes with an affine map).
     """
 
     def __init__(self, c_in: int, c_out: int, dims: int, kernel: int = 3, stride: int = 1,
@@ -74,14 +74,8 @@ class ConvBNReLU(nn.Sequential):
         bn = self.bn
         return bn is not None and not bn.training and bn.track_running_stats and inference_folds()
 
-    def affine(self, x: torch.Tensor) -> torch.Tensor:
-        """The convolution and the BatchNorm, without the ReLU."""
-        if self.bn is None:
-            return self.conv(x)
-        return self.folded_affine(x) if self.folds() else self.bn(self.conv(x))
-
     def folded_affine(self, x: torch.Tensor) -> torch.Tensor:
-        """:meth:`affine` with the BatchNorm folded into the convolution (only where :meth:`folds`)."""
+        """The convolution and the BatchNorm as one convolution, without the ReLU (only where :meth:`folds`)."""
         bn = self.bn
         scale = bn.weight * torch.rsqrt(bn.running_var + bn.eps)
         weight = self.conv.weight * scale.view(-1, *([1] * (self.conv.weight.dim() - 1)))
