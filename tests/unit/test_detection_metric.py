@@ -84,3 +84,14 @@ def test_bad_arguments_are_refused():
         average_precision([[box()]], [])
     with pytest.raises(ValueError, match="difficulty must be one of"):
         average_precision([[box()]], [[]], difficulty="extreme")
+
+
+def test_smaller_images_scale_the_least_heights_and_a_height_per_image_is_read():
+    small = box(x=10.0, bbox_height=15.0)  # 15 px: under moderate's 25 px in KITTI's 375 rows, over it in 150 rows
+    truth, found_big = [[box(x=0.0), small]], [[box(x=0.0, score=0.9)]]
+    assert average_precision(truth, found_big, difficulty="moderate") == pytest.approx(1.0)
+    assert average_precision(truth, found_big, difficulty="moderate", height_scale=150 / 375) == pytest.approx(0.5)
+    assert average_precision(truth * 2, found_big * 2, difficulty="moderate",
+                             height_scale=[1.0, 150 / 375]) == pytest.approx(26 / 40)  # recall 2/3: 26 of 40 points
+    with pytest.raises(ValueError, match="height scales"):
+        average_precision(truth, found_big, height_scale=[1.0, 1.0])

@@ -22,8 +22,10 @@ import math
 from dataclasses import dataclass
 from typing import Sequence
 
-# KITTI's difficulties: the least 2D box height (px), the most occlusion level, the most truncation.
+# KITTI's difficulties: the least 2D box height (px, in KITTI's images of KITTI_HEIGHT rows), the most
+# occlusion level, the most truncation. Images of another height scale the least height with it.
 DIFFICULTIES = {"easy": (40.0, 0, 0.15), "moderate": (25.0, 1, 0.30), "hard": (25.0, 2, 0.50)}
+KITTI_HEIGHT = 375
 IOU_THRESHOLDS = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
 NEIGHBOURS = {"Car": "Van", "Pedestrian": "Person_sitting"}  # counted neither way for the class
 RECALL_POINTS = 40
@@ -117,23 +119,29 @@ def iou_3d(a: Object3D, b: Object3D) -> float:
 OVERLAPS = {"3d": iou_3d, "bev": iou_bev}
 
 
-def _counts(box: Object3D, cls: str, difficulty: str) -> int:
+def min_height(difficulty: str, height_scale: float = 1.0) -> float:
+    """The least 2D height (px) of a box that counts at ``difficulty`` in images ``height_scale`` times
+    KITTI's height."""
+    return DIFFICULTIES[difficulty][0] * height_scale
+
+
+def _counts(box: Object3D, cls: str, difficulty: str, height_scale: float = 1.0) -> int:
     """1: the box counts for ``cls`` at ``difficulty``; 0: ignored (a detection on it is neither
     right nor wrong); -1: another class."""
-    min_height, max_occlusion, max_truncation = DIFFICULTIES[difficulty]
+    _, max_occlusion, max_truncation = DIFFICULTIES[difficulty]
     if box.cls == cls:
-        hard_enough = (box.height_2d >= min_height and box.occluded <= max_occlusion
+        hard_enough = (box.height_2d >= min_height(difficulty, height_scale) and box.occluded <= max_occlusion
                        and box.truncated <= max_truncation)
         return 1 if hard_enough else 0
     return 0 if NEIGHBOURS.get(cls) == box.cls else -1
 
 
 def _match_image(truth: Sequence[Object3D], detections: Sequence[Object3D], cls: str, difficulty: str,
-                 overlap, threshold: float) -> tuple[list[tuple[float, bool]], int]:
+                 overlap, threshold: float, height_scale: float = 1.0) -> tuple[list[tuple[float, bool]], int]:
     """(score, true positive) for each counted detection of one image, and the image's counted truths."""
-    status = [_counts(t, cls, difficulty) for t in truth]
+    status = [_counts(t, cls, difficulty, height_scale) for t in truth]
     taken = [False] * len(truth)
-    min_height = DIFFICULTIES[difficulty][0]
+    least = min_height(difficulty, height_scale)
     scored = []
     for det in sorted((d for d in detections if d.cls == cls), key=lambda d: -(d.score or 0.0)):
         overlaps = [(overlap(det, t), i) for i, t in enumerate(truth) if status[i] >= 0 and not taken[i]]
@@ -145,25 +153,29 @@ def _match_image(truth: Sequence[Object3D], detections: Sequence[Object3D], cls:
             if status[best] == 1:
                 scored.append((det.score or 0.0, True))
             continue  # on an ignored box: not counted
-        if det.height_2d >= min_height:  # KITTI does not count false positives smaller than the difficulty's
+        if det.height_2d >= least:  # KITTI does not count false positives smaller than the difficulty's
             scored.append((det.score or 0.0, False))
     return scored, sum(s == 1 for s in status)
 
 
 def average_precision(truth: Sequence[Sequence[Object3D]], detections: Sequence[Sequence[Object3D]],
                       cls: str = "Car", difficulty: str = "moderate", kind: str = "3d",
-                      threshold: float | None = None) -> float:
+                      threshold: float | None = None, height_scale: float | Sequence[float] = 1.0) -> float:
     """AP (0-1) of ``cls`` over images (``truth[k]`` and ``detections[k]`` are image k's boxes) at
     ``difficulty``, with the 3-D or bird's-eye-view (``kind``) overlap at ``threshold`` (default the
-    class's), 40 recall points. NaN when no box of the class counts at that difficulty."""
+    class's), 40 recall points; for images ``height_scale`` times KITTI's height (one factor, or one per
+    image; the difficulties' least heights scale with it). NaN when no box of the class counts at that difficulty."""
     if len(truth) != len(detections):
         raise ValueError(f"{len(truth)} images of ground truth but {len(detections)} of detections")
     if difficulty not in DIFFICULTIES or kind not in OVERLAPS:
         raise ValueError(f"difficulty must be one of {tuple(DIFFICULTIES)} and kind one of {tuple(OVERLAPS)}")
     threshold = IOU_THRESHOLDS.get(cls, 0.5) if threshold is None else threshold
+    scales = [height_scale] * len(truth) if isinstance(height_scale, (int, float)) else list(height_scale)
+    if len(scales) != len(truth):
+        raise ValueError(f"{len(truth)} images but {len(scales)} height scales")
     scored, positives = [], 0
-    for t, d in zip(truth, detections):
-        s, n = _match_image(t, d, cls, difficulty, OVERLAPS[kind], threshold)
+    for t, d, scale in zip(truth, detections, scales):
+        s, n = _match_image(t, d, cls, difficulty, OVERLAPS[kind], threshold, scale)
         scored += s
         positives += n
     if positives == 0:
@@ -184,7 +196,9 @@ def average_precision(truth: Sequence[Sequence[Object3D]], detections: Sequence[
     return total / RECALL_POINTS
 
 
-def kitti_ap_table(truth, detections, cls: str = "Car") -> dict[str, dict[str, float]]:
+def kitti_ap_table(truth, detections, cls: str = "Car",
+                   height_scale: float | Sequence[float] = 1.0) -> dict[str, dict[str, float]]:
     """AP3D and AP-BEV (in %) at easy, moderate and hard: the paper's table 8 for one class."""
-    return {kind: {d: 100 * average_precision(truth, detections, cls, d, kind) for d in DIFFICULTIES}
+    return {kind: {d: 100 * average_precision(truth, detections, cls, d, kind, height_scale=height_scale)
+                   for d in DIFFICULTIES}
             for kind in ("3d", "bev")}
