@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from ragstereo.tasks.centres import _box_2d, back_project, channels, decode, detection_loss, encode, project
+from ragstereo.tasks.centres import (DetectionMeter, _box_2d, back_project, channels, decode, detection_loss, encode,
+                                     project, training_loss)
 from ragstereo.tasks.detection import Object3D, iou_3d
 
 P2 = np.array([[200.0, 0.0, 120.0, 0.0], [0.0, 200.0, 40.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
@@ -67,3 +68,31 @@ def test_the_loss_is_least_for_the_targets_and_falls_towards_them():
     with pytest.raises(ValueError, match="channels"):
         detection_loss(torch.zeros(1, 5, 32, 80), batch, CLASSES)
     assert channels(CLASSES) == 10
+
+
+def test_the_meter_scores_a_perfect_heads_maps_100_and_no_boxes_0():
+    objects = [box("Car", -2.0, 15.0, heading=0.3), box("Car", 3.0, 25.0)]
+    objects = [Object3D(**{**o.__dict__, "bbox": _box_2d(o, P2)}) for o in objects]  # the boxes as drawn
+    maps = _logits(encode(objects, P2, SIZE, STRIDE, CLASSES))[None]
+    perfect, empty = DetectionMeter(CLASSES), DetectionMeter(CLASSES)
+    perfect.update(maps, [objects], P2[None])
+    empty.update(torch.cat([torch.full_like(maps[:, :2], -20.0), maps[:, 2:]], 1), [objects], P2[None])
+    result = perfect.result()
+    assert result["ap3d_moderate"] == pytest.approx(100.0) and result["epe"] == pytest.approx(0.0)
+    assert result["d1"] == pytest.approx(0.0) and result["images"] == 1 and result["boxes"] == 2
+    assert empty.result()["ap3d_easy"] == 0.0 and empty.result()["epe"] == 100.0
+    with pytest.raises(ValueError, match="images of maps"):
+        perfect.update(maps, [objects, objects], P2[None])
+
+
+def test_the_training_loss_adds_the_auxiliary_disparity_where_the_batch_has_it():
+    objects = [box("Car", -2.0, 15.0)]
+    maps = _logits(encode(objects, P2, SIZE, STRIDE, CLASSES))[None]
+    disparity = torch.full((1, 1, SIZE[0] // STRIDE, SIZE[1] // STRIDE), 10.0)
+    batch = {"left": torch.zeros(1, 3, *SIZE), "objects": [objects], "projection": torch.from_numpy(P2)[None]}
+    pred = torch.cat([maps, disparity], 1)
+    boxes_only = training_loss(pred, batch, CLASSES, maxdisp=48)
+    truth = torch.full((1, *SIZE), 12.0)
+    with_truth = training_loss(pred, {**batch, "disparity": truth, "valid": torch.ones(1, *SIZE, dtype=torch.bool)},
+                               CLASSES, maxdisp=48)
+    assert with_truth.item() == pytest.approx(boxes_only.item() + 0.5 * 1.5)  # smooth L1 of a 2 px miss: 1.5

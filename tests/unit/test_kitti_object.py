@@ -67,3 +67,27 @@ def test_a_missing_folder_or_too_few_frames_is_a_layout_error(tmp_path):
         kitti_object.scene_split(tmp_path, "kitti-1")
     with pytest.raises(FormatError, match="no P3 line"):
         kitti_object.read_projection(tmp_path / "training" / "calib" / "000000.txt", "P3")
+
+
+def test_a_crop_moves_the_projection_and_the_2d_boxes_with_its_window():
+    import torch
+
+    from ragstereo.data.transforms import random_crop
+    from ragstereo.tasks.centres import project
+
+    p2 = np.array([[721.5, 0, 609.6, 44.9], [0, 721.5, 172.9, 0.2], [0, 0, 1, 0.003]])
+    obj = Object3D("Car", 0.0, 0, -1.58, (587.01, 173.33, 614.12, 200.12), (1.65, 1.67, 3.64), (-0.65, 1.71, 46.7), -1.59)
+    rows, cols = torch.meshgrid(torch.arange(375.0), torch.arange(1242.0), indexing="ij")
+    left = torch.stack([cols, rows, rows])  # each pixel holds its column and row: the window reads off the crop
+    sample = {"left": left, "right": left.clone(), "objects": [obj], "projection": torch.from_numpy(p2)}
+    crop = random_crop(sample, (200, 600), torch.Generator().manual_seed(3))
+    assert crop["left"].shape == (3, 200, 600)
+    x, y = int(crop["left"][0, 0, 0]), int(crop["left"][1, 0, 0])
+    assert (x, y) != (0, 0)
+    for point in (obj.location, (3.0, -1.0, 12.0)):
+        u, v, depth = project(p2, point)
+        u2, v2, depth2 = project(crop["projection"].numpy(), point)
+        assert (u2, v2, depth2) == pytest.approx((u - x, v - y, depth))
+    assert crop["objects"][0].bbox == pytest.approx((587.01 - x, 173.33 - y, 614.12 - x, 200.12 - y))
+    assert crop["objects"][0].location == obj.location
+    assert sample["projection"][0, 2] == 609.6  # the input is not changed

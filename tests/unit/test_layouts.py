@@ -94,9 +94,21 @@ def make_middlebury(root):
     (root / "motorcycle" / "calib.txt").write_text("cam0=[100 0 6; 0 100 4; 0 0 1]\ndoffs=2\nbaseline=150\n")
 
 
+def make_kitti_object(root, n=9):
+    base = root / "training"
+    calib = "".join(f"{k}: 100 0 6 0 0 100 4 0 0 0 1 0\n" for k in ("P0", "P1", "P2", "P3"))
+    for i in range(n):
+        _img(base / "image_2" / f"{i:06d}.png")
+        _img(base / "image_3" / f"{i:06d}.png")
+        _disp(base / "disp_2" / f"{i:06d}.png")  # the optional disparity of the procedural sets
+        for folder, text in (("label_2", "Car 0.00 0 0.0 2 2 6 6 1.5 1.6 4.0 0.0 1.6 20.0 0.0\n"), ("calib", calib)):
+            (base / folder).mkdir(parents=True, exist_ok=True)
+            (base / folder / f"{i:06d}.txt").write_text(text)
+
+
 MAKERS = {"drivingstereo": make_drivingstereo, "kitti-raw": make_kitti_raw, "kitti-stereo": make_kitti_stereo,
           "vkitti2": make_vkitti2, "sceneflow": make_sceneflow, "cityscapes": make_cityscapes,
-          "middlebury": make_middlebury}
+          "middlebury": make_middlebury, "kitti-object": make_kitti_object}
 TEST_ONLY = {"middlebury"}  # one evaluation pair per scene
 
 

@@ -37,7 +37,7 @@ def test_round_trip_gives_the_file_back_byte_for_byte(tmp_path):
     assert (tmp_path / "results.json").read_text() == first
     assert list(json.loads(first)) == ["benchmark", "method", "preset", "scenes", "epe", "d1", "fae", "bwt", "arr",
                                        "params", "routing", "seconds", "supervision", "seed", "environment", "task",
-                                       "depth", "metric"]
+                                       "depth", "detection", "metric"]
     assert json.loads(first)["metric"] == {"epe": "EPE (px)", "d1": "D1 (share of pixels)"}
 
 

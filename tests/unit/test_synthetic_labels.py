@@ -80,6 +80,12 @@ def test_an_object_set_is_read_by_the_kitti_object_loader(tmp_path):
     projection = kitti_object.read_projection(record.meta["calib"], "P3")
     assert projection[0, 0] == size.camera().focal
     assert projection[0, 3] == pytest.approx(-size.camera().focal * size.camera().baseline)
+    from ragstereo.data.dataset import load_record
+
+    sample = load_record(record)  # the left view's disparity (the detector's auxiliary target) comes along
+    assert record.disparity is not None and sample["disparity"].shape == sample["left"].shape[1:]
+    assert sample["valid"].any() and sample["projection"].shape == (3, 4)
+    assert [o.cls for o in sample["objects"]] == [o.cls for o in kitti_object.read_labels(record.meta["labels"])]
     labels = [lab for s in splits for r in s.train + s.test for lab in kitti_object.read_labels(r.meta["labels"])]
     assert labels and {lab.cls for lab in labels} <= {"Car", "Pedestrian", "Pole"}
     with pytest.raises(FileExistsError, match="not empty"):

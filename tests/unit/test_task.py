@@ -5,7 +5,7 @@ import torch
 
 from ragstereo.nn.network import NetConfig
 from ragstereo.tasks.metrics import DepthMeter, StereoMeter
-from ragstereo.tasks.task import DEPTH, STEREO, TASKS, task_of
+from ragstereo.tasks.task import DEPTH, DETECTION, STEREO, TASKS, task_of
 
 
 def test_each_task_says_what_it_reads_answers_and_measures():
@@ -14,10 +14,14 @@ def test_each_task_says_what_it_reads_answers_and_measures():
     assert STEREO.metric == {"epe": "EPE (px)", "d1": "D1 (share of pixels)"}
     assert DEPTH.metric["epe"] == "RMSE (m)" and isinstance(DEPTH.meter(), DepthMeter)
     assert isinstance(STEREO.meter(), StereoMeter)
+    assert (DETECTION.views, DETECTION.output, DETECTION.photometric) == (2, "boxes", False)
+    assert DETECTION.metric["epe"] == "100 - AP3D (AP points)" and "ap3d_moderate" in DETECTION.scores
+    meter = DETECTION.meter(NetConfig(task="detection", classes=("Pedestrian", "Car")))
+    assert meter.classes == ("Pedestrian", "Car")  # the first class is scored
 
 
 def test_the_task_of_a_config_and_of_a_name_and_a_refusal():
-    assert task_of(NetConfig(task="depth")) is DEPTH and task_of("stereo") is STEREO and set(TASKS) == {"stereo", "depth"}
+    assert task_of(NetConfig(task="depth")) is DEPTH and task_of("stereo") is STEREO and set(TASKS) == {"stereo", "depth", "detection"}
     with pytest.raises(ValueError, match="task must be one of"):
         task_of("detection?")
     with pytest.raises(ValueError, match="task must be one of"):
@@ -30,6 +34,10 @@ def test_ground_truth_is_the_tasks_own_keys():
     assert target is batch["disparity"] and valid is batch["valid"]
     with pytest.raises(ValueError, match="depth maps"):
         DEPTH.ground_truth(batch)
+    with pytest.raises(ValueError, match="objects labels.*synthetic-objects"):
+        DETECTION.ground_truth(batch)
+    boxes = {"objects": [[]], "projection": torch.eye(3, 4)[None]}
+    assert DETECTION.ground_truth(boxes) == (boxes["objects"], boxes["projection"])
 
 
 def test_a_run_names_the_metric_its_matrices_hold(smoke_rag_run):

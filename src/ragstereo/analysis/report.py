@@ -38,13 +38,13 @@ def method_row(results: RunResults) -> dict:
 
 def format_value(value, kind: str = "px") -> str:
     """A table cell: ``px`` (3 decimals), ``pct`` / ``acc`` (a share in %, 2 / 1 decimals), ``spx`` /
-    ``spct`` (signed), ``int`` (thousands separated), ``s`` (seconds), ``ms``, ``m`` (millions); n/a for
+    ``spct`` (signed), ``int`` (thousands separated), ``s`` (seconds), ``ms``, ``m`` (millions), ``ap`` (AP points, 2 decimals); n/a for
     None and NaN."""
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "n/a"
     return {"px": f"{value:.3f}", "pct": f"{100 * value:.2f}", "spx": f"{value:+.3f}", "spct": f"{100 * value:+.2f}",
             "int": f"{int(round(value)):,}", "s": f"{value:.0f}", "acc": f"{100 * value:.1f}", "ms": f"{value:.1f}",
-            "m": f"{value / 1e6:.3f}"}[kind]
+            "m": f"{value / 1e6:.3f}", "ap": f"{value:.2f}"}[kind]
 
 
 
@@ -119,19 +119,28 @@ DEPTH_COLUMNS = (("rmse", "RMSE (m)", "px"), ("rel", "REL", "px"), ("log10", "lo
                  ("delta1", "δ < 1.25 (%)", "pct"), ("delta2", "δ < 1.25² (%)", "pct"), ("delta3", "δ < 1.25³ (%)", "pct"))
 
 
-def depth_table(results: list[RunResults]) -> str:
-    """The paper's monocular depth table: per method the depth metrics after the last scene, each the
-    mean over the scenes (and over a method's seeds)."""
+DETECTION_COLUMNS = tuple((f"{kind}_{level}", f"{name} {level} (%)", "ap") for kind, name in (("ap3d", "AP3D"), ("apbev", "AP-BEV"))
+                          for level in ("easy", "moderate", "hard"))
+SCORE_COLUMNS = {"depth": DEPTH_COLUMNS, "detection": DETECTION_COLUMNS}
+SCORE_TITLES = {"depth": "Depth metrics", "detection": "AP of the first class (KITTI's metric, 40 recall points)"}
+
+
+def score_table(results: list[RunResults], task: str = "depth") -> str:
+    """The paper's table of a task's further metrics (monocular depth: RMSE, REL, ...; detection: AP3D and
+    AP-BEV per difficulty, its table 8): per method each metric after the last scene, the mean over the
+    scenes (mean ± std over a method's seeds)."""
+    columns = SCORE_COLUMNS[task]
     methods: dict[str, list[RunResults]] = {}
     for res in results:
         methods.setdefault(res.method, []).append(res)
-    lines = ["| method | " + " | ".join(name for _, name, _ in DEPTH_COLUMNS) + " | seeds |",
-             "|---" * (len(DEPTH_COLUMNS) + 2) + "|"]
+    lines = ["| method | " + " | ".join(name for _, name, _ in columns) + " | seeds |",
+             "|---" * (len(columns) + 2) + "|"]
     for method, runs in methods.items():
         cells = []
-        for key, _, kind in DEPTH_COLUMNS:
-            values = [float(np.nanmean(r.depth[key][-1])) for r in runs if r.depth]
-            cells.append(format_value(float(np.mean(values)), kind) if values else "n/a")
+        for key, _, kind in columns:
+            values = [float(np.nanmean(getattr(r, task)[key][-1])) for r in runs if getattr(r, task)]
+            std = float(np.std(values, ddof=1)) if len(values) > 1 else None
+            cells.append(_spread(float(np.mean(values)), std, kind) if values else "n/a")
         lines.append(f"| {method} | " + " | ".join(cells) + f" | {len(runs)} |")
     return "\n".join(lines)
 
@@ -212,7 +221,8 @@ def write_report(run_dir: str | os.PathLike) -> Path:
     row = method_row(results)
     routing = routing_table(results)
     text = (f"# {results.method} on {results.benchmark} ({results.preset})\n\n{markdown_table([row])}\n\n"
-            + (f"## Depth metrics after the last scene\n\n{depth_table([results])}\n\n" if results.depth else "")
+            + "".join(f"## {SCORE_TITLES[t]} after the last scene\n\n{score_table([results], t)}\n\n"
+                      for t in SCORE_COLUMNS if getattr(results, t))
             + f"## Error after the last scene (EPE px / D1 %)\n\n{per_scene_table([row])}\n\n"
             + (f"## Routing accuracy (%) on the test splits\n\n{routing}\n\n" if routing else "")
             + f"## Error matrix\n\n```\n{format_results(results)}\n```\n\n![matrix](matrix.png)\n"
@@ -279,8 +289,8 @@ def write_comparison(out: str | os.PathLike, results: list[RunResults], sgbm: di
     text = (f"# Comparison on {meta['benchmark']} ({meta['preset']} preset, {meta.get('supervision', 'supervised')}, "
             f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds)) or meta.get('seed')})\n\n"
             f"{markdown_table(rows, marks)}\n\n"
-            + (f"Depth metrics after the last scene, means over the scenes (and seeds):\n\n{depth_table(results)}\n\n"
-               if task == "depth" else "")
+            + (f"{SCORE_TITLES[task]} after the last scene, means over the scenes (and seeds):\n\n"
+               f"{score_table(results, task)}\n\n" if task in SCORE_COLUMNS else "")
             + "FAE: mean error over all scenes after the last one; BWT: mean change of "
             "the error on earlier scenes from just after learning them to the end (positive = forgetting); "
             "n/a where a method is not continual or has no router. Routed FAE: with the path the method's "

@@ -10,6 +10,10 @@ from ragstereo.cli.common import device_option, number, preset_option, size_type
 
 RUN_DEFAULTS = {"benchmark": "synthetic-weather", "method": "rag", "preset": "cpu", "supervision": "supervised",
                 "seed": 0}
+DETECTION_BENCHMARK = "synthetic-objects"  # the default benchmark of --task detection
+TASK_HELP = ("stereo (default); depth: monocular depth from the left view with the same cells, search and growth; "
+             "detection: 3D boxes (cars, pedestrians) from the pair, a detection head per scene on the grown stereo "
+             "network (default benchmark synthetic-objects). Both with rag, finetune, expert-gate, learn-to-grow, joint")
 INIT_HELP = ("where every network starts: pretrained (default: the weights shipped for the preset's network, the "
              "base network and RAG's supernet; from scratch where none ship, as for smoke), scratch, or a "
              "ragstereo pretrain folder")
@@ -24,9 +28,8 @@ CONFIG_KINDS = {str: "a name", int: "a whole number", list: "a list", dict: "a m
 def run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, help="a run's config.yaml: repeat that run (its benchmark, method, preset, "
                    "seed, supervision and every setting); options given here override the file")
-    p.add_argument("--benchmark", help="default synthetic-weather")
-    p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
-                   "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
+    p.add_argument("--benchmark", help=f"default synthetic-weather ({DETECTION_BENCHMARK} for --task detection)")
+    p.add_argument("--task", choices=["stereo", "depth", "detection"], help=TASK_HELP)
     p.add_argument("--method", help="rag (default), finetune, ewc, icarl, expert-gate, learn-to-grow, joint, moe")
     preset_option(p, default=None, help="default cpu")
     p.add_argument("--out", type=Path, help="run folder (default runs/<benchmark>-<method>-<preset>); "
@@ -145,6 +148,8 @@ def apply_config(args) -> None:
                 raise ValueError(f"{args.config}: {key} must be {CONFIG_KINDS[kind]}, got {config[key]!r}")
         if not all(isinstance(s, str) for s in config.get("scenes", [])):
             raise ValueError(f"{args.config}: scenes must be a list of scene names")
+    if getattr(args, "benchmark", None) is None and getattr(args, "task", None) == "detection" and "benchmark" not in config:
+        args.benchmark = DETECTION_BENCHMARK
     for key, default in RUN_DEFAULTS.items():
         if getattr(args, key, None) is None:
             setattr(args, key, config.get(key, default))

@@ -11,7 +11,7 @@ from pathlib import Path
 from ragstereo.core.files import write_text
 from ragstereo.cli.common import (command, device_option, load_stream, number, preset_option, resolve_device,
                                    scene_name)
-from ragstereo.cli.run_settings import INIT_HELP, apply_config, resolve_preset, run_options
+from ragstereo.cli.run_settings import DETECTION_BENCHMARK, INIT_HELP, TASK_HELP, apply_config, resolve_preset, run_options
 from ragstereo.core.locks import folder_lock
 from ragstereo.core.seeds import seed_everything
 from ragstereo.tasks.task import task_of
@@ -76,10 +76,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     from ragstereo.core.results import format_results
 
     apply_config(args)
-    get_strategy(args.method)  # an unknown method fails before any data is rendered
+    strategy = get_strategy(args.method)  # an unknown method fails before any data is rendered
     preset = resolve_preset(args)
+    strategy.check_task(preset.net.task, args.supervision)  # and one that cannot learn the task, before any is written
     seeds = _seed_list(args)
-    suffix = ("-self" if args.supervision == "self" else "") + ("-depth" if preset.net.task == "depth" else "")
+    suffix = ("-self" if args.supervision == "self" else "") + ("" if preset.net.task == "stereo" else f"-{preset.net.task}")
     out = args.out or Path("runs") / f"{args.benchmark}-{args.method}-{args.preset}{suffix}"
     device = resolve_device(args.device, distributed=True)
     folders = []
@@ -103,7 +104,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _compare_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--benchmark", help=f"default synthetic-weather ({DETECTION_BENCHMARK} for --task detection)")
     p.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
     preset_option(p)
     p.add_argument("--out", type=Path, default=Path("runs/compare"), help="one run folder per method inside; "
@@ -116,8 +117,7 @@ def _compare_options(p: argparse.ArgumentParser) -> None:
                    "gives mean ± std and a verdict per pair of methods")
     p.add_argument("--steps", type=number(int, at_least=0, at_most=10 ** 7), help="training iterations per scene (default: the preset's)")
     p.add_argument("--no-sgbm", action="store_true", help="leave out the classical SGBM row")
-    p.add_argument("--task", choices=["stereo", "depth"], help="stereo (default), or monocular depth from the "
-                   "left view with the same cells, search and growth (rag, finetune, expert-gate, learn-to-grow, joint)")
+    p.add_argument("--task", choices=["stereo", "depth", "detection"], help=TASK_HELP)
     p.add_argument("--init", help=INIT_HELP)
     p.add_argument("--supervision", default="supervised", choices=["supervised", "self"])
 
@@ -129,6 +129,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     preset = resolve_preset(args)
     task = preset.net.task
+    args.benchmark = args.benchmark or (DETECTION_BENCHMARK if task == "detection" else "synthetic-weather")
     methods = ([m for m, cls in STRATEGIES.items() if task in cls.tasks] if args.methods == "all"
                else [m.strip() for m in args.methods.split(",") if m.strip()])
     unknown = [m for m in methods if m not in STRATEGIES]
@@ -137,6 +138,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     unable = [m for m in methods if task not in STRATEGIES[m].tasks]
     if unable:
         raise ValueError(f"{', '.join(unable)} cannot learn the {task} task")
+    for method in methods:
+        STRATEGIES[method].check_task(task, args.supervision)
     device = resolve_device(args.device, distributed=True)
     with folder_lock(args.out, "comparison folder") if is_main() else contextlib.nullcontext():
         return _compare(args, preset, methods, device)

@@ -33,8 +33,8 @@ def evaluate_seen(strategy: Strategy, stream: TaskStream, learned: int, progress
     train, net = strategy.context.preset.train, strategy.context.preset.net
     with torch.inference_mode(), precision(device, train.bf16):
         for j in range(n):
-            oracle = task_of(net).meter(net.max_depth)
-            routed = {name: task_of(net).meter(net.max_depth) for name in routers}
+            oracle = task_of(net).meter(net)
+            routed = {name: task_of(net).meter(net) for name in routers}
             desc = f"after {stream[learned].name}: test {stream[j].name}"
             records = distributed.shard(stream[j].test)  # each rank its share; metrics gathered below
             with tqdm(total=len(records), desc=desc, unit="pair", leave=False,

@@ -28,7 +28,7 @@ from ragstereo.continual.evaluation import evaluate_seen, routing_summary
 from ragstereo.continual.strategies.base import Strategy
 from ragstereo.data.benchmarks import TaskStream
 from ragstereo.core.locks import folder_lock
-from ragstereo.tasks.metrics import DepthMeter, average_reuse_rate, backward_transfer, final_average_error
+from ragstereo.tasks.metrics import average_reuse_rate, backward_transfer, final_average_error
 from ragstereo.core.results import Errors, Params, RouterResult, Routing, RunResults
 from ragstereo.core.seeds import derive_seed
 from ragstereo.core.timing import Clock, run_totals
@@ -40,10 +40,10 @@ def _matrix(rows: list[list[float]], n: int) -> list[list[float]]:
     return [row + [math.nan] * (n - len(row)) for row in rows]
 
 
-def depth_matrices(rows: list[list[dict]], n: int) -> dict[str, list[list[float]]]:
-    """Per depth metric its matrix, from each row's per-scene metric dicts (NaN where not evaluated)."""
-    return {key: _matrix([[scores.get(key, math.nan) for scores in row] for row in rows], n)
-            for key in DepthMeter.KEYS}
+def score_matrices(rows: list[list[dict]], n: int, keys) -> dict[str, list[list[float]]]:
+    """Per metric of ``keys`` (a task's further scores) its matrix, from each row's per-scene metric dicts
+    (NaN where not evaluated)."""
+    return {key: _matrix([[scores.get(key, math.nan) for scores in row] for row in rows], n) for key in keys}
 
 
 def summarise(benchmark: str, method: str, preset: str, scenes: list[str], epe: list[list[float]],
@@ -151,8 +151,9 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     names = [s.name for s in stream]
     settings = resolved_settings(strategy, benchmark, preset)
     task = strategy.context.preset.net.task
+    keys = task_of(task).scores
     epe, d1, seconds, routed = [], [], {"learn": [], "evaluate": [], "cpu": [], "steal": []}, {}
-    scores: list[list[dict]] = []  # depth: every metric of each row's scenes
+    scores: list[list[dict]] = []  # depth and detection: every metric of each row's scenes
     done = 0
     if (out / "model" / "manifest.json").is_file():
         manifest, tensors = load_checkpoint(out / "model")
@@ -183,7 +184,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         rows = _evaluate_scene(strategy, stream, i, progress, clock, seconds)
         epe.append(rows["epe"])
         d1.append(rows["d1"])
-        if task == "depth":
+        if keys:
             scores.append(rows.get("scores") or [{} for _ in rows["d1"]])
         _append_routed(routed, rows["routers"])
         strategy.context.logger(event="scene", scene=scene.name, index=i, epe=rows["epe"], d1=rows["d1"],
@@ -192,7 +193,7 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
         run = {"scenes": names, "method": strategy.name, "seed": seed, "benchmark": benchmark, "preset": preset,
                "completed": i + 1, "epe": epe, "d1": d1, "seconds": seconds, "routed": routed,
                "supervision": strategy.context.supervision, "settings": settings, "numerics": NUMERICS}
-        if task == "depth":
+        if keys:
             run["scores"] = scores
         if distributed.is_main():
             save_checkpoint(out / "model", tensors, {"model": description, "run": run})
@@ -201,7 +202,8 @@ def _run_locked(strategy, stream, out, benchmark, preset, seed, progress, stop_a
     results = summarise(benchmark, strategy.name, preset, names, epe, d1, strategy.parameter_counts(), seconds,
                         routed, continual=not strategy.sees_all_scenes, supervision=strategy.context.supervision,
                         seed=seed, environment=started_with, task=task,
-                        depth=depth_matrices(scores, len(names)) if task == "depth" else None)
+                        **{key: score_matrices(scores, len(names), keys) if task == key else None
+                           for key in ("depth", "detection")})
     if distributed.is_main():
         results.write(out / "results.json")
     return results

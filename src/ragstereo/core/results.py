@@ -76,6 +76,7 @@ class RunResults:
     environment: dict | None = None
     task: str = "stereo"           # depth: ``epe`` holds RMSE (m), ``d1`` 1 - delta1 (a share)
     depth: dict | None = None      # depth: a matrix per metric (rmse, rel, log10, delta1, delta2, delta3)
+    detection: dict | None = None  # detection: a matrix per metric (ap3d_easy, ..., apbev_hard; in %)
     metric: dict | None = None     # what ``epe`` and ``d1`` hold, in words (the task's; None in files written
                                    # before results named it: EPE (px) and D1 for stereo, as relabel reads)
 
@@ -119,8 +120,9 @@ class RunResults:
                           arr=float(data.get("arr", math.nan)), params=_params(data["params"]),
                           routing=None if data.get("routing") is None else _routing(data["routing"], n),
                           seconds=dict(data.get("seconds") or {}), task=str(data.get("task", "stereo")),
-                          depth=None if data.get("depth") is None else {
-                              str(k): _matrix(v, n, f"depth {k}") for k, v in data["depth"].items()},
+                          **{key: None if data.get(key) is None else {
+                              str(k): _matrix(v, n, f"{key} {k}") for k, v in data[key].items()}
+                             for key in ("depth", "detection")},
                           metric=None if data.get("metric") is None else {str(k): str(v) for k, v in
                                                                          dict(data["metric"]).items()})
             unknown = sorted(set(values) - FIELDS)
@@ -143,15 +145,15 @@ class RunResults:
         return cls.from_dict(data, str(path))
 
 
-_DEPTH_WORDS = ((r"\bEPE\b", "RMSE"), (r"\bpx\b", "m"), (r"\bD1\b", "bad-δ1"))
+_WORDS = {"depth": ((r"\bEPE\b", "RMSE"), (r"\bpx\b", "m"), (r"\bD1\b", "bad-δ1")),
+          "detection": ((r"\bEPE\b", "100-AP3D"), (r"\bpx\b", "AP points"), (r"\bD1\b", "1-AP-BEV"))}
 
 
 def relabel(text: str, task: str) -> str:
     """Tables and summaries name the error EPE (px) and the bad share D1; for the depth task, whose
-    matrices hold RMSE (m) and 1 - delta1, the same text with those names."""
-    if task != "depth":
-        return text
-    for pattern, word in _DEPTH_WORDS:
+    matrices hold RMSE (m) and 1 - delta1, and the detection task (100 - AP3D and 1 - AP-BEV / 100 at
+    moderate), the same text with those names."""
+    for pattern, word in _WORDS.get(task, ()):
         text = re.sub(pattern, word, text)
     return text
 
@@ -222,7 +224,7 @@ def _cpu_note(seconds: dict) -> str:
 def format_results(results: RunResults) -> str:
     """The per-scene table (rows: after learning scene i; columns: test scene j) and the summary."""
     scenes = results.scenes
-    width = max(12, max(len(s) for s in scenes) + 2)
+    width = max(14, max(len(s) for s in scenes) + 2)
     lines = [f"{results.method} on {results.benchmark} ({results.preset}): EPE px / D1 %",
              "after".ljust(width) + "".join(s.rjust(width) for s in scenes)]
     for i, name in enumerate(scenes):
@@ -240,4 +242,21 @@ def format_results(results: RunResults) -> str:
         lines.append(f"routed by {name}: accuracy {100 * r.accuracy:.1f} % (per scene "
                      + ", ".join(f"{s} {100 * a:.0f} %" for s, a in zip(scenes, r.per_scene))
                      + f"); FAE EPE {r.fae.epe:.3f} px, D1 {100 * r.fae.d1:.2f} %")
+    if results.detection:
+        lines.append(detection_summary(results))
     return relabel("\n".join(lines), results.task)
+
+
+def final_scores(results: RunResults, key: str) -> float:
+    """The mean over scenes of the last row of a further score's matrix (``results.depth`` or
+    ``results.detection``), NaN-free scenes only."""
+    row = (results.detection or results.depth or {}).get(key, [[]])[-1]
+    values = [v for v in row if not math.isnan(v)]
+    return sum(values) / len(values) if values else math.nan
+
+
+def detection_summary(results: RunResults) -> str:
+    """The final models' mean AP3D and AP-BEV per difficulty, the paper's table 8 row."""
+    return "final AP (%): " + "   ".join(
+        f"{name} " + " / ".join(f"{final_scores(results, f'{kind}_{d}'):.1f}" for d in ("easy", "moderate", "hard"))
+        for kind, name in (("ap3d", "AP3D"), ("apbev", "AP-BEV"))) + "   (easy / moderate / hard)"

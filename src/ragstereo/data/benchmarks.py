@@ -40,6 +40,7 @@ class BenchmarkSpec:
     prepare: Callable[[Path], Path] | None = None   # writes shipped data into the cache on first use
     max_disparity: int | None = None  # the largest disparity of its pairs at the evaluated size (None: the
                                       # preset network's maxdisp, which procedural renders respect)
+    objects: SceneSpec | None = None  # a procedural KITTI object set of this world, rendered on first use
 
 
 @dataclass
@@ -106,6 +107,12 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "for self-supervised growth, like SceneFlow Driving)",
                   (SceneRef("proxy", "drivingstereo", "proxy"),),
                   (SceneSpec("proxy", "neutral", _MIXED_ROADS),)),
+    BenchmarkSpec("synthetic-objects", "procedural driving with KITTI object labels (cars at varied headings, "
+                  "pedestrians, poles), one world set split in three: kitti-1 -> kitti-2 -> kitti-3 (the paper's "
+                  "continual 3D detection protocol on KITTI's training set; the default of --task detection)",
+                  _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object"), objects=SceneSpec("objects", "any", _MIXED_ROADS)),
+    BenchmarkSpec("kitti-object", "KITTI's 3D object training set in three folds: kitti-1 -> kitti-2 -> kitti-3 "
+                  "(the paper's section 7.2)", _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object")),
     BenchmarkSpec("drivingstereo-weather", "DrivingStereo: cloudy -> foggy -> rainy -> sunny",
                   _ds(_WEATHERS, "drivingstereo")),
     BenchmarkSpec("kitti-raw-roads", "KITTI raw: residential -> city -> road -> campus",
@@ -178,6 +185,27 @@ def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: s
     return root
 
 
+def ensure_objects(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,
+                   progress: bool = True) -> Path:
+    """The procedural object set of benchmark ``name``: ``data_root`` when it holds one, else the cache's copy,
+    rendered there first (three folds of the preset's train + test pairs each) unless it is complete."""
+    from ragstereo.data.synthetic.objects import write_object_set
+
+    spec = get_benchmark(name)
+    if data_root is not None and (Path(data_root) / "training").is_dir():
+        return Path(data_root)
+    if preset not in RENDER_SIZES:
+        raise ValueError(f"unknown preset {preset!r}; known: {sorted(RENDER_SIZES)}")
+    root = Path(data_root) if data_root else synthetic_root(name, preset, seed)
+    size = RENDER_SIZES[preset]
+    if not (root / "training").is_dir():  # written whole or not at all
+        if data_root is None and root.exists():
+            shutil.rmtree(root)
+        write_object_set(root, spec.objects, size, seed, frames=3 * (size.train + size.test),
+                         progress=progress)
+    return root
+
+
 def disparity_range(name: str, maxdisp: int) -> int:
     """The disparity range of benchmark ``name``'s pairs: its own, else the network's ``maxdisp``
     (what a classical matcher is told to search, as a user sets it for a dataset)."""
@@ -194,6 +222,8 @@ def load_benchmark(name: str, data_root: str | os.PathLike | None = None, preset
     spec = get_benchmark(name)
     if spec.synthetic is not None:
         data_root = ensure_synthetic(name, preset, seed, data_root, progress)
+    elif spec.objects is not None:
+        data_root = ensure_objects(name, preset, seed, data_root, progress)
     elif spec.prepare is not None and data_root is None:
         data_root = spec.prepare(cache_dir() / name)
     elif data_root is None:

@@ -15,7 +15,9 @@ from ragstereo.data.transforms import resize_sample
 
 def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
     """Read one record: ``left``/``right`` (3, H, W) float32, ``disparity`` (H, W), ``valid`` (H, W),
-    and where the record has one ``depth`` (H, W, metres) with ``depth_valid``.
+    and where the record has one ``depth`` (H, W, metres) with ``depth_valid``; a record of the KITTI
+    object layout (meta ``labels`` and ``calib``) adds ``objects`` (its KITTI labels) and
+    ``projection`` (3, 4: the left camera's P2).
 
     Ground truth is read only when ``with_labels`` and the record has it; unlabelled samples
     carry no ``disparity``/``valid`` keys at all, so nothing can train on them by mistake.
@@ -41,6 +43,11 @@ def load_record(record: StereoRecord, with_labels: bool = True) -> dict:
             raise formats.FormatError(record.depth, f"depth {depth.shape} differs from image {left.shape[:2]}")
         sample["depth"] = torch.from_numpy(depth)
         sample["depth_valid"] = torch.from_numpy(depth_valid)
+    if with_labels and "labels" in record.meta:
+        from ragstereo.data.layouts.kitti_object import read_labels, read_projection
+
+        sample["objects"] = read_labels(record.meta["labels"])
+        sample["projection"] = torch.from_numpy(read_projection(record.meta["calib"]))
     if "resize" in record.meta:
         sample = resize_sample(sample, tuple(record.meta["resize"]))
     if "colour_target" in record.meta:  # a proxy pair dressed in a target scene's colours

@@ -3,11 +3,14 @@ colour statistics of images (the Scene Router's and the mixture gate's input).
 
 A sample holds ``left``/``right`` (3, H, W) float in [0, 1] and, when labelled, ``disparity``
 (H, W) in pixels and ``valid`` (H, W) bool (and ``depth`` in metres with ``depth_valid`` where
-the record has a depth map). Every transform keeps the two views consistent:
+the record has a depth map; ``objects`` and ``projection`` for detection). Every transform keeps the two
+views consistent:
 the same crop window and the same colour change for both.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import torch
 import torch.nn.functional as F
@@ -37,6 +40,8 @@ def resize_disparity(disp: torch.Tensor, valid: torch.Tensor, size: tuple[int, i
 
 def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
     """Resize both views (bilinear, antialiased) and the disparity (see :func:`resize_disparity`)."""
+    if "objects" in sample:
+        raise ValueError("a detection sample is not resized (its labels and projection are for its own size)")
     out = dict(sample)
     for key in ("left", "right"):
         out[key] = F.interpolate(sample[key][None], size=size, mode="bilinear", align_corners=False,
@@ -50,7 +55,8 @@ def resize_sample(sample: Sample, size: tuple[int, int]) -> Sample:
 
 
 def random_crop(sample: Sample, size: tuple[int, int], generator: torch.Generator) -> Sample:
-    """The same random (h, w) window from every image of the sample; pads nothing."""
+    """The same random (h, w) window from every image of the sample; pads nothing. A detection sample's
+    ``projection`` and its objects' 2D boxes move with the window (the 3D boxes stay where they are)."""
     _, h, w = sample["left"].shape
     ch, cw = size
     if ch > h or cw > w:
@@ -63,6 +69,14 @@ def random_crop(sample: Sample, size: tuple[int, int], generator: torch.Generato
     for key in ("disparity", "valid", "depth", "depth_valid"):
         if key in sample:
             out[key] = sample[key][y:y + ch, x:x + cw]
+    if "projection" in sample:  # u' = u - x, v' = v - y: subtract x (y) times the depth row
+        p = sample["projection"].clone()
+        p[0] -= x * p[2]
+        p[1] -= y * p[2]
+        out["projection"] = p
+    if "objects" in sample:
+        out["objects"] = [replace(o, bbox=(o.bbox[0] - x, o.bbox[1] - y, o.bbox[2] - x, o.bbox[3] - y))
+                          for o in sample["objects"]]
     return out
 
 

@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
-from ragstereo.nn.network import NetConfig, StereoNet
+from ragstereo.nn.network import NetConfig, StereoNet, load_from
 
 
 class Initialisation:
@@ -28,6 +28,9 @@ class Initialisation:
             self.folder / "supernet" / "model" / "manifest.json").is_file() else None
 
     def _load(self, kind: str, config: NetConfig, supernet: bool) -> StereoNet:
+        """The pretrained ``kind`` network; a detector (``config``) starts from a stereo network's (its Feature
+        and Matching Nets): the network loaded is then that one."""
+        config = config.matcher
         manifest, tensors = load_checkpoint(self.folder / kind / "model")
         saved = NetConfig.from_dict(manifest["model"]["config"])
         changed = saved.differences(config)
@@ -48,8 +51,8 @@ class Initialisation:
                 "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet")}
 
     def base_weights(self, net: StereoNet) -> StereoNet:
-        """``net`` (a base-genotype network) with the pretrained base weights."""
-        net.load_state_dict(self.base.state_dict())
+        """``net`` (a base-genotype network) with the pretrained base weights (a detector's head keeps its own)."""
+        load_from(net, self.base)
         return net
 
 
@@ -64,7 +67,7 @@ def shipped_pretrained(config: NetConfig) -> Path | None:
             continue
         spec = read_manifest(folder / "base" / "model").get("model")
         saved = spec.get("config") if isinstance(spec, dict) else None
-        if isinstance(saved, dict) and NetConfig.from_dict(saved) == config:
+        if isinstance(saved, dict) and NetConfig.from_dict(saved) == config.matcher:
             return folder
     return None
 

@@ -13,11 +13,13 @@ paper's per-task heads, a continual run gives every scene a head of its own.
 from __future__ import annotations
 
 import math
+from typing import Mapping
 
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ragstereo.nn.network import NetConfig, match_scores, pad_to_stride
 from ragstereo.nn.ops import ConvBNReLU
 from ragstereo.tasks.centres import REGRESSIONS
 
@@ -53,3 +55,16 @@ class DetectionHead(nn.Module):
                              "must share batch and grid")
         x = torch.cat([features, (disparity / self.maxdisp)[:, None].to(features.dtype)], dim=1)
         return self.out(self.fuse(x))
+
+
+def forward_detection(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor,
+                      right: torch.Tensor) -> torch.Tensor:
+    """The detector's maps of the pair (B, 3, H, W each): (B, classes + 8 + 1, h, w) over the 1/3 grid
+    (h, w = H, W over 3, rounded up): the detection head's centre logits and regressions
+    (:mod:`ragstereo.tasks.centres`) and, last, the disparity (px) the Matching Net answers at 1/3,
+    which the head reads too. One tensor, so that everything that carries a prediction carries this."""
+    h, w = -(-left.shape[2] // 3), -(-left.shape[3] // 3)
+    features, score = match_scores(units, config, pad_to_stride(torch.cat([left, right], 0), config.stride))
+    disparity = coarse_disparity(score)
+    maps = units["detection_head"](features, disparity)
+    return torch.cat([maps.float(), disparity[:, None]], dim=1)[:, :, :h, :w]

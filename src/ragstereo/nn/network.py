@@ -19,7 +19,7 @@ test permutes the kernels and checks the outputs agree).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Mapping
 
 import torch
@@ -44,8 +44,10 @@ class NetConfig:
     feature_path: tuple[int, ...] = (0, 1, 1, 0)
     matching_path: tuple[int, ...] = (0, 1, 2, 2, 1, 1, 0, 0)
     volume_layout: str = "whd"
-    task: str = "stereo"        # stereo | depth: monocular depth from the same cells (paper section 7.1)
+    task: str = "stereo"        # stereo | depth: monocular depth from the same cells (paper section 7.1) |
+                                # detection: 3D boxes beside the disparity (section 7.2)
     max_depth: float = 80.0     # depth: the head's range, metres (max_depth * sigmoid, as NewCRFs)
+    classes: tuple[str, ...] = ("Car", "Pedestrian")  # detection: the classes its head finds (the first is scored)
 
     def __post_init__(self):
         if self.maxdisp % 12 or self.maxdisp <= 0:
@@ -62,11 +64,19 @@ class NetConfig:
         task_of(self.task)  # a ValueError naming the tasks there are
         if not self.max_depth > 0:
             raise ValueError(f"max_depth must be positive, got {self.max_depth}")
+        if not self.classes or len(set(self.classes)) != len(self.classes):
+            raise ValueError(f"classes must name at least one class, each once, got {self.classes}")
 
     @property
     def matching_dims(self) -> int:
-        """3 for the stereo Matching Net (cost volumes), 2 for the depth network's decoder."""
-        return 3 if self.task == "stereo" else 2
+        """3 for the stereo Matching Net (cost volumes; a detector's too), 2 for the depth network's decoder."""
+        return 2 if self.task == "depth" else 3
+
+    @property
+    def matcher(self) -> "NetConfig":
+        """The stereo network whose units this one shares (itself for stereo and depth; a detector's
+        Feature and Matching Nets are a stereo network's, so a stereo pretraining starts them)."""
+        return replace(self, task="stereo", classes=NetConfig.classes) if self.task == "detection" else self
 
     @property
     def stride(self) -> int:
@@ -84,7 +94,7 @@ class NetConfig:
     @classmethod
     def from_dict(cls, data: dict) -> "NetConfig":
         data = dict(data)
-        for key in ("feature_path", "matching_path"):
+        for key in ("feature_path", "matching_path", "classes"):
             if key in data:
                 data[key] = tuple(data[key])
         return cls(**data)
@@ -96,7 +106,7 @@ def layer_names(config: NetConfig) -> list[str]:
             + [f"feature_cell{k}" for k in range(len(config.feature_path))]
             + ["matching_stem0", "matching_stem1"]
             + [f"matching_cell{k}" for k in range(len(config.matching_path))]
-            + ["matching_head"])
+            + ["matching_head"] + (["detection_head"] if config.task == "detection" else []))
 
 
 def _channels(config: NetConfig) -> dict[str, tuple[int, int, int, float]]:
@@ -152,6 +162,10 @@ def build_unit(config: NetConfig, layer: str, genotype: Genotype | None = None, 
     if layer in stems:
         c_in, c_out, dims, stride = stems[layer]
         return Stem(c_in, c_out, dims, stride)
+    if layer == "detection_head":
+        from ragstereo.nn.detector import DetectionHead
+
+        return DetectionHead(STEPS * cf, len(config.classes), config.maxdisp)
     c_pp, c_p, width, scale = _channels(config)[layer]
     if layer == "matching_head":
         return Head(c_p, scale, md)
@@ -275,10 +289,20 @@ def forward_depth(units: Mapping[str, nn.Module], config: NetConfig, left: torch
     return depth[:, :h, :w]
 
 
+def match_scores(units: Mapping[str, nn.Module], config: NetConfig, pair: torch.Tensor):
+    """The left views' features (B, C, h, w) and the Matching Net's scores (B, 1, D/3, h, w) of ``pair``:
+    the left views, then the right ones, stacked (2B, 3, H, W) and padded to the stride."""
+    fl, fr = forward_features(units, config, pair).chunk(2, dim=0)
+    vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout)
+    match = layer_names(config.matcher)[3 + len(config.feature_path):]
+    return fl, from_layout(_run_chain(units, match, vol, vol), config.volume_layout)
+
+
 def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch.Tensor,
                   right: torch.Tensor) -> torch.Tensor:
     """Disparity (B, H, W) of the pair (B, 3, H, W) through the given unit per layer; for the
-    depth task the depth of the left view (:func:`forward_depth`; the right view is not read).
+    depth task the depth of the left view (:func:`forward_depth`; the right view is not read), for
+    the detection task its maps (:func:`ragstereo.nn.detector.forward_detection`).
 
     Inputs of any size are padded (replicate) to the network's stride and the result cropped.
     """
@@ -286,14 +310,14 @@ def forward_units(units: Mapping[str, nn.Module], config: NetConfig, left: torch
         raise ValueError(f"left {tuple(left.shape)} and right {tuple(right.shape)} differ")
     if config.task == "depth":
         return forward_depth(units, config, left)
+    if config.task == "detection":
+        from ragstereo.nn.detector import forward_detection
+
+        return forward_detection(units, config, left, right)
     h, w = left.shape[2:]
     x = pad_to_stride(torch.cat([left, right], 0), config.stride)
-    f = forward_features(units, config, x)
-    fl, fr = f.chunk(2, dim=0)
-    vol = cost_volume(fl, fr, config.maxdisp // 3, config.volume_layout)
-    match = layer_names(config)[3 + len(config.feature_path):]
-    score = _run_chain(units, match, vol, vol)
-    disp = soft_argmin(from_layout(score, config.volume_layout), config.maxdisp, tuple(x.shape[2:]))
+    _, score = match_scores(units, config, x)
+    disp = soft_argmin(score, config.maxdisp, tuple(x.shape[2:]))
     return disp[:, :h, :w]
 
 
@@ -342,6 +366,17 @@ class StereoNet(nn.Module):
         """The modules that run for the current sample (every unit of a plain network)."""
         return [m for unit in self.units.values()
                 for m in (unit.active() if isinstance(unit, SuperCell) else [unit])]
+
+
+def load_from(net: StereoNet, source: StereoNet) -> None:
+    """``source``'s weights into ``net``: the same network, or a stereo network's into a detector (whose
+    Feature and Matching Nets are that network's; its detection head keeps its own)."""
+    try:
+        missing, unexpected = net.load_state_dict(source.state_dict(), strict=False)
+    except RuntimeError as exc:  # tensors of other shapes
+        raise RuntimeError(f"not the same network: {exc}") from None
+    if unexpected or any(not k.startswith("units.detection_head.") for k in missing):
+        raise RuntimeError(f"{len(missing)} tensors missing and {len(unexpected)} unexpected: not the same network")
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -21,7 +21,7 @@ import torch
 
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import STEPS, Genotype, all_edges, edges_of_node
-from ragstereo.nn.network import NetConfig, StereoNet
+from ragstereo.nn.network import NetConfig, StereoNet, load_from
 from ragstereo.nn.ops import PARTS, op_names
 from ragstereo.core.seeds import derive_seed
 from ragstereo.search.loop import MdenasConfig, run_mdenas
@@ -156,7 +156,7 @@ def search_cells(train: Sequence[StereoRecord], val: Sequence[StereoRecord], net
     search = config.new_search(num_candidates(), sampler)
     supernet = StereoNet(net_config, supernet=True)
     if start is not None:
-        supernet.load_state_dict(start.state_dict())
+        load_from(supernet, start)
     supernet = supernet.to(device)
     phase = config.phase_training(train_config)
     trainer = Trainer(TrainTarget(supernet), train, phase, device=device, seed=seed, logger=logger,

@@ -21,7 +21,7 @@ import torch
 
 from ragstereo.data.records import StereoRecord
 from ragstereo.nn.genotype import BASE_GENOTYPE, Genotype, random_genotype
-from ragstereo.nn.network import NetConfig, StereoNet
+from ragstereo.nn.network import NetConfig, StereoNet, load_from
 from ragstereo.core.seeds import derive_seed
 from ragstereo.train.trainer import (JsonlLog, TrainConfig, Trainer, TrainTarget, eval_batches, evaluate,
                                 recalibrate_batchnorm)
@@ -59,7 +59,7 @@ def search_forward(train: Sequence[StereoRecord], val: Sequence[StereoRecord], n
         raise ValueError("cell search needs held-out validation pairs")
     supernet = StereoNet(net_config, supernet=True)
     if start is not None:
-        supernet.load_state_dict(start.state_dict())
+        load_from(supernet, start)
     supernet = supernet.to(device)
     steps = config.epochs * config.steps_per_epoch
     paths_rng = random.Random(derive_seed(seed, "search", "paths"))

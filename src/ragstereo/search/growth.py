@@ -19,7 +19,8 @@ model's parameters: 1/2 supervised, 1 self-supervised). Finally the most probabl
 layer is kept and the new units that lost are deleted.
 
 With ``new_head`` the head is not a choice: every scene gets a new one (the RAG reference gives each
-task its own head outside the growth), and growth chooses among the other layers only.
+task its own head outside the growth), and growth chooses among the other layers only. A detector's
+``detection_head`` is always the scene's own (the paper's per-task box, class and disparity heads).
 
 Growth of one part only (``parts``, the paper's ablation "Fea. Net grow" / "Mat. Net grow"): the
 layers of the other part get no new candidate, so every scene reuses that part's units of the
@@ -152,21 +153,26 @@ def layer_part(layer: str) -> str:
     return layer.split("_", 1)[0]
 
 
+def scene_owned(layer: str, config: GrowthConfig) -> bool:
+    """Whether every scene gets a new unit of ``layer``, outside the growth choice: a detector's head, and
+    the matching head with ``new_head``."""
+    return layer == "detection_head" or (config.new_head and layer == "matching_head")
+
+
 def _add_candidates(model: GrowingNet, genotype: Genotype, scene: int, config: GrowthConfig,
                     new_units: dict[str, torch.nn.Module] | None, device) -> tuple[list[int], list[bool], dict, list]:
     """Add the new units of the growing parts' layers (and, with ``config.adapters``, after each an adapter
     of the previous scene's unit); per layer the old units' count, whether it grows, the new units and
     whether it has an adapter."""
     num_old = [len(model.banks[name]) for name in model.layers]
-    grows = [layer_part(name) in config.parts for name in model.layers]
+    grows = [layer_part(name) in config.parts or scene_owned(name, config) for name in model.layers]
     new_units = {name: unit for name, unit in (new_units or model.new_units(genotype)).items()
-                 if layer_part(name) in config.parts}
+                 if grows[model.layers.index(name)]}
     if len(model.scene_genotypes) != scene + 1:
         raise RuntimeError(f"begin_scene() for scene {scene} before its growth")
     for name, unit in new_units.items():
         model.add_new_unit(name, unit.to(device))
-    adapted = [config.adapters and g and not (config.new_head and name == "matching_head")
-               for name, g in zip(model.layers, grows)]
+    adapted = [config.adapters and g and not scene_owned(name, config) for name, g in zip(model.layers, grows)]
     for k, (name, a) in enumerate(zip(model.layers, adapted)):
         if a:
             model.add_adapter(name, model.paths[-1][k])
@@ -188,9 +194,8 @@ def grow(model: GrowingNet, genotype: Genotype, scene: int, train: Sequence[Ster
         raise ValueError("growth needs held-out validation pairs")
     given, config = config, config.at_budget()
     num_old, grows, new_units, adapted = _add_candidates(model, genotype, scene, config, new_units, device)
-    # a fixed layer (the head, with new_head) has one candidate, its new unit: choice index 0 is bank index n
-    fixed = {i: n for i, (name, n, g) in enumerate(zip(model.layers, num_old, grows)) if g and config.new_head
-             and name == "matching_head"}
+    # a fixed layer (a scene's own: scene_owned) has one candidate, its new unit: choice index 0 is bank index n
+    fixed = {i: n for i, (name, n, g) in enumerate(zip(model.layers, num_old, grows)) if g and scene_owned(name, config)}
     probs, counts = initial_state(num_old, config.c0, config.gamma, grows, adapted)
     for i in fixed:
         probs[i], counts[i] = [1.0], [0.0]

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ragstereo.tasks.detection import Object3D
+from ragstereo.tasks.detection import DIFFICULTIES, KITTI_HEIGHT, Object3D, kitti_ap_table
 
 REGRESSIONS = 8  # offset (2), log depth (1), log dimensions (3), sin and cos of the heading (2)
 MIN_DEPTH = 0.5  # m: nearer centres are not drawn
@@ -102,6 +102,31 @@ def detection_loss(maps: torch.Tensor, targets: dict[str, torch.Tensor], classes
     return heat_loss + regression_weight * box_loss
 
 
+DISPARITY_WEIGHT = 0.5  # the auxiliary disparity's smooth L1 (px) beside the detection loss (ours)
+
+
+def training_loss(pred: torch.Tensor, batch: dict, classes: Sequence[str], maxdisp: int,
+                  disparity_weight: float = DISPARITY_WEIGHT, stride: int = 3) -> torch.Tensor:
+    """A detector's loss on a batch: :func:`detection_loss` of its maps (``pred``: the maps and, last, the
+    disparity at 1/3, as :func:`~ragstereo.nn.detector.forward_detection` answers) against the targets the
+    batch's ``objects`` and ``projection`` encode, plus ``disparity_weight`` times the smooth L1 of the
+    1/3 disparity against the ground truth at the cells' centres where the batch has disparity."""
+    size = tuple(batch["left"].shape[2:])
+    encoded = [encode(objects, p.cpu().numpy(), size, stride, classes)
+               for objects, p in zip(batch["objects"], batch["projection"])]
+    targets = {k: torch.stack([e[k] for e in encoded]).to(pred.device) for k in encoded[0]}
+    loss = detection_loss(pred[:, :channels(classes)], targets, classes)
+    if "disparity" in batch and disparity_weight > 0:
+        centre = stride // 2
+        truth, valid = batch["disparity"][:, centre::stride, centre::stride], batch["valid"][:, centre::stride, centre::stride]
+        h, w = min(truth.shape[1], pred.shape[2]), min(truth.shape[2], pred.shape[3])
+        truth, valid, disparity = truth[:, :h, :w], valid[:, :h, :w], pred[:, -1, :h, :w]
+        mask = valid & (truth > 0) & (truth < maxdisp)
+        if mask.any():
+            loss = loss + disparity_weight * F.smooth_l1_loss(disparity[mask], truth[mask])
+    return loss
+
+
 def _box_2d(obj: Object3D, projection: np.ndarray) -> tuple[float, float, float, float]:
     """The image rectangle around the projected corners of a 3D box."""
     height, width, length = obj.dimensions
@@ -140,3 +165,50 @@ def decode(maps: torch.Tensor, projection: np.ndarray, stride: int, classes: Seq
                        (0.0, 0.0, 0.0, 0.0), (height, width, length), (x, y + height / 2, z), heading, score)
         found.append(Object3D(**{**box.__dict__, "bbox": _box_2d(box, projection)}))
     return found
+
+
+class DetectionMeter:
+    """Accumulates, per image, the ground-truth objects and the boxes the maps decode to, and scores them
+    with KITTI's metric (:func:`~ragstereo.tasks.detection.kitti_ap_table`) for the first of ``classes``,
+    the difficulties' least heights scaled to each image's height (its grid's times ``stride``: KITTI's 375
+    rows keep KITTI's 40 and 25 px, a 120-row render counts cars from 12.8 and 8 px).
+
+    ``update(maps, objects, projections)``: the network's maps (B, classes + 8 [+ 1 disparity], h, w) at
+    ``stride``, each image's objects and its 3 x 4 projection. ``result()`` holds AP3D and AP-BEV (%) per
+    difficulty (``ap3d_moderate``, ...) and, as every meter, ``epe`` and ``d1``: 100 - AP3D and
+    1 - AP-BEV / 100 at moderate, so that lower is better there as for the other tasks.
+    """
+
+    def __init__(self, classes: Sequence[str], stride: int = 3, threshold: float = 0.1, top_k: int = 50):
+        self.classes, self.stride, self.threshold, self.top_k = tuple(classes), stride, threshold, top_k
+        self.truth: list[list[Object3D]] = []
+        self.found: list[list[Object3D]] = []
+        self.heights: list[int] = []
+
+    def update(self, maps: torch.Tensor, objects: Sequence[Sequence[Object3D]], projections) -> None:
+        if len(objects) != maps.shape[0] or len(projections) != maps.shape[0]:
+            raise ValueError(f"{maps.shape[0]} images of maps, {len(objects)} of objects, {len(projections)} projections")
+        used = channels(self.classes)
+        for image, truth, projection in zip(maps, objects, projections):
+            p = np.asarray(projection, dtype=np.float64)
+            self.found.append(decode(image[:used], p, self.stride, self.classes, self.top_k, self.threshold))
+            self.truth.append(list(truth))
+            self.heights.append(maps.shape[2] * self.stride)
+
+    def gathered(self) -> "DetectionMeter":
+        from ragstereo.core import distributed
+
+        if not distributed.is_distributed():
+            return self
+        meter = DetectionMeter(self.classes, self.stride, self.threshold, self.top_k)
+        meter.truth, meter.found = distributed.gather_lists(self.truth), distributed.gather_lists(self.found)
+        meter.heights = distributed.gather_lists(self.heights)
+        return meter
+
+    def result(self) -> dict[str, float]:
+        scale = [h / KITTI_HEIGHT for h in self.heights]
+        table = kitti_ap_table(self.truth, self.found, self.classes[0], scale) if self.truth else \
+            {kind: {d: math.nan for d in DIFFICULTIES} for kind in ("3d", "bev")}
+        out = {f"ap{kind}_{d}": float(v) for kind, row in table.items() for d, v in row.items()}
+        return {"epe": 100.0 - out["ap3d_moderate"], "d1": 1.0 - out["apbev_moderate"] / 100.0, **out,
+                "images": len(self.truth), "boxes": sum(map(len, self.found))}

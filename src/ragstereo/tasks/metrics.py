@@ -20,6 +20,8 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from ragstereo.tasks.task import DEPTH
+
 Array = torch.Tensor | np.ndarray
 
 
@@ -205,7 +207,7 @@ class DepthMeter:
     1 - delta1 (the share of pixels off by a factor 1.25 or more).
     """
 
-    KEYS = ("rmse", "rel", "log10", "delta1", "delta2", "delta3")
+    KEYS = DEPTH.scores  # rmse, rel, log10, delta1, delta2, delta3
 
     def __init__(self, max_depth: float = 80.0) -> None:
         self.max_depth = max_depth

@@ -28,7 +28,7 @@ from ragstereo.data.records import StereoRecord
 from ragstereo.data.retexture import retexture
 from ragstereo.data.transforms import color_augment, random_crop
 from ragstereo.tasks.losses import self_supervised_loss, silog_loss, supervised_loss
-from ragstereo.tasks.task import DEPTH, STEREO, task_of
+from ragstereo.tasks.task import DEPTH, DETECTION, STEREO, task_of
 from ragstereo.nn.network import NetConfig
 
 log = logging.getLogger(__name__)
@@ -162,7 +162,14 @@ def recalibrate_batchnorm(modules: Iterable[torch.nn.Module], predict: Predictor
 
 def stereo_loss(pred: torch.Tensor, batch: dict, config: TrainConfig, net: NetConfig) -> torch.Tensor:
     """The training loss of the network ``net`` describes: smooth L1 on disparity (or the
-    self-supervised loss), or for the depth task the scale-invariant log loss on depth."""
+    self-supervised loss), for the depth task the scale-invariant log loss on depth, for detection the
+    detection loss with the auxiliary disparity's (:func:`ragstereo.tasks.centres.training_loss`)."""
+    if task_of(net) is DETECTION:
+        if config.supervision != "supervised":
+            raise ValueError("the detection task trains with box labels only (no self-supervised mode)")
+        from ragstereo.tasks.centres import training_loss
+
+        return training_loss(pred, batch, net.classes, net.maxdisp)
     if task_of(net) is DEPTH:
         if config.supervision != "supervised":
             raise ValueError("the depth task trains with ground-truth depth only (no self-supervised mode)")
@@ -375,7 +382,7 @@ def evaluate(predict: Predictor, records: Sequence[StereoRecord], device: torch.
         module.eval()
     net = net or (module.config if module is not None else None)
     task = STEREO if net is None else task_of(net)
-    meter = task.meter() if net is None else task.meter(net.max_depth)
+    meter = task.meter(net)
     quiet = not progress or not distributed.is_main()
     records = distributed.shard(records)
     with tqdm(total=len(records), desc=desc, unit="pair", disable=quiet, leave=False) as bar:

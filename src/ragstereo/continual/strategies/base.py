@@ -11,6 +11,7 @@ from ragstereo.continual.supervision import Supervision
 from ragstereo.data.benchmarks import Scene
 from ragstereo.continual.presets import Preset
 from ragstereo.core.seeds import derive_seed
+from ragstereo.tasks.task import task_of
 from ragstereo.train.trainer import JsonlLog, TrainTarget, fit
 
 
@@ -45,10 +46,19 @@ class Strategy:
     settings_type: type | None = None  # the strategy's own settings: a dataclass with from_preset(preset)
     tasks: tuple[str, ...] = ("stereo",)  # the networks' tasks it can learn (NetConfig.task)
 
+    @classmethod
+    def check_task(cls, task: str, supervision: str = "supervised") -> None:
+        """Refuse a task this method cannot learn, or its self-supervised mode where the task has none (a
+        ValueError naming what can)."""
+        if task not in cls.tasks:
+            raise ValueError(f"{cls.name} learns {' and '.join(cls.tasks)} only, not the {task} "
+                             "task (depth and detection: rag, finetune, expert-gate, learn-to-grow, joint)")
+        if supervision == "self" and not task_of(task).photometric:
+            raise ValueError(f"the {task} task has no self-supervised mode (no photometric loss): it trains "
+                             "with its labels only")
+
     def __init__(self, context: StrategyContext):
-        if context.preset.net.task not in self.tasks:
-            raise ValueError(f"{self.name} learns {' and '.join(self.tasks)} only, not the {context.preset.net.task} "
-                             "task (depth: rag, finetune, expert-gate, learn-to-grow, joint)")
+        self.check_task(context.preset.net.task, context.supervision)
         self.context = context
         self.settings = None if self.settings_type is None else self.settings_type.from_preset(context.preset)
         self.scenes: list[str] = []

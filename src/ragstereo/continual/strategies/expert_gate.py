@@ -42,7 +42,7 @@ class ExpertGateSettings:
 
 class ExpertGate(Strategy):
     name = "expert-gate"
-    tasks = ("stereo", "depth")
+    tasks = ("stereo", "depth", "detection")
     settings_type = ExpertGateSettings
 
     def __init__(self, context):

@@ -86,4 +86,4 @@ class Finetune(SingleNetwork):
     """Incremental fine-tuning: the template with no hooks."""
 
     name = "finetune"
-    tasks = ("stereo", "depth")
+    tasks = ("stereo", "depth", "detection")

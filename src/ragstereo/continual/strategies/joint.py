@@ -18,7 +18,7 @@ def union(stream, split: str) -> list:
 
 class Joint(SingleNetwork):
     name = "joint"
-    tasks = ("stereo", "depth")
+    tasks = ("stereo", "depth", "detection")
     sees_all_scenes = True
 
     def learn(self, scene: Scene, index: int) -> dict:

@@ -46,7 +46,7 @@ from ragstereo.train.trainer import Trainer, TrainTarget
 
 class RAG(Strategy):
     name = "rag"
-    tasks = ("stereo", "depth")
+    tasks = ("stereo", "depth", "detection")
 
     def __init__(self, context: StrategyContext):
         super().__init__(context)
@@ -156,14 +156,16 @@ class RAG(Strategy):
             base = ctx.init.base if ctx.init is not None and preset.search.inherit_base and \
                 genotype == BASE_GENOTYPE else None
             for name, unit in units.items():
-                inherit_weights(unit, (base or supernet).units[name])
+                if name in (base or supernet).units:  # a detector's head: the scene's own, never pretrained
+                    inherit_weights(unit, (base or supernet).units[name])
             if base is not None:
                 inherited = {name: len(unit.state_dict()) for name, unit in units.items()}
         elif ctx.init is not None:  # pretrained: the base network's units, or the pretrained supernet's ops
             source = ctx.init.base if genotype == BASE_GENOTYPE else ctx.init.supernet
             if source is not None:
                 for name, unit in units.items():
-                    inherit_weights(unit, source.units[name])
+                    if name in source.units:
+                        inherit_weights(unit, source.units[name])
         return units, inherited
 
     def _train_units(self, new, path, scene: Scene, index: int, labelled) -> dict:

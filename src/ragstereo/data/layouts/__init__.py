@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from ragstereo.data.layouts import cityscapes, drivingstereo, kitti_raw, kitti_stereo, middlebury, sceneflow, vkitti2
+from ragstereo.data.layouts import (cityscapes, drivingstereo, kitti_object, kitti_raw, kitti_stereo, middlebury,
+                                    sceneflow, vkitti2)
 
 LAYOUTS: dict[str, ModuleType] = {m.NAME: m for m in (drivingstereo, kitti_raw, kitti_stereo, vkitti2,
-                                                       sceneflow, cityscapes, middlebury)}
+                                                       sceneflow, cityscapes, middlebury, kitti_object)}
 
 
 def get_layout(name: str) -> ModuleType:

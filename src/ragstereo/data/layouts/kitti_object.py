@@ -5,6 +5,8 @@ Layout under the data root (the official folder names)::
     <root>/training/image_2/<id>.png    left        image_3/<id>.png   right
     <root>/training/label_2/<id>.txt    one object per line (KITTI's 15 fields)
     <root>/training/calib/<id>.txt      P0-P3, R0_rect, Tr_velo_to_cam, ...
+    <root>/training/disp_2/<id>.png     optional: the left view's disparity (KITTI PNG), the detector's
+                                        auxiliary target (the procedural object sets write it; KITTI has none)
 
 The frames are split into three folds by a seeded permutation (the same seed, the same folds), each
 fold a scene split 90 / 10 into train and test. Labels are read and written by
@@ -25,6 +27,7 @@ from ragstereo.tasks.detection import Object3D
 
 NAME = "kitti-object"
 SCENES = ("kitti-1", "kitti-2", "kitti-3")
+DISPARITY_DIR = "disp_2"
 FIELDS = 15  # type truncated occluded alpha left top right bottom height width length x y z rotation_y [score]
 
 
@@ -89,8 +92,10 @@ def scene_split(root: str | Path, scene: str = "kitti-1", seed: int = 0) -> Scen
         raise LayoutError(f"KITTI object: {len(ids)} label files under {label_dir}, at least {len(SCENES)} needed")
     order = np.random.default_rng([seed, 3]).permutation(len(ids))
     fold = [ids[i] for i in order[SCENES.index(scene)::len(SCENES)]]
+    disparity = base / DISPARITY_DIR
     records = [StereoRecord(require_file(left_dir / f"{i}.png", "KITTI object left image"),
-                            require_file(right_dir / f"{i}.png", "KITTI object right image"), None, scene, "kitti",
+                            require_file(right_dir / f"{i}.png", "KITTI object right image"),
+                            (disparity / f"{i}.png") if (disparity / f"{i}.png").is_file() else None, scene, "kitti",
                             {"labels": str(require_file(label_dir / f"{i}.txt", "KITTI label file")),
                              "calib": str(require_file(calib_dir / f"{i}.txt", "KITTI calibration file"))})
                for i in fold]

@@ -5,6 +5,7 @@ it reads the real set::
     <out>/training/image_2/NNNNNN.png   left      image_3/   right
     <out>/training/label_2/NNNNNN.txt   the labels (class, truncation, occlusion, 2D box, 3D box, heading)
     <out>/training/calib/NNNNNN.txt     P0-P3 (P3: the right camera, tx = -focal x baseline), R0_rect, ...
+    <out>/training/disp_2/NNNNNN.png    the left view's disparity (KITTI PNG): the detector's auxiliary target
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ import os
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from ragstereo.core.files import write_text
 from ragstereo.data import formats
-from ragstereo.data.layouts.kitti_object import write_labels
+from ragstereo.data.layouts.kitti_object import DISPARITY_DIR, write_labels
 from ragstereo.data.synthetic import RenderSize, SceneSpec, render_stereo_pair
 from ragstereo.data.synthetic.render import Camera
 
@@ -35,7 +37,7 @@ def calib_text(cam: Camera) -> str:
 
 
 def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, seed: int = 0,
-                     frames: int | None = None, turn_vehicles: bool = True) -> Path:
+                     frames: int | None = None, turn_vehicles: bool = True, progress: bool = False) -> Path:
     """Render ``frames`` pairs of ``spec`` (default the size's train + test pairs) with their labels into
     ``out`` (absent or empty; written whole or not at all); returns ``out``. The cars take headings of
     their own (``turn_vehicles``): along the road either way, and some across it."""
@@ -45,11 +47,13 @@ def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, 
     cam = size.camera()
     with formats.staged_directory(out) as tmp:
         base = tmp / "training"
-        for index in range(size.train + size.test if frames is None else frames):
+        count = size.train + size.test if frames is None else frames
+        for index in tqdm(range(count), desc=f"render {out.name}", unit="pair", disable=not progress, leave=False):
             pair = render_stereo_pair(spec, cam, seed, index, labels=True, turn_vehicles=turn_vehicles)
             name = f"{index:06d}"
             formats.write_image(base / "image_2" / f"{name}.png", pair["left"])
             formats.write_image(base / "image_3" / f"{name}.png", pair["right"])
+            formats.write_kitti_disparity(base / DISPARITY_DIR / f"{name}.png", pair["disparity"], pair["valid"])
             write_labels(base / "label_2" / f"{name}.txt", pair.get("objects", []))
             write_text(base / "calib" / f"{name}.txt", calib_text(cam))
     return out
