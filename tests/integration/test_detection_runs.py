@@ -55,3 +55,28 @@ def test_methods_without_detection_and_self_supervision_are_refused(tmp_path, ca
     assert main(["run", "--preset", "smoke", "--task", "detection", "--supervision", "self", "--out",
                  str(tmp_path / "s"), "--device", "cpu", "--init", "scratch", "--steps", "1"]) == 2
     assert "no self-supervised mode" in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
+def test_a_detector_predicts_kitti_labels_and_pictures_and_needs_the_calibration(detection_runs, tmp_path, capsys):
+    import ragstereo
+    from ragstereo.data import formats
+    from ragstereo.data.benchmarks import load_benchmark
+    from ragstereo.data.layouts.kitti_object import read_labels, read_projection
+
+    record = load_benchmark("synthetic-objects", preset="smoke", progress=False)[0].test[0]
+    files = ["--left", str(record.left), "--right", str(record.right)]
+    assert main(["predict", "--model", str(detection_runs / "rag"), *files, "--out", str(tmp_path / "none")]) == 2
+    assert "--calib" in capsys.readouterr().err and not list(tmp_path.iterdir())
+    assert main(["predict", "--model", str(detection_runs / "rag"), *files, "--calib", record.meta["calib"],
+                 "--out", str(tmp_path / "frame.txt")]) == 0
+    assert "box" in capsys.readouterr().out
+    boxes = read_labels(tmp_path / "frame.txt")
+    assert all(b.score is not None and b.cls in ("Car", "Pedestrian") for b in boxes)
+    left = formats.read_image(record.left)
+    assert formats.read_image(tmp_path / "frame_boxes.png").shape == left.shape
+    assert formats.read_image(tmp_path / "frame_bev.png").shape[2] == 3
+    model = ragstereo.load_model(detection_runs / "rag")  # the Python interface answers the same boxes
+    again = model.detect(left, formats.read_image(record.right), read_projection(record.meta["calib"]))
+    assert [(b.cls, round(b.score, 4)) for b in again] == [(b.cls, round(b.score, 4)) for b in boxes]
+    with pytest.raises(ValueError, match="not boxes"):
+        ragstereo.load_model("pretrained").detect(left, left, read_projection(record.meta["calib"]))

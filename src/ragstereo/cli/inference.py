@@ -17,7 +17,8 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--right", type=Path, help="the right view (required, except by a depth model (run --task depth), "
                    "which reads the left view only)")
     p.add_argument("--out", type=Path, required=True, help="disparity file (a depth model's: depth in metres, as "
-                   "KITTI depth PNG, PFM or .npy); a colourised PNG is written beside it")
+                   "KITTI depth PNG, PFM or .npy); a colourised PNG is written beside it. A detector's: OUT.txt (KITTI "
+                   "label lines with scores), OUT_boxes.png (3D boxes on the left image), OUT_bev.png (bird's-eye view)")
     p.add_argument("--format", choices=["png", "pfm", "npy"], help="default: from the --out suffix, else png")
     p.add_argument("--scene", help="continual models: force the path of this scene (default: the Scene Router "
                    "chooses; a model without a router runs the last scene's)")
@@ -55,7 +56,8 @@ def refine_options(p: argparse.ArgumentParser, per: str = "the pair") -> None:
 
 def camera_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("depth and point cloud (written when a camera is given)")
-    g.add_argument("--calib", type=Path, help="a KITTI calib_cam_to_cam.txt or a Middlebury calib.txt")
+    g.add_argument("--calib", type=Path, help="a KITTI calib_cam_to_cam.txt or a Middlebury calib.txt; a detector (run "
+                   "--task detection) reads a KITTI object calib file's P2 and needs it")
     g.add_argument("--focal", type=number(above=0), help="focal length in px (instead of --calib)")
     g.add_argument("--baseline", type=number(above=0), help="baseline in metres (instead of --calib)")
     g.add_argument("--doffs", type=number(), default=0.0, help="x-offset of the principal points in px (Middlebury)")
@@ -99,6 +101,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     api = load_model(model_dir(args.model) if args.model else "pretrained", resolve_device(args.device))
     model, manifest, device = api.network, api.manifest, api.device
     task = task_of(model.config)
+    if task.output == "boxes":
+        from ragstereo.cli.predict_boxes import predict_boxes
+
+        return predict_boxes(api, args)
     camera = resolve_camera(args)
     if args.right is None and task.views == 2:
         raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")

@@ -4,6 +4,7 @@
     model = ragstereo.load_model("pretrained")          # or a run folder, or its model/
     disparity = model.predict(left, right)              # (H, W, 3) images, uint8 or floats in [0, 1]
     model.scenes, model.route(left)                     # a continual model's scenes, the router's choice
+    boxes = model.detect(left, right, projection)       # a detector's (run --task detection) 3D boxes
 
 ``ragstereo predict`` is this plus reading and writing files; the options are the same.
 """
@@ -104,6 +105,32 @@ class Model:
             disp = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen)
         return np.clip(finite_answer(disp, "refine_lr" if refine else None), 0.0, None)
+
+    def detect(self, left, right, projection, *, scene: str | None = None, threshold: float = 0.3,
+               top_k: int = 50, bf16: bool = False) -> list:
+        """A detector's 3D boxes (:class:`~ragstereo.tasks.detection.Object3D`, scored) in the pair, decoded
+        through the left camera's 3 x 4 ``projection`` (KITTI's P2): the centres whose score reaches
+        ``threshold``, at most ``top_k``; ``scene`` forces a path as in :meth:`predict`."""
+        import time
+
+        from ragstereo.tasks.centres import channels, decode
+
+        config = self.network.config
+        if config.task != "detection":
+            raise ValueError(f"a {config.task} model answers {task_of(config).output}, not boxes (run --task detection)")
+        projection = np.asarray(projection, dtype=np.float64)
+        if projection.shape != (3, 4):
+            raise ValueError(f"a projection is 3 x 4 (KITTI's P2), got shape {projection.shape}")
+        pair = self._tensor(left), self._tensor(right)
+        if pair[0].shape != pair[1].shape:
+            raise ValueError(f"left {tuple(pair[0].shape[2:])} and right {tuple(pair[1].shape[2:])} differ in size")
+        check_min_size(*pair[0].shape[2:])
+        self.network.select(scene)
+        start = time.perf_counter()
+        with torch.inference_mode(), precision(self.device, bf16):
+            maps = self.network(*pair)[0].float().cpu()
+        self.last = Prediction(tuple(pair[0].shape[2:]), None, time.perf_counter() - start, 1.0, None, False)
+        return decode(maps[:channels(config.classes)], projection, 3, config.classes, top_k, threshold)
 
     def route(self, left) -> str:
         """The scene the router picks for the left view (a model without a router: its default path)."""

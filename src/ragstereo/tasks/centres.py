@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ragstereo.tasks.detection import DIFFICULTIES, KITTI_HEIGHT, Object3D, kitti_ap_table
+from ragstereo.tasks.detection import DIFFICULTIES, KITTI_HEIGHT, Object3D, box_corners, kitti_ap_table
 
 REGRESSIONS = 8  # offset (2), log depth (1), log dimensions (3), sin and cos of the heading (2)
 MIN_DEPTH = 0.5  # m: nearer centres are not drawn
@@ -129,15 +129,7 @@ def training_loss(pred: torch.Tensor, batch: dict, classes: Sequence[str], maxdi
 
 def _box_2d(obj: Object3D, projection: np.ndarray) -> tuple[float, float, float, float]:
     """The image rectangle around the projected corners of a 3D box."""
-    height, width, length = obj.dimensions
-    x, y, z = obj.location
-    c, s = math.cos(obj.rotation_y), math.sin(obj.rotation_y)
-    points = []
-    for du in (-length / 2, length / 2):
-        for dv in (-width / 2, width / 2):
-            for dy in (0.0, -height):
-                points.append(project(projection, (x + c * du + s * dv, y + dy, z - s * du + c * dv))[:2])
-    us, vs = zip(*points)
+    us, vs = zip(*(project(projection, corner)[:2] for corner in box_corners(obj)))
     return min(us), min(vs), max(us), max(vs)
 
 

@@ -60,6 +60,15 @@ def bev_corners(box: Object3D) -> list[tuple[float, float]]:
     return [(x + c * u + s * v, z - s * u + c * v) for u, v in local]
 
 
+def box_corners(box: Object3D) -> list[tuple[float, float, float]]:
+    """The box's eight corners in the camera frame: the footprint's four (:func:`bev_corners`) on the
+    bottom face, then the same four on the top face (y up by the height: y points down)."""
+    height = box.dimensions[0]
+    y = box.location[1]
+    footprint = bev_corners(box)
+    return [(x, y, z) for x, z in footprint] + [(x, y - height, z) for x, z in footprint]
+
+
 def polygon_area(points: Sequence[tuple[float, float]]) -> float:
     """The area of a simple polygon (shoelace), whichever way round."""
     n = len(points)
