@@ -134,3 +134,23 @@ def test_turned_vehicles_change_the_cars_only_and_leave_the_default_rendering_al
     cars = [o for o in turned["objects"] if o.cls == "Car"]
     assert cars and any(abs(o.rotation_y - HEADING) > 1e-3 for o in cars)
     assert [o for o in turned["objects"] if o.cls != "Car"] == [o for o in plain["objects"] if o.cls != "Car"]
+
+
+def test_the_object_benchmarks_render_their_sets_once_and_split_them_into_scenes(tmp_path):
+    from ragstereo.data.benchmarks import load_benchmark
+
+    folds = load_benchmark("synthetic-objects", data_root=tmp_path / "a", preset="smoke", progress=False)
+    assert [s.name for s in folds] == ["kitti-1", "kitti-2", "kitti-3"]
+    lefts = [{r.left for r in s.train + s.val + s.test} for s in folds]
+    assert sum(map(len, lefts)) == len(set().union(*lefts)) == 3 * 12  # three disjoint folds of the preset's pairs
+    stamp = (tmp_path / "a" / "objects" / "training" / "label_2").stat().st_mtime_ns
+    load_benchmark("synthetic-objects", data_root=tmp_path / "a", preset="smoke", progress=False)
+    assert (tmp_path / "a" / "objects" / "training" / "label_2").stat().st_mtime_ns == stamp  # not rendered again
+    weather = load_benchmark("synthetic-objects-weather", data_root=tmp_path / "b", preset="smoke", progress=False)
+    assert [s.name for s in weather] == ["cloudy", "foggy", "rainy", "sunny"]
+    assert all(r.left.parts[-4] == s.name and r.scene == s.name for s in weather for r in s.train + s.test)
+    (tmp_path / "c" / "objects").mkdir(parents=True)
+    (tmp_path / "c" / "objects" / "notes.txt").write_text("mine")
+    with pytest.raises(FileExistsError, match="other than an object set"):
+        load_benchmark("synthetic-objects", data_root=tmp_path / "c", preset="smoke", progress=False)
+    assert (tmp_path / "c" / "objects" / "notes.txt").read_text() == "mine"

@@ -40,7 +40,8 @@ class BenchmarkSpec:
     prepare: Callable[[Path], Path] | None = None   # writes shipped data into the cache on first use
     max_disparity: int | None = None  # the largest disparity of its pairs at the evaluated size (None: the
                                       # preset network's maxdisp, which procedural renders respect)
-    objects: SceneSpec | None = None  # a procedural KITTI object set of this world, rendered on first use
+    objects: tuple[SceneSpec, ...] | None = None  # procedural KITTI object sets, rendered on first use, each in
+                                                  # <root>/<its name>/ (the scenes' subdir)
 
 
 @dataclass
@@ -110,7 +111,12 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
     BenchmarkSpec("synthetic-objects", "procedural driving with KITTI object labels (cars at varied headings, "
                   "pedestrians, poles), one world set split in three: kitti-1 -> kitti-2 -> kitti-3 (the paper's "
                   "continual 3D detection protocol on KITTI's training set; the default of --task detection)",
-                  _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object"), objects=SceneSpec("objects", "any", _MIXED_ROADS)),
+                  _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object", "objects"),
+                  objects=(SceneSpec("objects", "any", _MIXED_ROADS),)),
+    BenchmarkSpec("synthetic-objects-weather", "synthetic-objects' labels in the weather stream: cloudy -> foggy -> "
+                  "rainy -> sunny, an object set per weather (the detection task on the embedded benchmark's scenes)",
+                  tuple(SceneRef(w, "kitti-object", "all", w) for w in _WEATHERS),
+                  objects=tuple(SceneSpec(w, w, _MIXED_ROADS) for w in _WEATHERS)),
     BenchmarkSpec("kitti-object", "KITTI's 3D object training set in three folds: kitti-1 -> kitti-2 -> kitti-3 "
                   "(the paper's section 7.2)", _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object")),
     BenchmarkSpec("drivingstereo-weather", "DrivingStereo: cloudy -> foggy -> rainy -> sunny",
@@ -187,22 +193,26 @@ def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: s
 
 def ensure_objects(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,
                    progress: bool = True) -> Path:
-    """The procedural object set of benchmark ``name``: ``data_root`` when it holds one, else the cache's copy,
-    rendered there first (three folds of the preset's train + test pairs each) unless it is complete."""
+    """The procedural object sets of benchmark ``name``: ``data_root`` when it holds them, else the cache's
+    copy, each set rendered first (the preset's train + test pairs for every scene that reads it: three
+    folds' worth for synthetic-objects) unless it is there whole."""
     from ragstereo.data.synthetic.objects import write_object_set
 
     spec = get_benchmark(name)
-    if data_root is not None and (Path(data_root) / "training").is_dir():
-        return Path(data_root)
     if preset not in RENDER_SIZES:
         raise ValueError(f"unknown preset {preset!r}; known: {sorted(RENDER_SIZES)}")
     root = Path(data_root) if data_root else synthetic_root(name, preset, seed)
     size = RENDER_SIZES[preset]
-    if not (root / "training").is_dir():  # written whole or not at all
-        if data_root is None and root.exists():
-            shutil.rmtree(root)
-        write_object_set(root, spec.objects, size, seed, frames=3 * (size.train + size.test),
-                         progress=progress)
+    for world in spec.objects:
+        folder = root / world.name
+        if (folder / "training").is_dir():  # written whole or not at all
+            continue
+        if folder.exists():
+            if data_root is not None:
+                raise FileExistsError(f"{folder} holds something other than an object set; choose another --data-root")
+            shutil.rmtree(folder)
+        scenes = sum(ref.subdir == world.name for ref in spec.scenes)
+        write_object_set(folder, world, size, seed, frames=scenes * (size.train + size.test), progress=progress)
     return root
 
 

@@ -9,7 +9,8 @@ Layout under the data root (the official folder names)::
                                         auxiliary target (the procedural object sets write it; KITTI has none)
 
 The frames are split into three folds by a seeded permutation (the same seed, the same folds), each
-fold a scene split 90 / 10 into train and test. Labels are read and written by
+fold a scene split 90 / 10 into train and test; scene ``all`` is every frame, split the same way (a
+root per scene, as the procedural weather object sets are written). Labels are read and written by
 :func:`read_labels` and :func:`write_labels` (detections carry a 16th field, the score).
 """
 
@@ -26,7 +27,8 @@ from ragstereo.data.records import LayoutError, SceneSplit, StereoRecord, requir
 from ragstereo.tasks.detection import Object3D
 
 NAME = "kitti-object"
-SCENES = ("kitti-1", "kitti-2", "kitti-3")
+SCENES = ("kitti-1", "kitti-2", "kitti-3")  # the folds; scene WHOLE reads every frame as one scene
+WHOLE = "all"
 DISPARITY_DIR = "disp_2"
 FIELDS = 15  # type truncated occluded alpha left top right bottom height width length x y z rotation_y [score]
 
@@ -82,8 +84,8 @@ def read_projection(path: str | Path, name: str = "P2") -> np.ndarray:
 
 def scene_split(root: str | Path, scene: str = "kitti-1", seed: int = 0) -> SceneSplit:
     root = require_dir(Path(root), "KITTI object data root")
-    if scene not in SCENES:
-        raise ValueError(f"unknown KITTI object scene {scene!r}; known: {SCENES}")
+    if scene not in SCENES and scene != WHOLE:
+        raise ValueError(f"unknown KITTI object scene {scene!r}; known: {SCENES} and {WHOLE!r} (every frame)")
     base = require_dir(root / "training", "KITTI object training set")
     left_dir, right_dir, label_dir, calib_dir = (require_dir(base / n, "KITTI object")
                                                  for n in ("image_2", "image_3", "label_2", "calib"))
@@ -91,7 +93,7 @@ def scene_split(root: str | Path, scene: str = "kitti-1", seed: int = 0) -> Scen
     if len(ids) < len(SCENES):
         raise LayoutError(f"KITTI object: {len(ids)} label files under {label_dir}, at least {len(SCENES)} needed")
     order = np.random.default_rng([seed, 3]).permutation(len(ids))
-    fold = [ids[i] for i in order[SCENES.index(scene)::len(SCENES)]]
+    fold = sorted(ids) if scene == WHOLE else [ids[i] for i in order[SCENES.index(scene)::len(SCENES)]]
     disparity = base / DISPARITY_DIR
     records = [StereoRecord(require_file(left_dir / f"{i}.png", "KITTI object left image"),
                             require_file(right_dir / f"{i}.png", "KITTI object right image"),
