@@ -14,23 +14,27 @@ from ragstereo.tasks.task import DETECTION
 @pytest.fixture(scope="module")
 def detection_runs(tmp_path_factory):
     out = tmp_path_factory.mktemp("detection")
-    assert main(["compare", "--preset", "smoke", "--task", "detection", "--methods", "rag,finetune", "--out", str(out),
-                 "--device", "cpu", "--init", "scratch", "--steps", "2"]) == 0
+    assert main(["compare", "--preset", "smoke", "--task", "detection", "--out", str(out), "--device", "cpu",
+                 "--init", "scratch", "--steps", "2"]) == 0  # every method that learns the task
     return out
 
 
-def test_rag_and_finetune_learn_boxes_on_the_three_folds_and_rag_forgets_nothing(detection_runs):
-    runs = {m: RunResults.read(detection_runs / m) for m in ("rag", "finetune")}
+def test_every_supported_method_learns_boxes_on_the_three_folds_and_the_architecture_methods_forget_nothing(
+        detection_runs):
+    runs = {m: RunResults.read(detection_runs / m) for m in ("rag", "finetune", "expert-gate", "learn-to-grow", "joint")}
     for method, res in runs.items():
         assert res.task == "detection" and res.benchmark == "synthetic-objects", method
         assert res.scenes == ["kitti-1", "kitti-2", "kitti-3"] and set(res.detection) == set(DETECTION.scores)
         for i, row in enumerate(res.epe):  # the error matrix holds 100 - AP3D at moderate
+            if res.bwt is None and i < len(res.epe) - 1:
+                continue  # joint training: only the last row is evaluated
             for j in range(i + 1):
                 assert row[j] == pytest.approx(100.0 - res.detection["ap3d_moderate"][i][j]), method
                 easy = res.detection["ap3d_easy"][i][j]  # NaN where no car of the fold's test images is easy
                 assert math.isnan(easy) or 0.0 <= easy <= 100.0
-    assert runs["rag"].bwt.epe == 0.0 and runs["rag"].bwt.d1 == 0.0  # every old path bit-identical
-    assert not math.isnan(runs["finetune"].bwt.epe)
+    for method in ("rag", "expert-gate", "learn-to-grow"):  # every old path bit-identical
+        assert runs[method].bwt.epe == 0.0 and runs[method].bwt.d1 == 0.0, method
+    assert not math.isnan(runs["finetune"].bwt.epe) and runs["joint"].bwt is None
     text = (detection_runs / "comparison.md").read_text()
     assert "AP3D moderate (%)" in text and "100-AP3D" in text and "EPE" not in text
     assert "AP-BEV hard (%)" in (detection_runs / "rag" / "report.md").read_text()
