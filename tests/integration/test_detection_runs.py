@@ -84,3 +84,11 @@ def test_a_detector_predicts_kitti_labels_and_pictures_and_needs_the_calibration
     assert [(b.cls, round(b.score, 4)) for b in again] == [(b.cls, round(b.score, 4)) for b in boxes]
     with pytest.raises(ValueError, match="not boxes"):
         ragstereo.load_model("pretrained").detect(left, left, read_projection(record.meta["calib"]))
+
+
+def test_evaluate_scores_a_detector_on_its_benchmark_with_kittis_ap(detection_runs, capsys):
+    assert main(["evaluate", "--model", str(detection_runs / "rag"), "--preset", "smoke"]) == 0
+    printed = capsys.readouterr().out
+    assert "synthetic-objects test split" in printed and printed.count("AP3D") == 3
+    assert main(["evaluate", "--model", str(detection_runs / "rag"), "--preset", "smoke", "--scale", "0.5"]) == 2
+    assert "own size" in capsys.readouterr().err

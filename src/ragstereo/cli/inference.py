@@ -242,7 +242,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
 def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
-    p.add_argument("--benchmark", default="synthetic-weather")
+    p.add_argument("--benchmark", help="default synthetic-weather (synthetic-objects for a detector)")
     preset_option(p)
     p.add_argument("--data-root", type=Path)
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
@@ -265,6 +265,7 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
+    from ragstereo.cli.score_lines import score_line
     from ragstereo.data.benchmarks import disparity_range
     from ragstereo.inference.adaptation import refined
     from ragstereo.inference.model import load_model, model_scenes
@@ -283,6 +284,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if task.output != "disparity" and (args.sgbm or args.bands or args.auto_scale):
         raise ValueError(f"--sgbm, --bands and --auto-scale are for stereo models (disparities); this one answers "
                          f"{task.output}")
+    if task.output == "boxes" and args.scale != 1:
+        raise ValueError("--scale: a detector answers boxes at the pair's own size")
+    args.benchmark = args.benchmark or ("synthetic-objects" if task.output == "boxes" else "synthetic-weather")
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     network = refined(model, model, args.refine, args.refine_lr)
@@ -308,10 +312,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scaled += f", the first {args.limit} pairs of each scene" if args.limit else ""
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():
-        if task.output == "depth":
-            print(f"{name:14s} RMSE {r['rmse']:7.3f} m   REL {r['rel']:.3f}   log10 {r['log10']:.3f}   "
-                  f"δ<1.25 {100 * r['delta1']:6.2f} %   δ<1.25² {100 * r['delta2']:6.2f} %   "
-                  f"δ<1.25³ {100 * r['delta3']:6.2f} %   ({r['images']} pairs)")
+        if task.output != "disparity":
+            print(score_line(name, r, task.output))
             continue
         print(f"{name:14s} EPE {r['epe']:7.3f} px   D1 {100 * r['d1']:6.2f} %   ({r['images']} pairs)")
         if name in beside:
