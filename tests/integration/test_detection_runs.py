@@ -25,18 +25,19 @@ def test_every_supported_method_learns_boxes_on_the_three_folds_and_the_architec
     for method, res in runs.items():
         assert res.task == "detection" and res.benchmark == "synthetic-objects", method
         assert res.scenes == ["kitti-1", "kitti-2", "kitti-3"] and set(res.detection) == set(DETECTION.scores)
-        for i, row in enumerate(res.epe):  # the error matrix holds 100 - AP3D at moderate
+        for i, row in enumerate(res.epe):  # the error matrix holds 100 - AP3D at moderate, loose
             if res.bwt is None and i < len(res.epe) - 1:
                 continue  # joint training: only the last row is evaluated
             for j in range(i + 1):
-                assert row[j] == pytest.approx(100.0 - res.detection["ap3d_moderate"][i][j]), method
+                assert row[j] == pytest.approx(100.0 - res.detection["ap3d_loose_moderate"][i][j]), method
                 easy = res.detection["ap3d_easy"][i][j]  # NaN where no car of the fold's test images is easy
                 assert math.isnan(easy) or 0.0 <= easy <= 100.0
     for method in ("rag", "expert-gate", "learn-to-grow"):  # every old path bit-identical
         assert runs[method].bwt.epe == 0.0 and runs[method].bwt.d1 == 0.0, method
     assert not math.isnan(runs["finetune"].bwt.epe) and runs["joint"].bwt is None
     text = (detection_runs / "comparison.md").read_text()
-    assert "AP3D moderate (%)" in text and "100-AP3D" in text and "EPE" not in text
+    assert "AP3D moderate (%)" in text and "AP3D loose moderate (%)" in text and "100-AP3D loose" in text
+    assert "EPE" not in text
     assert "AP-BEV hard (%)" in (detection_runs / "rag" / "report.md").read_text()
     assert not (detection_runs / "sgbm.json").exists()  # no classical row for boxes
 
@@ -89,6 +90,6 @@ def test_a_detector_predicts_kitti_labels_and_pictures_and_needs_the_calibration
 def test_evaluate_scores_a_detector_on_its_benchmark_with_kittis_ap(detection_runs, capsys):
     assert main(["evaluate", "--model", str(detection_runs / "rag"), "--preset", "smoke"]) == 0
     printed = capsys.readouterr().out
-    assert "synthetic-objects test split" in printed and printed.count("AP3D") == 3
+    assert "synthetic-objects test split" in printed and printed.count("AP3D loose") == 3 and printed.count("AP3D") == 6
     assert main(["evaluate", "--model", str(detection_runs / "rag"), "--preset", "smoke", "--scale", "0.5"]) == 2
     assert "own size" in capsys.readouterr().err

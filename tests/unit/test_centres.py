@@ -78,7 +78,8 @@ def test_the_meter_scores_a_perfect_heads_maps_100_and_no_boxes_0():
     perfect.update(maps, [objects], P2[None])
     empty.update(torch.cat([torch.full_like(maps[:, :2], -20.0), maps[:, 2:]], 1), [objects], P2[None])
     result = perfect.result()
-    assert result["ap3d_moderate"] == pytest.approx(100.0) and result["epe"] == pytest.approx(0.0)
+    assert result["ap3d_moderate"] == pytest.approx(100.0) and result["ap3d_loose_moderate"] == pytest.approx(100.0)
+    assert result["epe"] == pytest.approx(0.0)
     assert result["d1"] == pytest.approx(0.0) and result["images"] == 1 and result["boxes"] == 2
     assert empty.result()["ap3d_easy"] == 0.0 and empty.result()["epe"] == 100.0
     with pytest.raises(ValueError, match="images of maps"):

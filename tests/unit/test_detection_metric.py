@@ -50,6 +50,18 @@ def test_ap_of_perfect_detections_is_one_and_of_none_zero():
     assert kitti_ap_table(truth, perfect)["bev"] == {"easy": 100.0, "moderate": 100.0, "hard": 100.0}
 
 
+def test_a_box_0_8_m_off_along_its_length_misses_kittis_overlap_and_meets_the_loose_one():
+    truth, found = [[box()]], [[box(x=0.8, score=0.9)]]
+    assert iou_bev(truth[0][0], found[0][0]) == pytest.approx(3.2 / 4.8)  # between 0.5 and 0.7
+    table = kitti_ap_table(truth, found)
+    assert table["3d"]["moderate"] == 0.0 and table["bev"]["moderate"] == 0.0
+    assert table["3d_loose"]["moderate"] == pytest.approx(100.0) and table["bev_loose"]["hard"] == pytest.approx(100.0)
+    # a pedestrian's loose overlap is 0.25: a third of a footprint is enough
+    people = [[box(cls="Pedestrian")]], [[box(x=2.0, cls="Pedestrian", score=0.5)]]
+    assert kitti_ap_table(*people, cls="Pedestrian")["bev_loose"]["easy"] == pytest.approx(100.0)
+    assert kitti_ap_table(*people, cls="Pedestrian")["bev"]["easy"] == 0.0
+
+
 def test_ap_counts_a_false_positive_ranked_first_and_half_the_recall():
     truth = [[box(x=0.0)]]
     # a false detection scored above the true one: precision 1/2 at recall 1, so every recall point 0.5

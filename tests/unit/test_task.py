@@ -15,7 +15,8 @@ def test_each_task_says_what_it_reads_answers_and_measures():
     assert DEPTH.metric["epe"] == "RMSE (m)" and isinstance(DEPTH.meter(), DepthMeter)
     assert isinstance(STEREO.meter(), StereoMeter)
     assert (DETECTION.views, DETECTION.output, DETECTION.photometric) == (2, "boxes", False)
-    assert DETECTION.metric["epe"] == "100 - AP3D (AP points)" and "ap3d_moderate" in DETECTION.scores
+    assert DETECTION.metric["epe"] == "100 - AP3D loose (AP points)" and "ap3d_moderate" in DETECTION.scores
+    assert len(DETECTION.scores) == 12 and "apbev_loose_hard" in DETECTION.scores
     meter = DETECTION.meter(NetConfig(task="detection", classes=("Pedestrian", "Car")))
     assert meter.classes == ("Pedestrian", "Car")  # the first class is scored
 

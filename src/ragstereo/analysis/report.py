@@ -16,6 +16,7 @@ from ragstereo.core.results import RunResults, format_results, relabel
 from ragstereo.analysis.search_plots import guard_table, plot_search
 from ragstereo.core.seeds import fold, group
 from ragstereo.core.stats import best_and_ties, pair_verdicts
+from ragstereo.tasks.detection import AP_NAMES
 from ragstereo.core.plotting import pyplot, save_figure
 
 COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",
@@ -119,10 +120,11 @@ DEPTH_COLUMNS = (("rmse", "RMSE (m)", "px"), ("rel", "REL", "px"), ("log10", "lo
                  ("delta1", "δ < 1.25 (%)", "pct"), ("delta2", "δ < 1.25² (%)", "pct"), ("delta3", "δ < 1.25³ (%)", "pct"))
 
 
-DETECTION_COLUMNS = tuple((f"{kind}_{level}", f"{name} {level} (%)", "ap") for kind, name in (("ap3d", "AP3D"), ("apbev", "AP-BEV"))
+DETECTION_COLUMNS = tuple((f"{kind}_{level}", f"{name} {level} (%)", "ap") for kind, name in AP_NAMES.items()
                           for level in ("easy", "moderate", "hard"))
 SCORE_COLUMNS = {"depth": DEPTH_COLUMNS, "detection": DETECTION_COLUMNS}
-SCORE_TITLES = {"depth": "Depth metrics", "detection": "AP of the first class (KITTI's metric, 40 recall points)"}
+SCORE_TITLES = {"depth": "Depth metrics", "detection": "AP of the first class (KITTI's metric, 40 recall points; "
+                                                       "IoU 0.7 for cars, loose 0.5)"}
 
 
 def score_table(results: list[RunResults], task: str = "depth") -> str:

@@ -76,7 +76,7 @@ class RunResults:
     environment: dict | None = None
     task: str = "stereo"           # depth: ``epe`` holds RMSE (m), ``d1`` 1 - delta1 (a share)
     depth: dict | None = None      # depth: a matrix per metric (rmse, rel, log10, delta1, delta2, delta3)
-    detection: dict | None = None  # detection: a matrix per metric (ap3d_easy, ..., apbev_hard; in %)
+    detection: dict | None = None  # detection: a matrix per metric (ap3d_easy, ..., apbev_loose_hard; in %)
     metric: dict | None = None     # what ``epe`` and ``d1`` hold, in words (the task's; None in files written
                                    # before results named it: EPE (px) and D1 for stereo, as relabel reads)
 
@@ -146,13 +146,13 @@ class RunResults:
 
 
 _WORDS = {"depth": ((r"\bEPE\b", "RMSE"), (r"\bpx\b", "m"), (r"\bD1\b", "bad-δ1")),
-          "detection": ((r"\bEPE\b", "100-AP3D"), (r"\bpx\b", "AP points"), (r"\bD1\b", "1-AP-BEV"))}
+          "detection": ((r"\bEPE\b", "100-AP3D loose"), (r"\bpx\b", "AP points"), (r"\bD1\b", "1-AP-BEV loose"))}
 
 
 def relabel(text: str, task: str) -> str:
     """Tables and summaries name the error EPE (px) and the bad share D1; for the depth task, whose
     matrices hold RMSE (m) and 1 - delta1, and the detection task (100 - AP3D and 1 - AP-BEV / 100 at
-    moderate), the same text with those names."""
+    moderate, loose overlap), the same text with those names."""
     for pattern, word in _WORDS.get(task, ()):
         text = re.sub(pattern, word, text)
     return text
@@ -256,7 +256,9 @@ def final_scores(results: RunResults, key: str) -> float:
 
 
 def detection_summary(results: RunResults) -> str:
-    """The final models' mean AP3D and AP-BEV per difficulty, the paper's table 8 row."""
+    """The final models' mean AP3D and AP-BEV per difficulty, the paper's table 8 row, and the loose ones."""
+    from ragstereo.tasks.detection import AP_NAMES  # a leaf module: the names live with the metric
+
     return "final AP (%): " + "   ".join(
         f"{name} " + " / ".join(f"{final_scores(results, f'{kind}_{d}'):.1f}" for d in ("easy", "moderate", "hard"))
-        for kind, name in (("ap3d", "AP3D"), ("apbev", "AP-BEV"))) + "   (easy / moderate / hard)"
+        for kind, name in AP_NAMES.items()) + "   (easy / moderate / hard)"

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ragstereo.tasks.detection import DIFFICULTIES, KITTI_HEIGHT, Object3D, box_corners, kitti_ap_table
+from ragstereo.tasks.detection import AP_KINDS, DIFFICULTIES, KITTI_HEIGHT, Object3D, box_corners, kitti_ap_table
 
 REGRESSIONS = 8  # offset (2), log depth (1), log dimensions (3), sin and cos of the heading (2)
 MIN_DEPTH = 0.5  # m: nearer centres are not drawn
@@ -167,8 +167,12 @@ class DetectionMeter:
 
     ``update(maps, objects, projections)``: the network's maps (B, classes + 8 [+ 1 disparity], h, w) at
     ``stride``, each image's objects and its 3 x 4 projection. ``result()`` holds AP3D and AP-BEV (%) per
-    difficulty (``ap3d_moderate``, ...) and, as every meter, ``epe`` and ``d1``: 100 - AP3D and
-    1 - AP-BEV / 100 at moderate, so that lower is better there as for the other tasks.
+    difficulty at KITTI's overlap (``ap3d_moderate``, ...) and at the loose one (``ap3d_loose_moderate``,
+    ...; 0.5 for cars) and, as every meter, ``epe`` and ``d1``: 100 - AP3D and 1 - AP-BEV / 100, loose, at
+    moderate, so that lower is better there as for the other tasks. Loose, because these two drive growth's
+    choices, the guard and the runs' FAE and BWT, and at the cpu preset's renders KITTI's 0.7 scores every
+    network 0: 264 columns put a car 34 m away (the object sets' median) at 2.4 px of disparity, where a
+    quarter-pixel error is 3.6 m of depth.
     """
 
     def __init__(self, classes: Sequence[str], stride: int = 3, threshold: float = 0.1, top_k: int = 50):
@@ -200,7 +204,7 @@ class DetectionMeter:
     def result(self) -> dict[str, float]:
         scale = [h / KITTI_HEIGHT for h in self.heights]
         table = kitti_ap_table(self.truth, self.found, self.classes[0], scale) if self.truth else \
-            {kind: {d: math.nan for d in DIFFICULTIES} for kind in ("3d", "bev")}
+            {kind: {d: math.nan for d in DIFFICULTIES} for kind in AP_KINDS}
         out = {f"ap{kind}_{d}": float(v) for kind, row in table.items() for d, v in row.items()}
-        return {"epe": 100.0 - out["ap3d_moderate"], "d1": 1.0 - out["apbev_moderate"] / 100.0, **out,
+        return {"epe": 100.0 - out["ap3d_loose_moderate"], "d1": 1.0 - out["apbev_loose_moderate"] / 100.0, **out,
                 "images": len(self.truth), "boxes": sum(map(len, self.found))}

@@ -27,6 +27,16 @@ from typing import Sequence
 DIFFICULTIES = {"easy": (40.0, 0, 0.15), "moderate": (25.0, 1, 0.30), "hard": (25.0, 2, 0.50)}
 KITTI_HEIGHT = 375
 IOU_THRESHOLDS = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
+# The looser overlaps stereo detection papers report beside KITTI's (its devkit's second table): where
+# depth errors of a metre are the norm (small, far or low-resolution objects), AP at 0.7 is zero for every
+# method and ranks nothing.
+LOOSE_IOU_THRESHOLDS = {"Car": 0.5, "Pedestrian": 0.25, "Cyclist": 0.25}
+AP_KINDS = {"3d": ("3d", IOU_THRESHOLDS), "bev": ("bev", IOU_THRESHOLDS),
+            "3d_loose": ("3d", LOOSE_IOU_THRESHOLDS), "bev_loose": ("bev", LOOSE_IOU_THRESHOLDS)}
+"""The AP tables a metric keeps: the name of each (results' keys are ``ap<name>_<difficulty>``), its overlap
+and the class's threshold for it."""
+AP_NAMES = {"ap3d": "AP3D", "apbev": "AP-BEV", "ap3d_loose": "AP3D loose", "apbev_loose": "AP-BEV loose"}
+"""What tables call each, by results' prefix (loose: IoU 0.5 for cars, 0.25 for pedestrians and cyclists)."""
 NEIGHBOURS = {"Car": "Van", "Pedestrian": "Person_sitting"}  # counted neither way for the class
 RECALL_POINTS = 40
 
@@ -207,7 +217,9 @@ def average_precision(truth: Sequence[Sequence[Object3D]], detections: Sequence[
 
 def kitti_ap_table(truth, detections, cls: str = "Car",
                    height_scale: float | Sequence[float] = 1.0) -> dict[str, dict[str, float]]:
-    """AP3D and AP-BEV (in %) at easy, moderate and hard: the paper's table 8 for one class."""
-    return {kind: {d: 100 * average_precision(truth, detections, cls, d, kind, height_scale=height_scale)
+    """AP3D and AP-BEV (in %) at easy, moderate and hard, at the class's overlap (the paper's table 8 for
+    one class: ``3d``, ``bev``) and at the loose one (``3d_loose``, ``bev_loose``)."""
+    return {name: {d: 100 * average_precision(truth, detections, cls, d, kind, thresholds.get(cls, min(thresholds.values())),
+                                               height_scale)
                    for d in DIFFICULTIES}
-            for kind in ("3d", "bev")}
+            for name, (kind, thresholds) in AP_KINDS.items()}

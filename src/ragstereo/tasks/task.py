@@ -4,7 +4,7 @@ meter score it, whether a photometric loss exists for it) instead of comparing t
 
 Results keep two fields per scene for any task, ``epe`` and ``d1``: the task's error and its share
 of bad pixels (or boxes). :attr:`Task.metric` names what they hold (for depth: RMSE in metres and
-1 - delta1; for detection 100 - AP3D and 1 - AP-BEV of the first class, moderate), and every results
+1 - delta1; for detection 100 - AP3D and 1 - AP-BEV of the first class, moderate, at the loose overlap), and every results
 file records it; :attr:`Task.scores` names the further metrics a run keeps a matrix of.
 """
 
@@ -58,9 +58,10 @@ STEREO = Task("stereo", "disparity", "px", "EPE", "D1", views=2, target="dispari
               scales_with_width=True, photometric=True)
 DEPTH = Task("depth", "depth", "m", "RMSE", "bad-δ1", views=1, target="depth", valid="depth_valid",
              scales_with_width=False, photometric=False, scores=("rmse", "rel", "log10", "delta1", "delta2", "delta3"))
-DETECTION = Task("detection", "boxes", "AP points", "100 - AP3D", "1 - AP-BEV", views=2, target="objects",
+DETECTION = Task("detection", "boxes", "AP points", "100 - AP3D loose", "1 - AP-BEV loose", views=2, target="objects",
                  valid="projection", scales_with_width=False, photometric=False,
-                 scores=tuple(f"{kind}_{level}" for kind in ("ap3d", "apbev") for level in ("easy", "moderate", "hard")))
+                 scores=tuple(f"ap{kind}_{level}" for kind in ("3d", "bev", "3d_loose", "bev_loose")
+                              for level in ("easy", "moderate", "hard")))
 TASKS = {task.name: task for task in (STEREO, DEPTH, DETECTION)}
 
 
