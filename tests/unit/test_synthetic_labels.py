@@ -154,3 +154,21 @@ def test_the_object_benchmarks_render_their_sets_once_and_split_them_into_scenes
     with pytest.raises(FileExistsError, match="other than an object set"):
         load_benchmark("synthetic-objects", data_root=tmp_path / "c", preset="smoke", progress=False)
     assert (tmp_path / "c" / "objects" / "notes.txt").read_text() == "mine"
+
+
+def test_the_object_sets_camera_has_twice_the_focal_length_and_the_same_largest_ground_disparity(tmp_path):
+    from ragstereo.data.benchmarks import OBJECT_ZOOM, load_benchmark, synthetic_root
+    from ragstereo.data.layouts import kitti_object
+    from ragstereo.data.synthetic import RENDER_SIZES, render_stereo_pair
+
+    record = load_benchmark("synthetic-objects", data_root=tmp_path, preset="smoke", progress=False)[0].train[0]
+    size = RENDER_SIZES["smoke"]
+    assert kitti_object.read_projection(record.meta["calib"])[0, 0] == pytest.approx(OBJECT_ZOOM * size.camera().focal)
+    assert "zoom2" in synthetic_root("synthetic-objects", "smoke", 0).name  # never a render of the other lens
+    assert "zoom" not in synthetic_root("synthetic-weather", "smoke", 0).name
+    from ragstereo.data.benchmarks import BENCHMARKS
+
+    spec = BENCHMARKS["synthetic-objects"].objects[0]
+    wide, narrow = (render_stereo_pair(spec, size.camera(z), 0, 0, labels=True) for z in (1.0, OBJECT_ZOOM))
+    # the nearest ground, at the bottom row, has disparity B (v - cy) / camera height whatever the focal length
+    assert wide["disparity"][-1].max() == pytest.approx(narrow["disparity"][-1].max(), rel=0.05)

@@ -42,6 +42,7 @@ class BenchmarkSpec:
                                       # preset network's maxdisp, which procedural renders respect)
     objects: tuple[SceneSpec, ...] | None = None  # procedural KITTI object sets, rendered on first use, each in
                                                   # <root>/<its name>/ (the scenes' subdir)
+    zoom: float = 1.0  # the object sets' focal length over the stereo benchmarks' (OBJECT_ZOOM)
 
 
 @dataclass
@@ -58,6 +59,12 @@ class Scene:
 TaskStream = list[Scene]
 
 _MIXED_ROADS = ("open-road", "city", "residential", "campus")
+OBJECT_ZOOM = 2.0
+"""The object sets' camera has twice the focal length of the stereo benchmarks' (49 degrees across instead
+of 82; KITTI's centre 630 columns at the cpu preset's 264): a car's disparity and size double while the
+ground's largest disparity, B (v - cy) / camera height, stays where it was (21 px at the cpu preset). At
+focal 150 px a car at the sets' median 32 m is 10 px tall at 2.5 px of disparity, where half a pixel of
+error is 6 m of depth; KITTI's rig (focal 721 px) sees the same car at 12 px of disparity."""
 _WEATHERS = ("cloudy", "foggy", "rainy", "sunny")
 
 
@@ -112,11 +119,11 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
                   "pedestrians, poles), one world set split in three: kitti-1 -> kitti-2 -> kitti-3 (the paper's "
                   "continual 3D detection protocol on KITTI's training set; the default of --task detection)",
                   _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object", "objects"),
-                  objects=(SceneSpec("objects", "any", _MIXED_ROADS),)),
+                  objects=(SceneSpec("objects", "any", _MIXED_ROADS),), zoom=OBJECT_ZOOM),
     BenchmarkSpec("synthetic-objects-weather", "synthetic-objects' labels in the weather stream: cloudy -> foggy -> "
                   "rainy -> sunny, an object set per weather (the detection task on the embedded benchmark's scenes)",
                   tuple(SceneRef(w, "kitti-object", "all", w) for w in _WEATHERS),
-                  objects=tuple(SceneSpec(w, w, _MIXED_ROADS) for w in _WEATHERS)),
+                  objects=tuple(SceneSpec(w, w, _MIXED_ROADS) for w in _WEATHERS), zoom=OBJECT_ZOOM),
     BenchmarkSpec("kitti-object", "KITTI's 3D object training set in three folds: kitti-1 -> kitti-2 -> kitti-3 "
                   "(the paper's section 7.2)", _ds(("kitti-1", "kitti-2", "kitti-3"), "kitti-object")),
     BenchmarkSpec("drivingstereo-weather", "DrivingStereo: cloudy -> foggy -> rainy -> sunny",
@@ -163,9 +170,12 @@ def cache_dir() -> Path:
 
 
 def synthetic_root(name: str, preset: str, seed: int, pairs: int | None = None) -> Path:
-    """Where the cache keeps a procedural benchmark (``pairs``: a copy with that many training pairs)."""
+    """Where the cache keeps a procedural benchmark (``pairs``: a copy with that many training pairs; a
+    zoomed camera is part of the name, so that a render of another focal length is never reused)."""
     size = "" if pairs is None else f"{pairs}pairs-"
-    return cache_dir() / "synthetic" / f"{name}-{preset}-{size}seed{seed}-v{GENERATOR_VERSION}"
+    zoom = get_benchmark(name).zoom if name in BENCHMARKS else 1.0
+    lens = "" if zoom == 1.0 else f"-zoom{zoom:g}"
+    return cache_dir() / "synthetic" / f"{name}-{preset}-{size}seed{seed}{lens}-v{GENERATOR_VERSION}"
 
 
 def ensure_synthetic(name: str, preset: str = "cpu", seed: int = 0, data_root: str | os.PathLike | None = None,
@@ -212,7 +222,8 @@ def ensure_objects(name: str, preset: str = "cpu", seed: int = 0, data_root: str
                 raise FileExistsError(f"{folder} holds something other than an object set; choose another --data-root")
             shutil.rmtree(folder)
         scenes = sum(ref.subdir == world.name for ref in spec.scenes)
-        write_object_set(folder, world, size, seed, frames=scenes * (size.train + size.test), progress=progress)
+        write_object_set(folder, world, size, seed, frames=scenes * (size.train + size.test), progress=progress,
+                         zoom=spec.zoom)
     return root
 
 

@@ -57,8 +57,9 @@ class RenderSize:
     train: int
     test: int
 
-    def camera(self) -> Camera:
-        return Camera(height=self.height, width=self.width, focal=0.57 * self.width, baseline=0.54)
+    def camera(self, zoom: float = 1.0) -> Camera:
+        """The rig at this size; ``zoom`` multiplies the focal length (a narrower view at the same size)."""
+        return Camera(height=self.height, width=self.width, focal=0.57 * self.width * zoom, baseline=0.54)
 
 
 RENDER_SIZES = {

@@ -37,14 +37,16 @@ def calib_text(cam: Camera) -> str:
 
 
 def write_object_set(out: str | os.PathLike, spec: SceneSpec, size: RenderSize, seed: int = 0,
-                     frames: int | None = None, turn_vehicles: bool = True, progress: bool = False) -> Path:
+                     frames: int | None = None, turn_vehicles: bool = True, progress: bool = False,
+                     zoom: float = 1.0) -> Path:
     """Render ``frames`` pairs of ``spec`` (default the size's train + test pairs) with their labels into
     ``out`` (absent or empty; written whole or not at all); returns ``out``. The cars take headings of
-    their own (``turn_vehicles``): along the road either way, and some across it."""
+    their own (``turn_vehicles``): along the road either way, and some across it. ``zoom`` multiplies the
+    camera's focal length (:meth:`RenderSize.camera`); the calibration files say the one used."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise FileExistsError(f"{out} is not empty; choose an empty folder for the object set")
-    cam = size.camera()
+    cam = size.camera(zoom)
     with formats.staged_directory(out) as tmp:
         base = tmp / "training"
         count = size.train + size.test if frames is None else frames
