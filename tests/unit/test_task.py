@@ -17,6 +17,10 @@ def test_each_task_says_what_it_reads_answers_and_measures():
     assert (DETECTION.views, DETECTION.output, DETECTION.photometric) == (2, "boxes", False)
     assert DETECTION.metric["epe"] == "100 - AP3D loose (AP points)" and "ap3d_moderate" in DETECTION.scores
     assert len(DETECTION.scores) == 12 and "apbev_loose_hard" in DETECTION.scores
+    from ragstereo.core.results import AP_NAMES
+    from ragstereo.tasks.detection import AP_KINDS
+
+    assert set(AP_NAMES) == {f"ap{kind}" for kind in AP_KINDS}  # every table the metric keeps has a name
     meter = DETECTION.meter(NetConfig(task="detection", classes=("Pedestrian", "Car")))
     assert meter.classes == ("Pedestrian", "Car")  # the first class is scored
 

@@ -12,11 +12,10 @@ import numpy as np
 
 from ragstereo.analysis.pareto import plot_pareto
 from ragstereo.core.files import write_text
-from ragstereo.core.results import RunResults, format_results, relabel
+from ragstereo.core.results import AP_NAMES, RunResults, format_results, relabel
 from ragstereo.analysis.search_plots import guard_table, plot_search
 from ragstereo.core.seeds import fold, group
 from ragstereo.core.stats import best_and_ties, pair_verdicts
-from ragstereo.tasks.detection import AP_NAMES
 from ragstereo.core.plotting import pyplot, save_figure
 
 COLUMNS = ("method", "FAE EPE (px)", "FAE D1 (%)", "BWT EPE (px)", "BWT D1 (%)", "parameters", "ARR (%)",

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ragstereo.tasks.detection import AP_NAMES
+from ragstereo.core.results import AP_NAMES
 
 LEVELS = ("easy", "moderate", "hard")
 

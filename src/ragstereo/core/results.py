@@ -255,10 +255,13 @@ def final_scores(results: RunResults, key: str) -> float:
     return sum(values) / len(values) if values else math.nan
 
 
+AP_NAMES = {"ap3d": "AP3D", "apbev": "AP-BEV", "ap3d_loose": "AP3D loose", "apbev_loose": "AP-BEV loose"}
+"""What tables call the detection matrices, by their keys' prefix (``tasks.detection.AP_KINDS`` makes them;
+loose: IoU 0.5 for cars, 0.25 for pedestrians and cyclists)."""
+
+
 def detection_summary(results: RunResults) -> str:
     """The final models' mean AP3D and AP-BEV per difficulty, the paper's table 8 row, and the loose ones."""
-    from ragstereo.tasks.detection import AP_NAMES  # a leaf module: the names live with the metric
-
     return "final AP (%): " + "   ".join(
         f"{name} " + " / ".join(f"{final_scores(results, f'{kind}_{d}'):.1f}" for d in ("easy", "moderate", "hard"))
         for kind, name in AP_NAMES.items()) + "   (easy / moderate / hard)"

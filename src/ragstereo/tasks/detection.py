@@ -35,8 +35,6 @@ AP_KINDS = {"3d": ("3d", IOU_THRESHOLDS), "bev": ("bev", IOU_THRESHOLDS),
             "3d_loose": ("3d", LOOSE_IOU_THRESHOLDS), "bev_loose": ("bev", LOOSE_IOU_THRESHOLDS)}
 """The AP tables a metric keeps: the name of each (results' keys are ``ap<name>_<difficulty>``), its overlap
 and the class's threshold for it."""
-AP_NAMES = {"ap3d": "AP3D", "apbev": "AP-BEV", "ap3d_loose": "AP3D loose", "apbev_loose": "AP-BEV loose"}
-"""What tables call each, by results' prefix (loose: IoU 0.5 for cars, 0.25 for pedestrians and cyclists)."""
 NEIGHBOURS = {"Car": "Van", "Pedestrian": "Person_sitting"}  # counted neither way for the class
 RECALL_POINTS = 40
 
