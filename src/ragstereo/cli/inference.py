@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ragstereo.cli.common import (command, device_option, load_stream, model_dir, number, preset_option,
                                    resolve_device, size_type)
+from ragstereo.cli.run_settings import DETECTION_BENCHMARK
 from ragstereo.tasks.task import task_of
 
 
@@ -242,7 +243,7 @@ def cmd_stream(args: argparse.Namespace) -> int:
 
 def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, required=True, help="model folder (or a run folder holding model/)")
-    p.add_argument("--benchmark", help="default synthetic-weather (synthetic-objects for a detector)")
+    p.add_argument("--benchmark", help=f"default synthetic-weather ({DETECTION_BENCHMARK} for a detector)")
     preset_option(p)
     p.add_argument("--data-root", type=Path)
     p.add_argument("--split", default="test", choices=["train", "val", "test"])
@@ -286,7 +287,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                          f"{task.output}")
     if task.output == "boxes" and args.scale != 1:
         raise ValueError("--scale: a detector answers boxes at the pair's own size")
-    args.benchmark = args.benchmark or ("synthetic-objects" if task.output == "boxes" else "synthetic-weather")
+    args.benchmark = args.benchmark or (DETECTION_BENCHMARK if task.output == "boxes" else "synthetic-weather")
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     network = refined(model, model, args.refine, args.refine_lr)
