@@ -10,7 +10,7 @@ import logging
 import os
 import sys
 
-from ragstereo.cli import data, train, runs, studies, inference  # noqa: F401  (they register, in --help order)
+from ragstereo.cli import data, train, runs, studies, inference, evaluate, export  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, DISTRIBUTED_COMMANDS, load_stream, resolve_device
 from ragstereo.core.launch import launch_environment
 from ragstereo.cli.run_settings import resolve_preset
