@@ -52,7 +52,8 @@ def test_pretrain_writes_the_pool_and_its_base_path_and_continues_an_interrupted
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces"])
+@pytest.mark.parametrize("source", ["synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces",
+                                    "synthetic-photo-planes"])
 def test_pretrain_on_another_source_records_it_and_refuses_to_continue_another_source(tmp_path, capsys, source):
     out = tmp_path / "pre"
     assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
@@ -314,3 +315,21 @@ def test_a_pretraining_is_not_continued_with_another_seed_or_number_of_pairs(tmp
     assert main(common + ["--steps", "4", "--pairs", "6"]) != 0
     assert "with --pairs 3, not 5" in capsys.readouterr().err  # training pairs: one in four held out
     assert main(common + ["--steps", "4", "--pairs", "4"]) == 0
+
+
+@pytest.mark.slow
+def test_the_photos_curriculum_goes_on_from_the_dots_pool_to_a_pool_on_photographs(tmp_path):
+    from ragstereo.continual.pretrain import CURRICULA
+    from ragstereo.core.checkpoint import load_checkpoint
+
+    assert CURRICULA["photos"][:-1] == CURRICULA["dots"]
+    out = tmp_path / "photos"
+    assert main(["pretrain", "--out", str(out), "--curriculum", "photos", "--preset", "smoke", "--steps", "2",
+                 "--pairs", "4", "--device", "cpu"]) == 0
+    stage_four = out / "stages" / "4-synthetic-dots-surfaces"
+    assert (stage_four / "supernet" / "model").is_dir()  # the dots pool, no longer the last stage
+    for kind in ("base", "supernet"):
+        manifest = load_checkpoint(out / kind / "model")[0]["pretrain"]
+        assert manifest["source"] == "synthetic-photo-planes" and manifest["seed"] == 2
+        assert manifest["curriculum"] == {"name": "photos", "stage": 5, "stages": 5}
+        assert manifest["init"]["folder"] == str(stage_four.resolve())  # the pool goes on from the dots pool

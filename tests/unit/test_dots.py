@@ -69,3 +69,28 @@ def test_each_plane_has_dots_of_its_own_and_faint_ones_occur():
     assert np.array_equal(plain["left"], plain["left_clean"])
     assert not np.array_equal(surfaces["left"], surfaces["left_clean"])
     assert surfaces["road_type"] == DOTS_SURFACES
+
+
+def test_photo_planes_share_the_planes_and_carry_photographs_the_ground_truth_aligns():
+    from ragstereo.data.synthetic import PHOTO_PLANES
+    from ragstereo.data.synthetic.photos import PHOTOS
+
+    assert not any("motorcycle" in name for name in PHOTOS)  # the real pair the benchmarks score
+    photo_spec = SceneSpec("dots", "neutral", (PHOTO_PLANES,))  # the same name: the same planes
+    plain, photo = render_stereo_pair(SPEC, CAM, 2, 0), render_stereo_pair(photo_spec, CAM, 2, 0)
+    assert np.array_equal(plain["disparity"], photo["disparity"]) and photo["road_type"] == PHOTO_PLANES
+    assert np.array_equal(photo["left"], render_stereo_pair(photo_spec, CAM, 2, 0)["left"])  # deterministic
+    assert not np.array_equal(photo["left"], photo["left_clean"])  # the cameras
+    # photographs are smooth where dots are not: neighbouring pixels agree far more
+    step = [np.median(np.abs(np.diff(p["left_clean"].mean(-1), axis=1))) for p in (plain, photo)]
+    assert step[1] < 0.5 * step[0]
+    left, right = (torch.from_numpy(photo[k]).permute(2, 0, 1).float()[None] for k in ("left_clean", "right_clean"))
+    disparity = torch.from_numpy(photo["disparity"])[None]
+    both = ~occlusion_mask(photo["disparity"], photo["valid"], photo["disparity_right"])
+    both[:, :36] = False
+
+    def error(offset: float) -> float:
+        rebuilt = warp_right_to_left(right, disparity + offset)[0][0]
+        return float(np.mean((rebuilt - left[0]).abs().mean(0).numpy()[both]))
+
+    assert error(0) < 0.6 * error(2) and error(0) < 0.6 * error(-2)

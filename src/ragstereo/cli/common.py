@@ -55,8 +55,8 @@ def number(kind=float, at_least: float | None = None, above: float | None = None
 
 PRESET_NAMES = ("smoke", "cpu", "paper")  # ragstereo.continual.presets.PRESETS, named here so that parsing imports no torch
 SOURCE_NAMES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots",  # data.benchmarks.PRETRAINING_SOURCES
-                "synthetic-dots-surfaces")
-CURRICULUM_NAMES = ("dots",)  # continual.pretrain.CURRICULA
+                "synthetic-dots-surfaces", "synthetic-photo-planes")
+CURRICULUM_NAMES = ("dots", "photos")  # continual.pretrain.CURRICULA
 STUDY_NAMES = ("ablation", "reusability", "growth-trend", "router", "task-order", "permutations",  # analysis.studies.STUDIES
                "unseen", "repetition")
 

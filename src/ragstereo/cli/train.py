@@ -95,15 +95,17 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
     preset_option(p)
     p.add_argument("--steps", type=number(int, at_least=1, at_most=10 ** 7), help="steps for each network (default: 10 x the "
                    "preset's training steps per scene)")
-    p.add_argument("--curriculum", choices=CURRICULUM_NAMES, help="pretrain in stages, each from the one before, as "
-                   "the shipped cpu base was: dots = synthetic-dots (base network), synthetic-dots-surfaces (base "
-                   "network), synthetic-dots-surfaces again with seed + 1 (base network), then the weight pool on it from there; the stages "
-                   "before the last go to OUT/stages, --steps and --pairs hold for each (not with --source)")
+    p.add_argument("--curriculum", choices=CURRICULUM_NAMES, help="pretrain in stages, each from the one before: "
+                   "dots = synthetic-dots (base network), synthetic-dots-surfaces (base network), "
+                   "synthetic-dots-surfaces again with seed + 1 (base network), then the weight pool on it from there; "
+                   "photos (the shipped cpu base) = dots, then the weight pool on synthetic-photo-planes with seed + 2; "
+                   "the stages before the last go to OUT/stages, --steps and --pairs hold for each (not with --source)")
     p.add_argument("--source", choices=SOURCE_NAMES,
                    help="what to pretrain on (default synthetic-flying): the flying boxes, the boxes with a floor "
                    "at a random height and slanted planes, random-dot pairs of random planes (only matching "
                    "explains them), or those planes with dots of their own, faint ones too, and a camera (a second "
-                   "stage after synthetic-dots, with --init)")
+                   "stage after synthetic-dots, with --init), or those planes painted with crops of photographs "
+                   "(extra ragstereo[realdata])")
     p.add_argument("--pairs", type=number(int, at_least=2), help="training pairs of the source to render "
                    "(default: the preset's pairs per scene)")
     p.add_argument("--supernet-steps", type=number(int, at_least=1), help="steps for the weight pool (default: --steps)")

@@ -59,11 +59,13 @@ class Stage:
     seed_offset: int = 0
 
 
-# the shipped cpu base: random dots over random planes (only matching explains them), then those planes
-# with dots of their own and a camera, then a fresh rendering of that, then the weight pool on it from there
-CURRICULA = {"dots": (Stage("synthetic-dots"), Stage("synthetic-dots-surfaces"),
-                      Stage("synthetic-dots-surfaces", seed_offset=1),
-                      Stage("synthetic-dots-surfaces", supernet=True, seed_offset=1))}
+# random dots over random planes (only matching explains them), then those planes with dots of their own and a
+# camera, then a fresh rendering of that, then the weight pool on it from there; the shipped cpu base goes on
+# to the weight pool on those planes painted with photographs (docs/results.md, "The pretrained base")
+DOTS_STAGES = (Stage("synthetic-dots"), Stage("synthetic-dots-surfaces"), Stage("synthetic-dots-surfaces", seed_offset=1),
+               Stage("synthetic-dots-surfaces", supernet=True, seed_offset=1))
+CURRICULA = {"dots": DOTS_STAGES,
+             "photos": DOTS_STAGES + (Stage("synthetic-photo-planes", supernet=True, seed_offset=2),)}
 CALIBRATION_BATCHES = 25  # training batches that rebuild the base path's BatchNorm statistics at each save
 
 

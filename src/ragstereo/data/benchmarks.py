@@ -103,6 +103,10 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
     BenchmarkSpec("synthetic-dots-surfaces", "synthetic-dots' planes, each with dots of its own blur, brightness "
                   "and contrast (faint ones too), each view through its own camera: after synthetic-dots",
                   (SceneRef("dots", "drivingstereo", "dots"),), (SceneSpec("dots", "neutral", ("dots-surfaces",)),)),
+    BenchmarkSpec("synthetic-photo-planes", "synthetic-dots' planes, each a crop of a photograph (scikit-image's, "
+                  "zoomed, turned and tinted; extra ragstereo[realdata]), each view through its own camera: surfaces "
+                  "with the edges, gradients and flat patches of real ones",
+                  (SceneRef("photo", "drivingstereo", "photo"),), (SceneSpec("photo", "neutral", ("photo-planes",)),)),
     BenchmarkSpec("synthetic-repeat", "procedural driving whose weathers recur: cloudy-1 -> rainy-1 -> cloudy-2 -> "
                   "rainy-2 (each weather's first visit on open roads and in the city, its second in residential "
                   "streets and on campus: the task-order study's repetition)",
@@ -153,7 +157,8 @@ BENCHMARKS: dict[str, BenchmarkSpec] = {b.name: b for b in (
 )}
 
 
-PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces")
+PRETRAINING_SOURCES = ("synthetic-flying", "synthetic-flying-planes", "synthetic-dots", "synthetic-dots-surfaces",
+                       "synthetic-photo-planes")
 """The benchmarks ``ragstereo pretrain`` trains on, the default first (the shipped pretraining is
 ``synthetic-dots``, then ``synthetic-dots-surfaces`` twice: docs/results.md, "The pretrained base")."""
 

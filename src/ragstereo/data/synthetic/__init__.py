@@ -25,7 +25,8 @@ from ragstereo.data import formats
 from ragstereo.data.records import write_split_list
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
 from ragstereo.data.synthetic.labels import object_labels
-from ragstereo.data.synthetic.dots import DOT_KINDS, DOTS, DOTS_SURFACES, dots_pair  # noqa: F401 (re-exported)
+from ragstereo.data.synthetic.dots import (DOT_KINDS, DOTS, DOTS_SURFACES, PHOTO_PLANES,  # noqa: F401 (re-exported)
+                                           dots_pair)
 from ragstereo.data.synthetic.render import Camera, disparity_from_depth, render_pair
 from ragstereo.data.synthetic.weather import get_weather
 from ragstereo.data.synthetic.worlds import build_world
@@ -84,7 +85,8 @@ def render_stereo_pair(spec: SceneSpec, cam: Camera, seed: int, index: int,
     view (for occlusion tests), ``depth`` of the left view and, with ``labels``, ``objects``: the KITTI
     labels of the cars, pedestrians and poles the left view sees
     (:func:`~ragstereo.data.synthetic.labels.object_labels`; none for dots). A scene of road type :data:`DOTS`
-    or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world
+    or :data:`DOTS_SURFACES` alone has random-dot planes instead of a world (:data:`PHOTO_PLANES`: the planes
+    painted with photographs)
     (:func:`~ragstereo.data.synthetic.dots.dots_pair`; no weather). With ``turn_vehicles`` the cars
     take headings of their own (:func:`~ragstereo.data.synthetic.worlds.turn_vehicles`, from a random
     stream of their own, so the rest of the world is the same as without).

@@ -13,7 +13,9 @@ to match; :data:`DOTS_SURFACES` (``synthetic-dots-surfaces``), each plane dots o
 brightness and contrast (log-uniform down to :data:`MIN_CONTRAST`: faint surfaces, whose
 disparity comes from their edges), then each view through its own camera (:mod:`camera`: blur,
 vignetting, gain, noise); from random weights a network stays on the mean-disparity plateau
-longer there, so it is a second stage (``ragstereo pretrain --init``). There is no scene to
+longer there, so it is a second stage (``ragstereo pretrain --init``); :data:`PHOTO_PLANES`
+(``synthetic-photo-planes``), each plane a crop of a photograph (:mod:`photos`) instead of dots, then
+the cameras, for surfaces with the structure of real ones. There is no scene to
 recognise: the disparities are uniform over the range wherever they are in the image.
 
 The range is a share of the image width (:data:`RANGE_OF_WIDTH`), so that it fits each preset's
@@ -27,11 +29,13 @@ import torch
 
 from ragstereo.data.retexture import SIGMAS, dot_texture, right_from_left, right_view_disparity
 from ragstereo.data.synthetic.camera import apply_camera, sample_camera
+from ragstereo.data.synthetic.photos import photo_texture
 from ragstereo.data.synthetic.render import Camera
 
 DOTS = "dots"  # road types of scenes of random-dot planes (not rendered worlds): one strong texture per pair,
 DOTS_SURFACES = "dots-surfaces"  # or each plane its own dots, faint ones too, and the camera stage
-DOT_KINDS = (DOTS, DOTS_SURFACES)
+PHOTO_PLANES = "photo-planes"  # or each plane a crop of a photograph, and the camera stage
+DOT_KINDS = (DOTS, DOTS_SURFACES, PHOTO_PLANES)
 RANGE_OF_WIDTH = 0.135  # largest disparity, as a share of the image width
 MAX_SLOPE = 0.15        # px of disparity per px of image, along x and along y
 MAX_RECTANGLES = 4
@@ -75,7 +79,8 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
     """One pair with the keys of :func:`ragstereo.data.synthetic.render_stereo_pair` (``left_clean``
     and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity).
     ``kind`` :data:`DOTS`: one texture of strong dots over the whole pair, no camera; :data:`DOTS_SURFACES`:
-    each plane dots of its own blur, brightness and contrast, then each view through its camera."""
+    each plane dots of its own blur, brightness and contrast, then each view through its camera;
+    :data:`PHOTO_PLANES`: each plane a crop of a photograph, then the cameras."""
     if kind not in DOT_KINDS:
         raise ValueError(f"dots kind must be one of {DOT_KINDS}, got {kind!r}")
     geometry_rng, texture_rng, camera_rng, left_rng, right_rng = (np.random.default_rng(s) for s in seq.spawn(5))
@@ -85,6 +90,12 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
     right_view = right_view_disparity(torch.from_numpy(disp), torch.from_numpy(valid))
     if kind == DOTS:
         left, elsewhere = dot_texture(cam.height, cam.width, generator), dot_texture(cam.height, cam.width, generator)
+    elif kind == PHOTO_PLANES:
+        left = torch.zeros(3, cam.height, cam.width)
+        for label in range(int(labels.max()) + 1):
+            left = torch.where(torch.from_numpy(labels == label), photo_texture(cam.height, cam.width, texture_rng),
+                               left)
+        elsewhere = photo_texture(cam.height, cam.width, texture_rng)  # only the right camera sees: a photo too
     else:
         styles = [_style(texture_rng) for _ in range(int(labels.max()) + 1)]
         left = torch.zeros(3, cam.height, cam.width)
@@ -96,7 +107,7 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
     clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right)]
     disp_right, valid_right = (t.numpy() for t in right_view)
     styled = clean
-    if kind == DOTS_SURFACES:
+    if kind != DOTS:
         camera = sample_camera(camera_rng)
         styled = [np.clip(apply_camera(img, camera, i, rng), 0.0, 1.0)
                   for i, (img, rng) in enumerate(zip(clean, (left_rng, right_rng)))]
