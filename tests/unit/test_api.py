@@ -57,11 +57,22 @@ def test_predict_chooses_a_scale_that_holds_disparities_beyond_the_network_range
     assert not model.last.chosen and float(np.median(forced[20:-20, 80:-20])) < 37
 
 
-def test_predict_keeps_scale_1_where_the_range_fits():
+def test_predict_enlarges_a_pair_whose_disparities_fill_little_of_the_range():
+    from ragstereo.inference.tiling import MAX_UPSCALE
+
     model = ragstereo.load_model("pretrained")
-    left, right = _dots_pair(12)
+    left, right = _dots_pair(8, height=96, width=192)  # 8 px: under a quarter of the shipped base's 36
     disparity = model.predict(left, right)
-    assert model.last.chosen and model.last.scale == 1.0 and abs(float(np.median(disparity[20:-20, 40:-20])) - 12) < 2
+    assert model.last.chosen and model.last.scale == MAX_UPSCALE and model.last.estimate < 12
+    assert model.last.size == (240, 480)  # what the network ran on
+    assert abs(float(np.median(disparity[20:-20, 40:-20])) - 8) < 1  # answered at the input's size and px
+
+
+def test_predict_keeps_about_scale_1_where_the_range_is_filled():
+    model = ragstereo.load_model("pretrained")
+    left, right = _dots_pair(30)
+    disparity = model.predict(left, right)
+    assert model.last.chosen and 0.9 < model.last.scale < 1.15 and abs(float(np.median(disparity[20:-20, 60:-20])) - 30) < 2
 
 
 def test_run_is_the_function_the_command_line_calls(tmp_path, smoke_rag_run):

@@ -132,28 +132,35 @@ def rescaled(predict, scale: float, disparity: bool = True):
     return run
 
 
-PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale
+PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale (or larger, below)
 PROBE_QUANTILE = 0.95   # its estimate: this quantile of the coarse answer (0.995 caught a 3 % patch the
                        # quarter-size pass had answered at its ceiling, 125 px, on Motorcycle at full size, true 60)
-PROBE_MIN_SIDE = 48    # a pair shorter or narrower than this at the probe's scale is not probed (scale 1)
+PROBE_MIN_SIDE = 48    # the probe runs at the smallest scale from PROBE_SCALE up that gives it this many rows and columns
 FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
+MAX_UPSCALE = 2.5      # a pair whose disparities fill less of the range is enlarged, at most this much,
+UPSCALE_PIXELS = 375 * 1242  # and never to more pixels than a KITTI frame holds
 
 
 def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
     """The scale to run ``predict`` (a network answering up to ``maxdisp`` px) at on this pair, and the
     coarse estimate of its disparity range (the :data:`PROBE_QUANTILE` quantile, px at the input size;
-    None where the pair is too small to probe). A pass at :data:`PROBE_SCALE` (answering up to ``maxdisp / PROBE_SCALE`` px) estimates the
-    range; where it exceeds ``FILL * maxdisp`` the pair runs at the scale that brings it there (never
-    below the probe's), else at scale 1."""
+    None where the pair is too small to probe). A pass at :data:`PROBE_SCALE` (larger for a small pair, up to
+    1) estimates the range, and the pair runs at the scale that brings the estimate to ``FILL * maxdisp``:
+    smaller where the range exceeds that, larger where it falls short (at most :data:`MAX_UPSCALE`, and at
+    most :data:`UPSCALE_PIXELS` pixels). Enlarging spreads the disparities over more of the network's levels:
+    its error is about the same in its own pixels at every scale (the shipped base on Motorcycle at quarter
+    size: 1.87 px at scale 1, 0.93 px at 2.2), so in the input's pixels it shrinks by the scale."""
     height, width = left.shape[-2:]
-    if min(height, width) * PROBE_SCALE < PROBE_MIN_SIDE or width <= maxdisp:  # too small to probe, or to need it
+    probe = max(PROBE_SCALE, PROBE_MIN_SIDE / min(height, width))
+    if probe > 1 or width <= maxdisp:  # too small to probe
         return 1.0, None
     with torch.inference_mode():
-        coarse = rescaled(predict, PROBE_SCALE)(left, right).float()
+        coarse = rescaled(predict, probe)(left, right).float()
     estimate = float(torch.quantile(coarse.flatten()[:: max(1, coarse.numel() // 100_000)], PROBE_QUANTILE))
-    if estimate <= FILL * maxdisp:
-        return 1.0, estimate
-    return max(PROBE_SCALE, FILL * maxdisp / estimate), estimate
+    fill = FILL * maxdisp / max(estimate, 1e-3)
+    if fill < 1:
+        return max(probe, fill), estimate
+    return max(1.0, min(fill, MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5)), estimate
 
 
 def auto_scaled(predict, maxdisp: int):
