@@ -138,7 +138,7 @@ PROBE_QUANTILE = 0.95   # its estimate: this quantile of the coarse answer (0.99
 PROBE_MIN_SIDE = 48    # the probe runs at the smallest scale from PROBE_SCALE up that gives it this many rows and columns
 FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
 MAX_UPSCALE = 2.5      # a pair whose disparities fill less of the range is enlarged, at most this much,
-UPSCALE_PIXELS = 375 * 1242  # and never to more pixels than a KITTI frame holds
+UPSCALE_PIXELS = 200_000  # and never past this many pixels (about 1 s of the shipped base on 2 cores)
 
 
 def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
