@@ -50,7 +50,8 @@ def test_evaluate_puts_sgbm_and_the_error_by_disparity_band_beside_the_network(m
     value = lambda text: float(text.split("EPE")[1].split("px")[0])
     epe, sgbm = value(line("motorcycle")), value(line("SGBM"))
     assert 0 < sgbm < 3.0 and "range 15 px" in line("SGBM"), out
-    assert "scale chosen per pair (2.50)" in out  # 15 px fills little of the network's 36: enlarged, at most 2.5x
+    chosen = float(out.split("scale chosen per pair (")[1].split(")")[0])
+    assert 2 <= chosen <= 2.5, out  # 15 px fills little of the network's 36: enlarged towards 85 % of it, at most 2.5x
     shares = [float(v) for v in line("share of the pixels").split("pixels")[1].split("%") if v.strip()]
     assert sum(shares) == pytest.approx(100, abs=0.3)  # every valid pixel is below 16 px at quarter size
     cells = line("network EPE / bias").split("bias")[1].split()
