@@ -75,6 +75,14 @@ def _style(rng: np.random.Generator) -> tuple[float, float, float]:
     return sigma, mean, float(np.exp(rng.uniform(np.log(MIN_CONTRAST), 0.0)))
 
 
+def _paint(labels: np.ndarray, textures: list[torch.Tensor]) -> torch.Tensor:
+    """(3, H, W): each pixel from the (3, H, W) texture of the plane ``labels`` names there."""
+    image = torch.zeros_like(textures[0])
+    for label, texture in enumerate(textures):
+        image = torch.where(torch.from_numpy(labels == label), texture, image)
+    return image
+
+
 def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dict[str, np.ndarray]:
     """One pair with the keys of :func:`ragstereo.data.synthetic.render_stereo_pair` (``left_clean``
     and ``right_clean`` are the dots before the cameras; ``depth`` is focal x baseline / disparity).
@@ -91,17 +99,11 @@ def dots_pair(cam: Camera, seq: np.random.SeedSequence, kind: str = DOTS) -> dic
     if kind == DOTS:
         left, elsewhere = dot_texture(cam.height, cam.width, generator), dot_texture(cam.height, cam.width, generator)
     elif kind == PHOTO_PLANES:
-        left = torch.zeros(3, cam.height, cam.width)
-        for label in range(int(labels.max()) + 1):
-            left = torch.where(torch.from_numpy(labels == label), photo_texture(cam.height, cam.width, texture_rng),
-                               left)
+        left = _paint(labels, [photo_texture(cam.height, cam.width, texture_rng) for _ in range(int(labels.max()) + 1)])
         elsewhere = photo_texture(cam.height, cam.width, texture_rng)  # only the right camera sees: a photo too
     else:
         styles = [_style(texture_rng) for _ in range(int(labels.max()) + 1)]
-        left = torch.zeros(3, cam.height, cam.width)
-        for label, style in enumerate(styles):
-            left = torch.where(torch.from_numpy(labels == label), dot_texture(cam.height, cam.width, generator, style),
-                               left)
+        left = _paint(labels, [dot_texture(cam.height, cam.width, generator, style) for style in styles])
         elsewhere = dot_texture(cam.height, cam.width, generator, styles[0])  # only the right camera sees: background
     right = right_from_left(left, elsewhere, right_view)
     clean = [view.permute(1, 2, 0).numpy().astype(np.float64) for view in (left, right)]
