@@ -26,9 +26,11 @@ def test_two_process_run_matches_one_process(tmp_path):
     # new units from fresh weights (inherited supernet weights carry the search's own BatchNorm difference
     # into every scene and grow it past the tolerance at this size), and one sample scored per epoch (two
     # near-tied samples of the tiny smoke network reorder under that difference); one search epoch, whose
-    # one score per choice point moves no probability, since the scores of two epochs differ by the same
+    # one score per choice point moves no probability, since the scores of two epochs differ by the same;
+    # the paper's gamma 2, whose prior keeps growth's comparisons away from ties that the default's even
+    # start leaves to the last digits at this size
     common = ["run", "--preset", "smoke", "--device", "cpu", "--steps", "3", "--no-inherit",
-              "--search-samples", "1", "--search-epochs", "1"]
+              "--search-samples", "1", "--search-epochs", "1", "--gamma", "2"]
     _run([sys.executable, "-m", "ragstereo.cli", *common, "--out", str(tmp_path / "one")], env)
     two = _run([sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
                 "-m", "ragstereo.cli", *common, "--out", str(tmp_path / "two")], env)

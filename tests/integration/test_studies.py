@@ -52,7 +52,7 @@ def test_study_reusability_has_a_sub_table_per_factor(tmp_path):
     assert json.loads((out / "study.json").read_text())["run_options"] == f"--guard-steps 2 --grace-epochs 0 {TWO_SCENES}"
     for factor in ("**c0**", "**gamma**", "**validation score**", "**target phi**"):
         assert factor in table
-    for row in ("| 0 |", "| 10 (default) |", "| 20 |", "| 1 |", "| 2 (default) |", "| 5 |", "| Phi/3 |",
+    for row in ("| 0 |", "| 10 (default) |", "| 20 |", "| 1 (default) |", "| 2 (the paper's) |", "| 5 |", "| Phi/3 |",
                 "| Phi/2 (default) |", "| Phi |", "| eq. 5 (1 - sigma) |", "| eq. 9 (ours) (default) |"):
         assert row in table
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == sorted(v.name for v in REUSABILITY)

@@ -254,11 +254,18 @@ def _reuse(seeds=range(8), **settings):
     return [simulate_growth(growth, seed=s) for s in seeds]
 
 
-def test_c0_10_and_20_give_identical_growth_at_the_cpu_budget_read_literally_and_differ_read_relative():
-    # 28 updates: no new unit's record reaches an old unit's 10, so c0 cannot change a dominance comparison
-    assert _reuse(c0=10.0) == _reuse(c0=20.0)
-    relative = _reuse(budget="relative", c0=10.0), _reuse(budget="relative", c0=20.0)
+def test_c0_10_and_20_give_identical_growth_at_the_papers_gamma_read_literally_and_differ_read_relative():
+    # gamma 2, 28 updates: no new unit's record reaches an old unit's 10, so c0 cannot change a dominance
+    # comparison
+    assert _reuse(c0=10.0, gamma=2.0) == _reuse(c0=20.0, gamma=2.0)
+    relative = _reuse(budget="relative", c0=10.0, gamma=2.0), _reuse(budget="relative", c0=20.0, gamma=2.0)
     assert relative[0] != relative[1] and sum(relative[1]) <= sum(relative[0])  # more record, less reuse
+
+
+def test_c0_changes_the_growth_at_the_default_gamma():
+    # gamma 1: new units start level with old ones, so the old units' record decides comparisons
+    low, mid, high = _reuse(c0=0.0), _reuse(c0=10.0), _reuse(c0=20.0)
+    assert mid != high and sum(low) > sum(mid) >= sum(high)  # more record, less reuse
 
 
 def test_the_relative_budget_scales_c0_by_the_updates_and_leaves_alpha():
@@ -277,8 +284,10 @@ def test_the_paper_budget_is_the_paper_presets_growth():
 
 
 def test_a_capped_target_lets_phi_change_the_growth_and_an_open_one_barely():
-    low, high = _reuse(target="cap", phi_ratio=1 / 3), _reuse(target="cap", phi_ratio=1.0)
+    low, high = _reuse(target="cap", phi_ratio=1 / 3, gamma=2.0), _reuse(target="cap", phi_ratio=1.0, gamma=2.0)
     assert sum(low) < sum(high) - 1.0  # a larger target, more reuse (the paper's direction), by layers
+    low, high = _reuse(target="cap", phi_ratio=1 / 3), _reuse(target="cap", phi_ratio=1.0)
+    assert sum(low) < sum(high)  # the same direction at the default gamma 1, which reuses less to begin with
     # capped: reuse past the target scores as the target, so accuracy alone ranks such paths
     assert validation_score("reuse", 0.1, 90, 50, cap=True) == validation_score("reuse", 0.1, 50, 50, cap=True)
     assert validation_score("reuse", 0.0, 90, 50, cap=True) > validation_score("reuse", 0.1, 90, 50, cap=True)

@@ -11,7 +11,7 @@ seeds each variant's figures are means over them (the FAE with its standard devi
   parameters per scene (all scenes' units over the number of scenes), the reading under which the
   paper's separate networks count the same as one network.
 - ``reusability``: c0 in {0, 10, 20}, gamma in {1, 2, 5}, the validation score (eq. 5, 8, 9) and
-  the target phi in {Phi/3, Phi/2, Phi}, each varied alone around the defaults (c0 10, gamma 2,
+  the target phi in {Phi/3, Phi/2, Phi}, each varied alone around the defaults (c0 10, gamma 1,
   eq. 9, Phi/2), so the default run is shared by the four sub-tables.
 - ``growth-trend``: RAG and Learn to Grow; per scene the new and the reused parameters of its path.
 - ``router``: the Scene Router against Expert Gate's autoencoders (accuracy per scene, routed FAE), with
@@ -65,10 +65,10 @@ ABLATION = (
 )
 
 REUSABILITY = (
-    Variant("default", (), {"factor": "defaults", "value": "c0 10, gamma 2, eq. 9, Phi/2"}),
+    Variant("default", (), {"factor": "defaults", "value": "c0 10, gamma 1, eq. 9, Phi/2"}),
     Variant("c0-0", ("--c0", "0"), {"factor": "c0", "value": "0"}),
     Variant("c0-20", ("--c0", "20"), {"factor": "c0", "value": "20"}),
-    Variant("gamma-1", ("--gamma", "1"), {"factor": "gamma", "value": "1"}),
+    Variant("gamma-2", ("--gamma", "2"), {"factor": "gamma", "value": "2 (the paper's)"}),
     Variant("gamma-5", ("--gamma", "5"), {"factor": "gamma", "value": "5"}),
     Variant("score-eq5", ("--score", "error"), {"factor": "validation score", "value": "eq. 5 (1 - sigma)"}),
     Variant("score-eq8", ("--score", "linear"), {"factor": "validation score", "value": "eq. 8 (linear)"}),
@@ -76,7 +76,7 @@ REUSABILITY = (
     Variant("phi-whole", ("--phi-ratio", "1"), {"factor": "target phi", "value": "Phi"}),
 )
 # where the default run sits in each sub-table of the paper's reusability table
-REUSABILITY_DEFAULTS = {"c0": "10", "gamma": "2", "validation score": "eq. 9 (ours)", "target phi": "Phi/2"}
+REUSABILITY_DEFAULTS = {"c0": "10", "gamma": "1", "validation score": "eq. 9 (ours)", "target phi": "Phi/2"}
 
 GROWTH_TREND = (Variant("rag", (), {"method": "rag"}),
                 Variant("learn-to-grow", ("--method", "learn-to-grow"), {"method": "learn-to-grow"}))

@@ -110,7 +110,8 @@ def _search_options(p: argparse.ArgumentParser) -> None:
                    "the base one only if it validates better after this many training steps, both from their "
                    "inherited weights (0: always take the derived one; default: the preset's)")
     p.add_argument("--c0", type=number(at_least=0), help="growth: iteration record of old units")
-    p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's")
+    p.add_argument("--gamma", type=number(above=0), help="growth: old units' probability over the new one's "
+                   "(default 1; the paper's 2 reuses 86 %% of each later path at the cpu budget: docs/design.md)")
     p.add_argument("--score", choices=["error", "linear", "reuse"], help="growth validation score")
     p.add_argument("--phi-ratio", type=number(above=0), help="growth: target reused parameters / base parameters")
     p.add_argument("--growth-budget", choices=["literal", "relative"], help="growth: c0 as given (literal, "

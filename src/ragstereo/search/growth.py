@@ -53,7 +53,10 @@ PAPER_UPDATES = 360  # updates of each layer's probabilities in the paper preset
 @dataclass(frozen=True)
 class GrowthConfig(MdenasConfig):
     c0: float = 10.0
-    gamma: float = 2.0
+    gamma: float = 1.0              # old units' initial probability over the new unit's; 1, not the paper's 2:
+                                    # under the additive update the prior holds for the whole growth, and at
+                                    # the cpu budget gamma 2 reused 86 % (the paper: 40-57 %), gamma 1 44 % at
+                                    # 0.085 px less error, seeds 0-2 (docs/results.md, "gamma 1 the default")
     score: str = "reuse"
     mu: float = 0.9
     phi_ratio: float = 0.5
