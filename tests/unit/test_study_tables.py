@@ -53,3 +53,17 @@ def test_repetition_table_gives_each_returning_scenes_reuse(tmp_path):
     results = {v.name: [_results()] for v in REPETITION}
     text = write_study(tmp_path, "repetition", REPETITION, results, {"seeds": [0]}).read_text()
     assert "| rag | 1.500 | 2.000 | 1.750 |" in text and "| 42.9 |" in text  # foggy: 3 of 7 parameters reused
+
+
+def test_the_reusability_study_names_the_growth_defaults_it_runs_around():
+    # the study's labels are written out (studies.py stays free of torch); they must follow GrowthConfig's defaults
+    from ragstereo.analysis.studies import REUSABILITY, REUSABILITY_DEFAULTS
+    from ragstereo.search.growth import GrowthConfig
+
+    growth = GrowthConfig()
+    assert REUSABILITY_DEFAULTS["c0"] == f"{growth.c0:g}" and REUSABILITY_DEFAULTS["gamma"] == f"{growth.gamma:g}"
+    assert growth.score == "reuse" and growth.phi_ratio == 0.5  # "eq. 9 (ours)", "Phi/2"
+    default = next(v for v in REUSABILITY if v.name == "default")
+    assert default.label["value"] == f"c0 {growth.c0:g}, gamma {growth.gamma:g}, eq. 9, Phi/2"
+    values = {v.label["value"] for v in REUSABILITY if v.label.get("factor") == "gamma"}
+    assert REUSABILITY_DEFAULTS["gamma"] not in {value.split()[0] for value in values}  # no variant repeats the default
