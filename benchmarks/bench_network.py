@@ -16,7 +16,10 @@ bfloat16 instructions, marked ``fp32*``; plain ``torch.autocast`` for revisions 
 a temporary folder), each measurement in its own subprocess, alternating, so the speed-up column
 compares runs on the same machine at the same time. ``--stream N`` also times ``ragstereo.stream``
 with the shipped base over N frames of 375 x 1242 (this tree only): frames per second after the
-first frame.
+first frame. ``--predict N`` times ``ragstereo predict`` on a 375 x 1242 pair (the Middlebury Motorcycle
+pair resized, or textured noise without scikit-image) in N fresh processes each, with its defaults and
+with ``--scale 1``, beside ``python -c "import torch"``: wall time, the network's passes as printed, and
+the rest (start-up, loading, reading and writing).
 """
 
 from __future__ import annotations
@@ -180,6 +183,48 @@ def measure_stream(frames: int, size: tuple[int, int] = (375, 1242)) -> dict:
             "frame_s": statistics.median(per_frame[1:] or per_frame)}
 
 
+def _kitti_sized_pair(folder: Path, size: tuple[int, int] = (375, 1242)) -> tuple[Path, Path]:
+    """A stereo pair of ``size`` in ``folder``: Motorcycle resized (scikit-image), else shifted noise."""
+    import numpy as np
+    from PIL import Image
+
+    try:
+        from skimage import data
+
+        views = data.stereo_motorcycle()[:2]
+    except ImportError:
+        base = np.random.default_rng(0).integers(0, 256, (size[0], size[1] + 16, 3), dtype=np.uint8)
+        views = base[:, 16:], base[:, :-16]
+    paths = folder / "left.png", folder / "right.png"
+    for path, view in zip(paths, views):
+        Image.fromarray(view).resize((size[1], size[0]), Image.BICUBIC).save(path)
+    return paths
+
+
+def measure_predict(runs: int) -> list[tuple[str, list[float], list[float]]]:
+    """(what, wall times, the network's printed pass times) of ``runs`` fresh processes each."""
+    import re
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        left, right = _kitti_sized_pair(Path(tmp))
+        predict = [sys.executable, "-m", "ragstereo.cli", "predict", "--left", str(left), "--right", str(right),
+                   "--out", str(Path(tmp) / "out.png")]
+        jobs = (("python -c 'import torch'", [sys.executable, "-c", "import torch"]),
+                ("predict (defaults: the scale chosen)", predict), ("predict --scale 1", predict + ["--scale", "1"]))
+        for label, cmd in jobs:
+            walls, passes = [], []
+            for _ in range(runs):
+                start = time.perf_counter()
+                res = subprocess.run(cmd, capture_output=True, text=True, check=True)
+                walls.append(time.perf_counter() - start)
+                printed = re.search(r", (\d+) ms on ", res.stdout)
+                if printed:
+                    passes.append(int(printed.group(1)) / 1000)
+            rows.append((label, walls, passes))
+    return rows
+
+
 def _child(job: str, args, src: Path | None) -> dict | str:
     env = dict(os.environ)
     if src is not None:
@@ -236,6 +281,8 @@ def main() -> None:
     parser.add_argument("--profile", action="store_true", help="print the top ops of each measurement")
     parser.add_argument("--stream", type=int, default=0, metavar="N",
                         help="also time ragstereo.stream with the shipped base over N frames of 375 x 1242")
+    parser.add_argument("--predict", type=int, default=0, metavar="N",
+                        help="also time ragstereo predict on a 375 x 1242 pair in N fresh processes")
     parser.add_argument("--child", help=argparse.SUPPRESS)
     args = parser.parse_args()
     sizes = [tuple(int(v) for v in size.lower().split("x")) for size in args.infer_size.split(",")]
@@ -282,6 +329,16 @@ def main() -> None:
                   f"{r['frames'] / r['wall_s']:.2f} frames/s over the whole call ({r['wall_s']:.1f} s, loading and "
                   f"files included), {1 / r['frame_s']:.2f} frames/s from the network's time per frame "
                   f"({r['frame_s']:.3f} s, median after the first)")
+    if args.predict:
+        print(f"fresh processes on a 375 x 1242 pair, {args.predict} each: wall median [range]; the network's passes "
+              "as printed; the rest (start-up, loading, reading, writing)")
+        for label, walls, passes in measure_predict(args.predict):
+            line = f"  {label}: {statistics.median(walls):.2f} s [{min(walls):.2f}-{max(walls):.2f}]"
+            if passes:
+                rest = [w - p for w, p in zip(walls, passes)]
+                line += (f"; passes {statistics.median(passes):.2f} s; the rest {statistics.median(rest):.2f} s "
+                         f"[{min(rest):.2f}-{max(rest):.2f}]")
+            print(line)
 
 
 if __name__ == "__main__":

@@ -152,3 +152,20 @@ def test_a_failed_block_leaves_no_folder_it_created_and_keeps_everything_else(tm
         with folder_lock(existing):
             raise ValueError("bad input")
     assert existing.is_dir()
+
+
+def test_a_finished_run_carried_as_its_results_and_config_alone_is_reused_as_it_was_run(tmp_path, smoke_rag_run, capsys):
+    copy = tmp_path / "carried"
+    copy.mkdir()
+    for name in ("results.json", "config.yaml"):  # what a study or comparison keeps of a run across checkouts
+        (copy / name).write_bytes((smoke_rag_run / name).read_bytes())
+    capsys.readouterr()
+    assert main(["run", "--preset", "smoke", "--out", str(copy), "--device", "cpu"]) == 0
+    printed = capsys.readouterr().out
+    assert f"rag: reusing {copy / 'results.json'}" in printed
+    assert not (copy / "model").exists()  # nothing was learned again
+    assert (copy / "results.json").read_bytes() == (smoke_rag_run / "results.json").read_bytes()
+    fae = json.loads((copy / "results.json").read_text())["fae"]["epe"]
+    assert f"{fae:.3f}" in printed and (copy / "report.md").is_file()  # its figures, and the report written
+    assert main(["run", "--preset", "smoke", "--steps", "7", "--out", str(copy), "--device", "cpu"]) == 2
+    assert "finished run with other settings" in capsys.readouterr().err

@@ -56,8 +56,25 @@ def _check_reusable(run_dir: Path, resolved: dict) -> None:
     changed = [k for k in differences(saved, resolved) if k != "device"]
     if changed:
         shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
-        raise ValueError(f"{run_dir} holds a finished run with other settings ({shown}); run the comparison "
-                         "with the same options or choose a new --out")
+        raise ValueError(f"{run_dir} holds a finished run with other settings ({shown}); run it with the same "
+                         "options or choose a new --out")
+
+
+def _finished_or_run(method: str, preset, stream, run_dir: Path, args, device):
+    """The finished run in ``run_dir`` when its ``config.yaml`` records these settings (its ``results.json``
+    and ``config.yaml`` are all that is read: a copy of those two files carries a finished run of a study
+    or comparison to another checkout), else the run itself (resumed where it was interrupted)."""
+    from ragstereo.analysis.report import load_results, write_report
+    from ragstereo.core.distributed import is_main
+
+    done = run_dir / "results.json"
+    if not done.is_file():
+        return _run_method(method, preset, stream, run_dir, args, device)
+    _check_reusable(run_dir, _resolved_run(method, preset, stream, args, device))
+    print(f"{method}: reusing {done}")
+    if is_main() and not (run_dir / "report.md").is_file():
+        write_report(run_dir)
+    return load_results(run_dir)
 
 
 def _seed_list(args) -> list[tuple[int, Path | None]]:
@@ -89,7 +106,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         seed_everything(seed)
         stream = order_stream(load_stream(args.benchmark, args.data_root, args.preset, seed), args.order)
         folder = out / sub if sub else out
-        print(format_results(_run_method(args.method, preset, stream, folder, args, device)))
+        print(format_results(_finished_or_run(args.method, preset, stream, folder, args, device)))
         print(f"tables and plots: {folder / 'report.md'}, matrix.png, last_row.png")
         folders.append(folder)
     if len(folders) > 1:
@@ -147,7 +164,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> int:
     from ragstereo.core.distributed import is_main
-    from ragstereo.analysis.report import load_results, write_comparison
+    from ragstereo.analysis.report import write_comparison
 
     task = preset.net.task
     results, sgbm, runs = [], None, _seed_list(args)
@@ -155,15 +172,9 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
         args.seed = seed
         stream = load_stream(args.benchmark, args.data_root, args.preset, seed)
         for method in methods:
-            run_dir = args.out / method / sub if sub else args.out / method
-            done = run_dir / "results.json"
-            if done.is_file():
-                _check_reusable(run_dir, _resolved_run(method, preset, stream, args, device))
-                res = load_results(run_dir)
-                print(f"{method}: reusing {done}")
-            else:
-                seed_everything(seed)
-                res = _run_method(method, preset, stream, run_dir, args, device)
+            seed_everything(seed)
+            res = _finished_or_run(method, preset, stream, args.out / method / sub if sub else args.out / method,
+                                   args, device)
             results.append(res if res.seed is not None else res.replace(seed=seed))
         if sgbm is None and not args.no_sgbm and task_of(task).photometric and is_main():  # the classical row, on
             # the first seed's rendering

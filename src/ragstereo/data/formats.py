@@ -26,6 +26,9 @@ VKITTI2_BASELINE = 0.532725
 
 _PNG16_MODES = ("I;16", "I;16B", "I;16L", "I")
 MAX_DISPARITY = 65536.0  # px: wider than any stereo image; a larger disparity is a broken file
+# zlib level of the PNGs written here: 1 writes a 375 x 1242 disparity and its colour image in 0.035 s
+# against level 6's 0.12 s (a tenth of a default predict's work), in files about 30 % larger
+PNG_COMPRESS_LEVEL = 1
 
 
 class FormatError(ValueError):
@@ -118,7 +121,7 @@ def write_kitti_disparity(path: str | os.PathLike, disparity: np.ndarray,
     p = np.zeros(d.shape, dtype=np.uint16)
     p[ok] = np.clip(np.round(d[ok] * 256.0), 1, 65535).astype(np.uint16)
     with atomic_path(path) as tmp:
-        Image.fromarray(p).save(tmp, format="PNG")
+        Image.fromarray(p).save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
 
 
 def write_kitti_depth(path: str | os.PathLike, depth: np.ndarray, valid: np.ndarray | None = None) -> None:
@@ -337,7 +340,7 @@ def write_color_disparity(path: str | os.PathLike, disparity: np.ndarray,
     """Write the colourised disparity as an 8-bit RGB PNG."""
     rgb = colorize_disparity(disparity, valid, max_disp)
     with atomic_path(path) as tmp:
-        Image.fromarray(rgb, "RGB").save(tmp, format="PNG")
+        Image.fromarray(rgb, "RGB").save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
 
 
 # ----------------------------------------------------------------------------------------------

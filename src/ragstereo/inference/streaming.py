@@ -256,7 +256,8 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
             row["d1"] = round(d1_all(d, gt, valid), 4)
             make_folder(out / "error", out)
             with formats.atomic_path(out / "error" / f"{frame.name}.png") as tmp:
-                Image.fromarray(formats.colorize_error(d, gt, valid)).save(tmp, format="PNG")
+                Image.fromarray(formats.colorize_error(d, gt, valid)).save(tmp, format="PNG",
+                                                                           compress_level=formats.PNG_COMPRESS_LEVEL)
     if frame.scene is not None:
         row["true_scene"] = frame.scene
     return row, d
