@@ -7,6 +7,7 @@ keeps its input's channels and size.
 
 from __future__ import annotations
 
+import sys
 from typing import Callable
 
 import torch
@@ -35,9 +36,10 @@ class Conv3d(nn.Conv3d):
 def inference_folds() -> bool:
     """Whether a forward pass may fold BatchNorm into the convolution before it: no gradients are
     taken (``torch.inference_mode`` or ``no_grad``) and no graph is being traced or exported (those
-    see the modules as they are)."""
+    see the modules as they are). ``torch.onnx`` is asked only once something imported it (no export
+    runs without it): the attribute alone imports it, 45 ms of a ``predict``."""
     return not (torch.is_grad_enabled() or torch.compiler.is_compiling() or torch.jit.is_tracing()
-                or torch.onnx.is_in_onnx_export())
+                or ("torch.onnx" in sys.modules and torch.onnx.is_in_onnx_export()))
 
 
 class ConvBNReLU(nn.Sequential):
