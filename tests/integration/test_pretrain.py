@@ -144,7 +144,10 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
                  "--device", "cpu"]) == 0
     shutil.copytree(out, tmp_path / "shipped" / "smoke")
     init = models.resolve_initialisation("pretrained", get_preset("smoke").net)
-    assert init.describe() == {"folder": "pretrained:smoke", "steps": 1, "supernet": True, "supernet_steps": 1}
+    weights = {kind: json.loads((out / kind / "model" / "manifest.json").read_text())["weights"]
+               for kind in ("base", "supernet")}
+    assert init.describe() == {"folder": "pretrained:smoke", "steps": 1, "supernet": True, "supernet_steps": 1,
+                               "weights": weights}  # the files' names hold their digests
     assert models.resolve_initialisation("pretrained", get_preset("cpu").net) is None  # another network
     run = tmp_path / "run"
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu"]) == 0
@@ -154,6 +157,14 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     again = tmp_path / "again"
     assert main(["run", "--config", str(run / "config.yaml"), "--out", str(again), "--device", "cpu"]) == 0
     assert yaml.safe_load((again / "config.yaml").read_text())["init"] == config["init"]
+    # a finished run of a shipped base of the same name and steps but other weights is not this base's
+    finetune = ["run", "--preset", "smoke", "--method", "finetune", "--out", str(again), "--device", "cpu"]
+    other = dict(config, init=dict(config["init"], weights=dict(weights, base="weights-0123456789abcdef.safetensors")))
+    (again / "config.yaml").write_text(yaml.safe_dump(other, sort_keys=False))
+    assert main(finetune) == 2 and "init.weights.base" in capsys.readouterr().err
+    older = dict(config, init={k: v for k, v in config["init"].items() if k != "weights"})  # recorded before weights were
+    (again / "config.yaml").write_text(yaml.safe_dump(older, sort_keys=False))
+    assert main(finetune) == 0 and "finetune: reusing" in capsys.readouterr().out
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
                  "--init", "scratch"]) == 2
     assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.npy")]) == 0

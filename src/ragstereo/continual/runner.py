@@ -116,14 +116,19 @@ def resolved_settings(strategy: Strategy, benchmark: str, preset: str) -> dict:
     return resolved
 
 
+RECORDED_LATER = ("init.weights",)  # what runs record since a later version: an older record's lack is no difference
+
+
 def differences(saved, now, prefix: str = "") -> list[str]:
     """Dotted keys where two plain-data trees differ. A setting that ``saved`` lacks and ``now`` holds at
-    its default (added to the code after ``saved`` was written) is no difference."""
+    its default (added to the code after ``saved`` was written), or a key of :data:`RECORDED_LATER`, is
+    no difference."""
     from ragstereo.continual.presets import added_at_default
 
     if isinstance(saved, dict) and isinstance(now, dict):
         keys = sorted(set(saved) | set(now))
-        return [d for k in keys if not (k not in saved and added_at_default(f"{prefix}{k}", now[k]))
+        return [d for k in keys if not (k not in saved and (added_at_default(f"{prefix}{k}", now[k])
+                                                           or f"{prefix}{k}" in RECORDED_LATER))
                 for d in differences(saved.get(k), now.get(k), f"{prefix}{k}.")]
     return [] if saved == now else [prefix.rstrip(".")]
 

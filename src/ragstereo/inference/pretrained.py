@@ -22,6 +22,7 @@ class Initialisation:
         self.folder = Path(folder)
         self.name = name  # the shipped weights' name (``pretrained:cpu``), recorded instead of the folder
         self.steps: dict[str, int | None] = {}
+        self.weights: dict[str, str | None] = {}  # each network's weights file (named by its content's digest)
         self.pool = False
         self.base = self._load("base", config, supernet=False)
         self.supernet = self._load("supernet", config, supernet=True) if (
@@ -40,15 +41,19 @@ class Initialisation:
         net = StereoNet(config, supernet=supernet)
         net.load_state_dict(tensors)
         self.steps[kind] = manifest.get("pretrain", {}).get("steps_done")
+        self.weights[kind] = manifest.get("weights")
         if supernet:  # a weight pool runs genotypes; an older supernet summed every edge of a node
             self.pool = manifest["model"].get("paths") == "genotype"
         return net
 
     def describe(self) -> dict:
         """The folder (or the shipped weights' name), the pretraining steps of the base network
-        (``steps``) and of the supernet (``supernet_steps``, None without one)."""
+        (``steps``) and of the supernet (``supernet_steps``, None without one), and the weights files
+        (``weights``: their names hold a digest of their bytes, so a run made from another shipped base,
+        of the same name and steps, is not taken for one of this base)."""
         return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps["base"],
-                "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet")}
+                "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet"),
+                "weights": {kind: self.weights.get(kind) for kind in ("base", "supernet")}}
 
     def base_weights(self, net: StereoNet) -> StereoNet:
         """``net`` (a base-genotype network) with the pretrained base weights (a detector's head keeps its own)."""
