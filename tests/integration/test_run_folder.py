@@ -155,6 +155,8 @@ def test_a_failed_block_leaves_no_folder_it_created_and_keeps_everything_else(tm
 
 
 def test_a_finished_run_carried_as_its_results_and_config_alone_is_reused_as_it_was_run(tmp_path, smoke_rag_run, capsys):
+    from ragstereo.continual import runner
+
     copy = tmp_path / "carried"
     copy.mkdir()
     for name in ("results.json", "config.yaml"):  # what a study or comparison keeps of a run across checkouts
@@ -169,3 +171,9 @@ def test_a_finished_run_carried_as_its_results_and_config_alone_is_reused_as_it_
     assert f"{fae:.3f}" in printed and (copy / "report.md").is_file()  # its figures, and the report written
     assert main(["run", "--preset", "smoke", "--steps", "7", "--out", str(copy), "--device", "cpu"]) == 2
     assert "finished run with other settings" in capsys.readouterr().err
+    results = json.loads((copy / "results.json").read_text())
+    assert results["environment"]["numerics"] == runner.NUMERICS  # and one of code that computes otherwise is refused
+    results["environment"]["numerics"] = runner.NUMERICS - 1
+    (copy / "results.json").write_text(json.dumps(results))
+    assert main(["run", "--preset", "smoke", "--out", str(copy), "--device", "cpu"]) == 2
+    assert f"numerics version {runner.NUMERICS - 1}, this one {runner.NUMERICS}" in capsys.readouterr().err

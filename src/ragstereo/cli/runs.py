@@ -46,8 +46,11 @@ def _check_reusable(run_dir: Path, resolved: dict) -> None:
     """Refuse to reuse the finished run in ``run_dir`` when its recorded settings are not ``resolved``."""
     import yaml
 
-    from ragstereo.continual.runner import differences
+    from ragstereo.continual.runner import check_numerics, differences, finished_numerics
 
+    numerics = finished_numerics(run_dir)
+    if numerics is not None:
+        check_numerics(run_dir, numerics)
     config = run_dir / "config.yaml"
     saved = yaml.safe_load(config.read_text()) if config.is_file() else None
     if not isinstance(saved, dict):

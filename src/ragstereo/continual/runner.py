@@ -133,13 +133,26 @@ def differences(saved, now, prefix: str = "") -> list[str]:
     return [] if saved == now else [prefix.rstrip(".")]
 
 
+def check_numerics(out: Path, numerics: int) -> None:
+    """Refuse to go on with (or reuse) the run in ``out`` made by code of another :data:`NUMERICS`."""
+    if numerics != NUMERICS:
+        raise ValueError(f"{out} holds a run started by a ragstereo that computes differently (numerics version "
+                         f"{numerics}, this one {NUMERICS}); finish it with that version or choose a new --out")
+
+
+def finished_numerics(out: Path) -> int | None:
+    """The :data:`NUMERICS` a finished run in ``out`` was made with: its ``results.json`` records it, or else
+    its checkpoint does; None for a carried ``results.json`` of before it was recorded there."""
+    recorded = (RunResults.read(out).environment or {}).get("numerics")
+    if recorded is None and (out / "model" / "manifest.json").is_file():
+        recorded = json.loads((out / "model" / "manifest.json").read_text()).get("run", {}).get("numerics", 1)
+    return recorded
+
+
 def _check_resume(out: Path, run: dict, strategy: Strategy, names: list[str], seed: int, settings: dict) -> None:
     if run.get("scenes") != names or run.get("method") != strategy.name or run.get("seed") != seed:
         raise ValueError(f"{out} holds a run of another stream, method or seed; choose a new --out")
-    if run.get("numerics", 1) != NUMERICS:
-        raise ValueError(f"{out} holds a run started by a ragstereo that computes differently (numerics version "
-                         f"{run.get('numerics', 1)}, this one {NUMERICS}); finish it with that version or choose "
-                         "a new --out")
+    check_numerics(out, run.get("numerics", 1))
     if "settings" not in run:  # written before settings were recorded: only supervision to compare
         if run.get("supervision", "supervised") != settings["supervision"]:
             raise ValueError(f"{out} holds a run of another supervision; choose a new --out")
@@ -255,4 +268,4 @@ def environment() -> dict:
     except (OSError, subprocess.SubprocessError):
         pass
     return {"threads": torch.get_num_threads(), "torch": torch.__version__, "ragstereo": __version__,
-            "commit": commit, "dirty": dirty}
+            "commit": commit, "dirty": dirty, "numerics": NUMERICS}
