@@ -42,13 +42,14 @@ def _resolved_run(method: str, preset, stream, args, device) -> dict:
                         supervision=args.supervision, device=device, init=getattr(args, "init", None))
 
 
-def _check_reusable(run_dir: Path, resolved: dict) -> None:
-    """Refuse to reuse the finished run in ``run_dir`` when its recorded settings are not ``resolved``."""
+def _check_reusable(run_dir: Path, resolved: dict, results) -> None:
+    """Refuse to reuse the finished run in ``run_dir`` (its ``results``) when its recorded settings are not
+    ``resolved`` or it was made by code that computes differently."""
     import yaml
 
     from ragstereo.continual.runner import check_numerics, differences, finished_numerics
 
-    numerics = finished_numerics(run_dir)
+    numerics = finished_numerics(run_dir, results)
     if numerics is not None:
         check_numerics(run_dir, numerics)
     config = run_dir / "config.yaml"
@@ -73,11 +74,12 @@ def _finished_or_run(method: str, preset, stream, run_dir: Path, args, device):
     done = run_dir / "results.json"
     if not done.is_file():
         return _run_method(method, preset, stream, run_dir, args, device)
-    _check_reusable(run_dir, _resolved_run(method, preset, stream, args, device))
+    results = load_results(run_dir)
+    _check_reusable(run_dir, _resolved_run(method, preset, stream, args, device), results)
     print(f"{method}: reusing {done}")
     if is_main() and not (run_dir / "report.md").is_file():
         write_report(run_dir)
-    return load_results(run_dir)
+    return results
 
 
 def _seed_list(args) -> list[tuple[int, Path | None]]:

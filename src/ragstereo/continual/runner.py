@@ -140,10 +140,10 @@ def check_numerics(out: Path, numerics: int) -> None:
                          f"{numerics}, this one {NUMERICS}); finish it with that version or choose a new --out")
 
 
-def finished_numerics(out: Path) -> int | None:
-    """The :data:`NUMERICS` a finished run in ``out`` was made with: its ``results.json`` records it, or else
-    its checkpoint does; None for a carried ``results.json`` of before it was recorded there."""
-    recorded = (RunResults.read(out).environment or {}).get("numerics")
+def finished_numerics(out: Path, results: RunResults) -> int | None:
+    """The :data:`NUMERICS` the finished run in ``out`` (its ``results``) was made with: its ``results.json``
+    records it, or else its checkpoint does; None for a carried ``results.json`` of before it was recorded there."""
+    recorded = (results.environment or {}).get("numerics")
     if recorded is None and (out / "model" / "manifest.json").is_file():
         recorded = json.loads((out / "model" / "manifest.json").read_text()).get("run", {}).get("numerics", 1)
     return recorded

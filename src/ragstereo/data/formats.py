@@ -75,6 +75,12 @@ def read_image(path: str | os.PathLike, max_pixels: int | None = None) -> np.nda
     return np.asarray(img.convert("RGB"), dtype=np.float32) / 255.0
 
 
+def write_png(path: str | os.PathLike, array: np.ndarray) -> None:
+    """Write a uint16 (H, W) or uint8 (H, W, 3) array as PNG, atomically, at :data:`PNG_COMPRESS_LEVEL`."""
+    with atomic_path(path) as tmp:
+        Image.fromarray(array).save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+
+
 def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
     """Write a float (H, W, 3) image in [0, 1] as 8-bit PNG or JPEG (by suffix)."""
     arr = np.clip(np.round(np.asarray(image) * 255.0), 0, 255).astype(np.uint8)
@@ -120,8 +126,7 @@ def write_kitti_disparity(path: str | os.PathLike, disparity: np.ndarray,
         raise ValueError("disparity above 255.996 px does not fit a KITTI PNG")
     p = np.zeros(d.shape, dtype=np.uint16)
     p[ok] = np.clip(np.round(d[ok] * 256.0), 1, 65535).astype(np.uint16)
-    with atomic_path(path) as tmp:
-        Image.fromarray(p).save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    write_png(path, p)
 
 
 def write_kitti_depth(path: str | os.PathLike, depth: np.ndarray, valid: np.ndarray | None = None) -> None:
@@ -338,9 +343,7 @@ def colorize_error(pred: np.ndarray, target: np.ndarray, valid: np.ndarray, abs_
 def write_color_disparity(path: str | os.PathLike, disparity: np.ndarray,
                           valid: np.ndarray | None = None, max_disp: float | None = None) -> None:
     """Write the colourised disparity as an 8-bit RGB PNG."""
-    rgb = colorize_disparity(disparity, valid, max_disp)
-    with atomic_path(path) as tmp:
-        Image.fromarray(rgb, "RGB").save(tmp, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+    write_png(path, colorize_disparity(disparity, valid, max_disp))
 
 
 # ----------------------------------------------------------------------------------------------

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image
 from tqdm import tqdm
 
 from ragstereo.core.files import make_folder, open_append, write_text
@@ -255,9 +254,7 @@ def _stream_frame(model, frame: Frame, out: Path, device: torch.device, raw: lis
             row["epe"] = round(epe(d, gt, valid), 4)
             row["d1"] = round(d1_all(d, gt, valid), 4)
             make_folder(out / "error", out)
-            with formats.atomic_path(out / "error" / f"{frame.name}.png") as tmp:
-                Image.fromarray(formats.colorize_error(d, gt, valid)).save(tmp, format="PNG",
-                                                                           compress_level=formats.PNG_COMPRESS_LEVEL)
+            formats.write_png(out / "error" / f"{frame.name}.png", formats.colorize_error(d, gt, valid))
     if frame.scene is not None:
         row["true_scene"] = frame.scene
     return row, d
