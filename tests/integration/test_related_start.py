@@ -58,3 +58,26 @@ def test_the_option_on_the_command_line():
     assert parse().search.inherit_related is SMOKE.search.inherit_related
     with pytest.raises(SystemExit):
         parse("--inherit-related", "--no-inherit-related")
+
+
+def test_separate_networks_with_the_related_start_are_expert_gates_experts(stream, weight_hashes):
+    """No search, no growth and the related start: each scene's network is the one Expert Gate trains
+    (initialised from the most related expert, the same training seed), where Expert Gate does not distil."""
+    from types import SimpleNamespace
+
+    from ragstereo.continual.strategies import RAG, ExpertGate
+    from ragstereo.nn.network import StereoNet, load_from
+
+    torch.manual_seed(3)
+    base = StereoNet(SMOKE.net)  # stands for a pretrained base: both methods start from it
+    init = SimpleNamespace(base=base, supernet=None, base_weights=lambda net: load_from(net, base) or net)
+    preset = replace(SMOKE, search=replace(SMOKE.search, epochs=0, inherit_related=True),
+                     growth=replace(SMOKE.growth, epochs=0), train=replace(SMOKE.train, steps=2),
+                     baselines=replace(SMOKE.baselines, relatedness=float("inf")))  # Expert Gate never distils
+    context = lambda: StrategyContext(preset, torch.device("cpu"), seed=0, progress=False, init=init)
+    rag, gate = RAG(context()), ExpertGate(context())
+    for index, scene in enumerate(stream[:3]):
+        rag_log, gate_log = rag.learn(scene, index), gate.learn(scene, index)
+        if index:
+            assert rag_log["related"]["scene"] == gate_log["initialised_from"] and not gate_log["distilled"]
+        assert weight_hashes(rag.model.scene_units(index)) == weight_hashes(gate.bank.scene_units(index))
