@@ -58,6 +58,10 @@ def test_the_option_on_the_command_line():
     assert parse().search.inherit_related is SMOKE.search.inherit_related
     with pytest.raises(SystemExit):
         parse("--inherit-related", "--no-inherit-related")
+    assert parse("--inherit-related", "--related-units", "whole").search.related_units == "whole"
+    assert parse("--inherit-related").search.related_units == "shared"
+    with pytest.raises(ValueError, match="needs --inherit-related"):
+        parse("--related-units", "whole")
 
 
 def test_separate_networks_with_the_related_start_are_expert_gates_experts(stream, weight_hashes):
@@ -81,3 +85,27 @@ def test_separate_networks_with_the_related_start_are_expert_gates_experts(strea
         if index:
             assert rag_log["related"]["scene"] == gate_log["initialised_from"] and not gate_log["distilled"]
         assert weight_hashes(rag.model.scene_units(index)) == weight_hashes(gate.bank.scene_units(index))
+
+
+@pytest.mark.parametrize("mode", ["shared", "whole"])
+def test_a_unit_of_another_cell_mixes_the_related_units_tensors_only_when_shared(stream, mode):
+    import random
+
+    from ragstereo.nn.genotype import random_genotype
+
+    ltg = _strategy(True, steps=1)  # trained: no tensor of the first scene's is still at its initial value
+    ltg.context.preset = replace(ltg.context.preset, search=replace(ltg.context.preset.search, related_units=mode))
+    ltg.learn(stream[0], 0)  # the base genotype
+    other = random_genotype(random.Random(1), max_skip=2)
+    assert other.feature != BASE_GENOTYPE.feature and other.matching != BASE_GENOTYPE.matching
+    old = ltg.model.scene_units(0)
+    units, _ = ltg._initial_units(other, None, {"scene": 0, "errors": [0.0]})
+    for name, unit in units.items():
+        theirs, mine = old[name].state_dict(), unit.state_dict()
+        copied = [k for k, v in mine.items() if k in theirs and torch.equal(v, theirs[k])]
+        if "_cell" not in name:  # a stem or the head: the same module, copied whole either way
+            assert copied == list(mine), name
+        elif mode == "whole":  # one source per unit: none of the other cell's tensors
+            assert not [k for k in copied if "running" not in k and "num_batches" not in k], name
+        else:
+            assert copied, name

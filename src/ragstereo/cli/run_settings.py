@@ -106,6 +106,10 @@ def _search_options(p: argparse.ArgumentParser) -> None:
                          "scene where they share a tensor (relatedness by the plain autoencoders, as Expert Gate)")
     related.add_argument("--no-inherit-related", dest="inherit_related", action="store_const", const=False,
                          help="new units start from the supernet and the pretrained base only")
+    p.add_argument("--related-units", dest="related_units", choices=["shared", "whole"],
+                   help="with --inherit-related: copy every tensor a unit shares with the related scene's (shared, "
+                   "the default; a cell of another genotype then mixes two weight sets) or a unit whole where its "
+                   "cell is the related unit's, else none (whole: one source per unit)")
     p.add_argument("--guard-steps", type=number(int, at_least=0), help="cell search: a derived genotype replaces "
                    "the base one only if it validates better after this many training steps, both from their "
                    "inherited weights (0: always take the derived one; default: the preset's)")
@@ -203,7 +207,8 @@ def _search_overrides(args, search):
     from dataclasses import replace
 
     own = {k: getattr(args, a) for k, a in (("epochs", "search_epochs"), ("guard_steps", "guard_steps"),
-                                            ("inherit_related", "inherit_related"), ("method", "search_method"),
+                                            ("inherit_related", "inherit_related"), ("related_units", "related_units"),
+                                            ("method", "search_method"),
                                             ("candidates", "search_candidates"), ("scoring", "search_scoring"))
            if getattr(args, a, None) is not None}
     if getattr(args, "no_inherit", False):
@@ -214,6 +219,8 @@ def _search_overrides(args, search):
         if getattr(args, "max_skip", None) is not None and args.no_skip_cap:
             raise ValueError("--max-skip and --no-skip-cap contradict each other")
         own["max_skip"] = None if args.no_skip_cap else args.max_skip
+    if "related_units" in own and not own.get("inherit_related", search.inherit_related):
+        raise ValueError("--related-units says how new units start from the related scene's: it needs --inherit-related")
     return replace(search, **_loop_overrides(args), **own)
 
 

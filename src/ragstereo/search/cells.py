@@ -32,6 +32,7 @@ from ragstereo.train.trainer import (JsonlLog, TrainConfig, Trainer, TrainTarget
 EDGE_RANKINGS = ("non-skip", "max")
 SEARCH_METHODS = ("mdenas", "forward")
 SCORINGS = ("d1", "epe")
+RELATED_UNITS = ("shared", "whole")
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,10 @@ class SearchConfig(MdenasConfig):
     inherit_base: bool = True       # with a pretrained start, a scene that keeps the base genotype takes the base
     inherit_related: bool = False   # from the second scene on, what the most related earlier scene's units share
                                     # with them comes from those (Expert Gate's warm start)
+    related_units: str = "shared"   # with inherit_related: shared (every tensor of the same name and shape, so a
+                                    # cell of another genotype mixes two weight sets) | whole (a unit is copied whole
+                                    # where its cell is the related unit's, stems and head always; else it keeps its
+                                    # own start: one source per unit)
     guard_steps: int = 0            # > 0: a derived genotype replaces the base one only if it validates better
                                     # after this many training steps, both from their inherited weights (search.guard)
     method: str = "mdenas"          # mdenas (the paper's multinomial search) | forward (search.forward: the pool
@@ -64,6 +69,8 @@ class SearchConfig(MdenasConfig):
             raise ValueError("guard_steps must be 0 or more")
         if self.method not in SEARCH_METHODS:
             raise ValueError(f"search method must be one of {SEARCH_METHODS}, got {self.method!r}")
+        if self.related_units not in RELATED_UNITS:
+            raise ValueError(f"related_units must be one of {RELATED_UNITS}, got {self.related_units!r}")
         if self.scoring not in SCORINGS:
             raise ValueError(f"search scoring must be one of {SCORINGS}, got {self.scoring!r}")
         if self.candidates < 1 or self.rescore < 1 or self.calibration_pairs < 1:

@@ -138,13 +138,29 @@ class RAG(Strategy):
     def _initial_units(self, genotype, supernet, related: dict | None = None) -> tuple[dict, dict | None]:
         """New units of ``genotype`` with their starting weights, and per unit the number of tensors
         taken from the pretrained base (None where none were). With ``related`` (see :meth:`_most_related`)
-        every tensor a unit shares with that scene's unit of its layer comes from there last."""
+        every tensor a unit shares with that scene's unit of its layer comes from there last
+        (``search.related_units`` "shared"), or, with "whole", a unit whose module is that unit's (a stem, the
+        head, a cell of the same genotype) is copied whole and any other keeps its start."""
         units, inherited = self._start_units(genotype, supernet)
         if related is not None:
+            whole = self.context.preset.search.related_units == "whole"
             old = self.model.scene_units(related["scene"])
             for name, unit in units.items():
-                inherit_shared(unit, old[name])
+                if not whole:
+                    inherit_shared(unit, old[name])
+                elif self._same_structure(name, related["scene"], genotype):
+                    unit.load_state_dict(old[name].state_dict())
         return units, inherited
+
+    def _same_structure(self, layer: str, scene: int, genotype) -> bool:
+        """Whether a unit of ``layer`` built from ``genotype`` is the module that scene ``scene`` runs there:
+        always for a stem or head, for a cell where its part's genotype is that unit's."""
+        if "_cell" not in layer:
+            return True
+        k = self.model.paths[scene][self.model.layers.index(layer)]
+        theirs = self.model.scene_genotypes[self.model.genotypes[layer][k]]
+        part = layer.split("_")[0]
+        return theirs.part(part) == genotype.part(part)
 
     def _start_units(self, genotype, supernet) -> tuple[dict, dict | None]:
         """New units from the searched supernet and the pretrained start (see :meth:`_initial_units`)."""
