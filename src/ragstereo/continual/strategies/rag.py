@@ -31,7 +31,7 @@ from dataclasses import replace
 
 from ragstereo.continual.strategies.base import Strategy, StrategyContext
 from ragstereo.data.benchmarks import Scene
-from ragstereo.nn.cell import inherit_shared, inherit_weights
+from ragstereo.nn.cell import Cell, inherit_shared, inherit_weights
 from ragstereo.nn.genotype import BASE_GENOTYPE
 from ragstereo.nn.growing import GrowingNet
 from ragstereo.nn.network import StereoNet, count_parameters
@@ -148,19 +148,9 @@ class RAG(Strategy):
             for name, unit in units.items():
                 if not whole:
                     inherit_shared(unit, old[name])
-                elif self._same_structure(name, related["scene"], genotype):
+                elif not isinstance(unit, Cell) or unit.nodes == old[name].nodes:  # the same module
                     unit.load_state_dict(old[name].state_dict())
         return units, inherited
-
-    def _same_structure(self, layer: str, scene: int, genotype) -> bool:
-        """Whether a unit of ``layer`` built from ``genotype`` is the module that scene ``scene`` runs there:
-        always for a stem or head, for a cell where its part's genotype is that unit's."""
-        if "_cell" not in layer:
-            return True
-        k = self.model.paths[scene][self.model.layers.index(layer)]
-        theirs = self.model.scene_genotypes[self.model.genotypes[layer][k]]
-        part = layer.split("_")[0]
-        return theirs.part(part) == genotype.part(part)
 
     def _start_units(self, genotype, supernet) -> tuple[dict, dict | None]:
         """New units from the searched supernet and the pretrained start (see :meth:`_initial_units`)."""
