@@ -18,8 +18,9 @@ compares runs on the same machine at the same time. ``--stream N`` also times ``
 with the shipped base over N frames of 375 x 1242 (this tree only): frames per second after the
 first frame. ``--predict N`` times ``ragstereo predict`` on a 375 x 1242 pair (the Middlebury Motorcycle
 pair resized, or textured noise without scikit-image) in N fresh processes each, with its defaults and
-with ``--scale 1``, beside ``python -c "import torch"``: wall time, the network's passes as printed, and
-the rest (start-up, loading, reading and writing).
+with ``--scale 1``, each on onnxruntime (the default engine for the shipped base) and on PyTorch,
+beside ``python -c "import torch"`` and ``ragstereo --help``: wall time, the network's passes as
+printed, and the rest (start-up, loading, reading and writing).
 """
 
 from __future__ import annotations
@@ -210,8 +211,13 @@ def measure_predict(runs: int) -> list[tuple[str, list[float], list[float]]]:
         left, right = _kitti_sized_pair(Path(tmp))
         predict = [sys.executable, "-m", "ragstereo.cli", "predict", "--left", str(left), "--right", str(right),
                    "--out", str(Path(tmp) / "out.png")]
+        torch_engine = ["--engine", "torch"]
         jobs = (("python -c 'import torch'", [sys.executable, "-c", "import torch"]),
-                ("predict (defaults: the scale chosen)", predict), ("predict --scale 1", predict + ["--scale", "1"]))
+                ("ragstereo --help", [sys.executable, "-m", "ragstereo.cli", "--help"]),
+                ("predict (defaults: the scale chosen, onnxruntime)", predict),
+                ("predict --engine torch", predict + torch_engine),
+                ("predict --scale 1 (onnxruntime)", predict + ["--scale", "1"]),
+                ("predict --scale 1 --engine torch", predict + ["--scale", "1"] + torch_engine))
         for label, cmd in jobs:
             walls, passes = [], []
             for _ in range(runs):
@@ -305,7 +311,7 @@ def main() -> None:
           + "".join(f" | {'x'.join(map(str, sz)):>27s}{vs}" for sz in sizes) + " | peak MB")
     with tempfile.TemporaryDirectory() as tmp:
         old_src = _export(args.against, Path(tmp)) if args.against else None
-        for preset in args.presets.split(","):
+        for preset in filter(None, args.presets.split(",")):  # --presets "" measures only what is asked below
             for precision in args.precisions.split(","):
                 job = f"{preset}:{precision}"
                 base = _child(job, args, old_src) if old_src else None

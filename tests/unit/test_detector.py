@@ -54,12 +54,16 @@ def test_the_head_learns_a_scenes_boxes_from_features_and_disparity():
         disparity[0][one > 0.1] = 300.0 / obj.location[2]
     head = DetectionHead(12, len(CLASSES), maxdisp=36)
     optimizer = torch.optim.Adam(head.parameters(), lr=1e-2)
+    # decayed: at a constant 1e-2 the last steps oscillate (the depths decoded after step 300 were 15/25 m on
+    # one host and 19/32 m on another); decayed, they settle at 15.0/25.0 on both
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, 300)
     losses = []
     for _ in range(300):
         loss = detection_loss(head(features, disparity), batch, CLASSES)
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
+        schedule.step()
         losses.append(loss.item())
     assert losses[-1] < 0.2 * losses[0]
     with torch.no_grad():

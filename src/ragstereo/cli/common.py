@@ -134,6 +134,6 @@ def load_stream(name: str, data_root, preset: str, seed: int):
 
 
 def model_dir(path: Path) -> Path:
-    from ragstereo.inference.model import model_folder
+    from ragstereo.core.checkpoint import model_folder
 
     return model_folder(path)

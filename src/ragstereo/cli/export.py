@@ -27,10 +27,10 @@ def cmd_export(args: argparse.Namespace) -> int:
     from ragstereo.core.locks import folder_lock
     from ragstereo.inference.model import load_model
 
-    model, _ = load_model(model_dir(args.model), "cpu")
+    model, saved = load_model(model_dir(args.model), "cpu")
     scenes = model.paths if args.all_scenes else args.scene
     with folder_lock(args.out, "export folder"):
-        manifest = export_model(model, args.out, scenes, args.size)
+        manifest = export_model(model, args.out, scenes, args.size, weights=saved.get("weights"))
     print(f"wrote {', '.join(manifest['paths'].values())} and manifest.json to {args.out} "
           f"(inputs: H and W multiples of {manifest['stride']})")
     if not args.no_check:

@@ -32,6 +32,12 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
     scale_option(p, "; --max-pixels and --strip-rows then count the resized pair", auto=True)
     refine_options(p)
     camera_options(p)
+    p.add_argument("--engine", choices=["auto", "torch", "onnxruntime"], default="auto", help="what runs the network: "
+                   "auto (default) runs a model folder's ONNX export (MODEL/onnx, from `ragstereo export`; the shipped "
+                   "base has one) on onnxruntime, which starts 1-2 s sooner than PyTorch, where that export was made "
+                   "from the model's weights, nothing asked for needs PyTorch (--refine, --bf16, --strip-rows, --scene, "
+                   "a GPU, a detector, a routed model) and the network runs the pair at under about 0.7 megapixels "
+                   "(above, PyTorch's quicker forward pass wins); else PyTorch. -v says why PyTorch ran")
 
 
 def scale_option(p: argparse.ArgumentParser, more: str = "", auto: bool = False) -> None:
@@ -95,17 +101,26 @@ def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> s
 def cmd_predict(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ragstereo.inference.api import load_model
     from ragstereo.data import formats
-    from ragstereo.inference.tiling import STRIP_OVERLAP
+    from ragstereo.inference.shipped import shipped_base_model
 
-    api = load_model(model_dir(args.model) if args.model else "pretrained", resolve_device(args.device))
-    model, manifest, device = api.network, api.manifest, api.device
-    task = task_of(model.config)
-    if task.output == "boxes":
-        from ragstereo.cli.predict_boxes import predict_boxes
+    folder = model_dir(args.model) if args.model else shipped_base_model()
+    engine, why = choose_engine(args, folder)
+    if engine == "torch":
+        from ragstereo.inference.api import load_model
 
-        return predict_boxes(api, args)
+        api = load_model(folder, resolve_device(args.device))
+        model, manifest, where = api.network, api.manifest, str(api.device)
+        if task_of(model.config).output == "boxes":
+            from ragstereo.cli.predict_boxes import predict_boxes
+
+            return predict_boxes(api, args)
+    else:
+        from ragstereo.core.checkpoint import read_manifest
+        from ragstereo.inference.onnx_predict import OnnxStereo
+
+        api, model, manifest, where = OnnxStereo(engine), None, read_manifest(folder), "cpu, onnxruntime"
+    task = task_of(manifest["model"]["config"].get("task", "stereo"))
     camera = resolve_camera(args)
     if args.right is None and task.views == 2:
         raise ValueError("--right is required: a stereo model needs both views (only a depth model reads the left alone)")
@@ -126,10 +141,13 @@ def cmd_predict(args: argparse.Namespace) -> int:
     outputs = [out, colour] + ([out.with_name(out.stem + "_depth.npy"), out.with_suffix(".ply")] if camera else [])
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
-    disp = api.predict(left, right, scene=args.scene, scale=args.scale, refine=args.refine, refine_lr=args.refine_lr,
-                       bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels)
+    if model is None:
+        disp = api.predict(left, right, scale=args.scale, max_pixels=args.max_pixels)
+    else:
+        disp = api.predict(left, right, scene=args.scene, scale=args.scale, refine=args.refine, refine_lr=args.refine_lr,
+                           bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels)
     (height, width), rows, seconds, scale = api.last.size, api.last.strip_rows, api.last.seconds, api.last.scale
-    note = _path_note(model)
+    note = "" if model is None else _path_note(model)
     if api.last.chosen and api.last.estimate is not None:
         note += f"; scale {scale:.2f} chosen (a coarse pass estimates disparities up to {api.last.estimate:.0f} px)"
     elif scale != 1:
@@ -137,20 +155,43 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if args.refine:
         note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
     if rows is not None:
+        from ragstereo.inference.tiling import STRIP_OVERLAP
+
         note += f"; in {-(-height // rows)} strips of {rows} rows (each reading {STRIP_OVERLAP} more above and below)"
+    if why and args.verbose:
+        note += f"; on PyTorch: {why}"
     formats.write_disparity(out, disp, fmt=fmt)  # a depth model's metres: the PNG code of KITTI depth is the same
     if task.output == "depth":
         formats.write_color_disparity(colour, 1.0 / np.maximum(disp, 1e-3), max_disp=1.0)  # inverse depth: near is warm
         print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, depth {disp.min():.2f}..{disp.max():.2f} m, "
-              f"{seconds * 1000:.0f} ms on {device}{note})")
+              f"{seconds * 1000:.0f} ms on {where}{note})")
         return 0
     reach = manifest["model"]["config"]["maxdisp"] / scale  # the largest disparity it can answer
     formats.write_color_disparity(colour, disp, max_disp=reach)
     depth = write_depth(out, disp, left, camera, args.edge_threshold) if camera is not None else ""
     print(f"wrote {out} and {colour} ({disp.shape[1]}x{disp.shape[0]}, disparity {disp.min():.2f}..{disp.max():.2f} px, "
-          f"{seconds * 1000:.0f} ms on {device}{note}){depth}")
+          f"{seconds * 1000:.0f} ms on {where}{note}){depth}")
     print(saturation_hint(disp, reach, scale), end="")
     return 0
+
+
+def choose_engine(args: argparse.Namespace, folder: Path):
+    """What runs ``predict``: ``"torch"`` and, where onnxruntime was possible but is not used, why
+    (empty where torch was asked for); or the export (:class:`~ragstereo.inference.onnx_predict.Graph`)
+    and an empty string. ``--engine onnxruntime`` where it cannot run is an error saying why."""
+    if args.engine == "torch":
+        return "torch", ""
+    from ragstereo.data.formats import image_size
+    from ragstereo.inference.onnx_predict import exported_graph, why_not
+
+    graph, reason = exported_graph(folder)
+    width, height = image_size(args.left, args.max_pixels)
+    options = {"refine": args.refine, "bf16": args.bf16, "strip_rows": args.strip_rows, "scene": args.scene,
+               "device": args.device, "scale": args.scale}
+    why = why_not(options, graph, reason, height, width, quickest=args.engine == "auto")
+    if why and args.engine == "onnxruntime":
+        raise ValueError(f"--engine onnxruntime cannot run this: {why}")
+    return ("torch", why) if why else (graph, "")
 
 
 def saturation_hint(disp, reach: float, scale: float, share: float = 0.02) -> str:

@@ -12,14 +12,15 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import torch
 from safetensors import SafetensorError, safe_open
-from safetensors.torch import load_file, save_file
 
 import ragstereo
 from ragstereo.core.files import checked_target, file_mode
+
+if TYPE_CHECKING:
+    import torch
 
 FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
@@ -27,6 +28,21 @@ MANIFEST = "manifest.json"
 
 class CheckpointError(ValueError):
     """A checkpoint folder is missing, incomplete or of an unknown format."""
+
+
+def save_file(tensors: dict, path, metadata: dict | None = None) -> None:
+    """safetensors' writer for PyTorch tensors, imported when first used: reading a manifest (as
+    ``predict`` on onnxruntime does) needs no PyTorch."""
+    from safetensors.torch import save_file as write
+
+    write(tensors, path, metadata=metadata)
+
+
+def load_file(path) -> dict:
+    """safetensors' reader for PyTorch tensors, imported when first used (see :func:`save_file`)."""
+    from safetensors.torch import load_file as read
+
+    return read(path)
 
 
 def model_digest(manifest: dict[str, Any]) -> str:
@@ -115,3 +131,9 @@ def load_checkpoint(directory: str | os.PathLike) -> tuple[dict[str, Any], dict[
         raise CheckpointError(f"{directory}: the manifest's model section is not the one its weights were saved "
                               "with (edited after saving?)")
     return manifest, tensors
+
+
+def model_folder(path: str | os.PathLike) -> Path:
+    """The checkpoint folder of ``path``: a run (or learn) folder's ``model/``, else ``path`` itself."""
+    path = Path(path)
+    return path / "model" if (path / "model" / "manifest.json").is_file() else path

@@ -40,14 +40,14 @@ class FormatError(ValueError):
         self.reason = reason
 
 
-def _open_image(path: str | os.PathLike, max_pixels: int | None = None) -> Image.Image:
+def _open_image(path: str | os.PathLike, max_pixels: int | None = None, decode: bool = True) -> Image.Image:
     path = Path(path)
     if not path.is_file():
         raise FormatError(path, "a folder, not an image file" if path.is_dir() else "no such file")
     try:
         img = Image.open(path)
         size = img.size
-        if max_pixels is None or size[0] * size[1] <= max_pixels:  # from the header, before decoding
+        if decode and (max_pixels is None or size[0] * size[1] <= max_pixels):  # from the header, before decoding
             img.load()
     except UnidentifiedImageError as exc:
         raise FormatError(path, "not an image file (corrupt or unknown format)") from exc
@@ -63,6 +63,11 @@ def _open_image(path: str | os.PathLike, max_pixels: int | None = None) -> Image
 
 # ----------------------------------------------------------------------------------------------
 # Stereo images
+
+
+def image_size(path: str | os.PathLike, max_pixels: int | None = None) -> tuple[int, int]:
+    """(width, height) of an image file, read from its header (the errors of :func:`read_image`)."""
+    return _open_image(path, max_pixels, decode=False).size
 
 
 def read_image(path: str | os.PathLike, max_pixels: int | None = None) -> np.ndarray:

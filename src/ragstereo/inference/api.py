@@ -12,7 +12,6 @@
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,21 +22,9 @@ from ragstereo.inference.model import ContinualModel, load_model as load_checkpo
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
+from ragstereo.inference.sizing import Prediction
 from ragstereo.tasks.task import task_of
 from ragstereo.train.precision import precision
-
-
-@dataclass
-class Prediction:
-    """What one :meth:`Model.predict` ran: the network's input size, the strips (None: whole), seconds,
-    the scale, and where :meth:`Model.predict` chose it, the coarse estimate of the largest disparity."""
-
-    size: tuple[int, int]
-    strip_rows: int | None
-    seconds: float
-    scale: float = 1.0
-    estimate: float | None = None
-    chosen: bool = False
 
 
 class Model:

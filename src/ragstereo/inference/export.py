@@ -21,6 +21,7 @@ import torch
 
 from ragstereo.core.files import atomic_path, checked_name
 from ragstereo.inference.model import ContinualModel
+from ragstereo.nn.network import inference_bytes
 from ragstereo.tasks.task import task_of
 
 
@@ -94,9 +95,11 @@ def export_router(model: ContinualModel, file: str | os.PathLike, size: tuple[in
 
 
 def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str] | None = None,
-                 size: tuple[int, int] = (48, 96)) -> dict:
+                 size: tuple[int, int] = (48, 96), weights: str | None = None) -> dict:
     """Export the paths of ``scenes`` (default: the path the model runs when no scene is given, or
-    every scene's when it routes) into ``out``; returns the manifest written beside them."""
+    every scene's when it routes) into ``out``; returns the manifest written beside them. ``weights``
+    (the model manifest's weights file, named by its digest) is recorded: ``predict`` runs an export
+    inside the model folder on onnxruntime only while it names the model's current weights."""
     out = Path(out)
     names = model.paths
     if scenes is None:
@@ -123,7 +126,10 @@ def export_model(model: ContinualModel, out: str | os.PathLike, scenes: list[str
                           "(pad bottom and right by replication, crop the output)",
                 "output": f"{task.output}: float32 (1, H, W) in {'metres' if task.unit == 'm' else 'pixels'}"
                           + ("" if task.views == 2 else " (the right input is not read)"),
-                "routing": "one path"}
+                "routing": "one path", "weights": weights}
+    if task.name == "stereo":  # a stereo forward's memory is linear in the padded pixels (predict's check)
+        stride = model.config.stride
+        manifest["bytes_per_pixel"] = inference_bytes(model.config, stride, stride) / stride ** 2
     if model.routed and set(scenes) == set(names):  # every path is there for the router to pick from
         export_router(model, out / "router.onnx", size)
         calibration = model.router().calibration

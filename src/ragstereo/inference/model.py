@@ -4,12 +4,11 @@ interface (:class:`ContinualModel`) every loaded model has."""
 from __future__ import annotations
 
 import os
-from pathlib import Path
 
 import torch
 
 from ragstereo.core.files import checked_name
-from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, model_folder, save_checkpoint  # noqa: F401
 from ragstereo.nn.genotype import Genotype
 from ragstereo.nn.experts import ExpertBank
 from ragstereo.nn.growing import GrowingNet
@@ -258,12 +257,6 @@ def load_model(directory: str | os.PathLike, device: torch.device | str = "cpu")
         except ValueError as exc:
             raise CheckpointError(f"{directory}: the manifest's {exc}") from None
     return model.to(device).eval(), manifest
-
-
-def model_folder(path: str | os.PathLike) -> Path:
-    """The checkpoint folder of ``path``: a run (or learn) folder's ``model/``, else ``path`` itself."""
-    path = Path(path)
-    return path / "model" if (path / "model" / "manifest.json").is_file() else path
 
 
 def model_scenes(manifest: dict) -> list[str]:

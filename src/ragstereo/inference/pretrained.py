@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
+from ragstereo.inference.shipped import PRETRAINED, shipped_base_model  # noqa: F401 (re-exported)
 from ragstereo.nn.network import NetConfig, StereoNet, load_from
 
 
@@ -61,9 +62,6 @@ class Initialisation:
         return net
 
 
-PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"  # shipped ``ragstereo pretrain`` folders, one per preset
-
-
 def shipped_pretrained(config: NetConfig) -> Path | None:
     """The shipped pretraining folder (``PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
     folders = sorted(p for p in PRETRAINED.iterdir() if p.is_dir()) if PRETRAINED.is_dir() else []
@@ -93,11 +91,3 @@ def resolve_initialisation(spec: str | os.PathLike, config: NetConfig) -> Initia
             raise CheckpointError(f"no shipped pretrained weights named {folder.name!r}")
         return Initialisation(folder, config, name=spec)
     return Initialisation(spec, config)
-
-
-def shipped_base_model() -> Path:
-    """The shipped base network's model folder (what ``predict`` runs without ``--model``)."""
-    folders = sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []
-    if not folders:
-        raise CheckpointError("no pretrained model ships with this installation; pass --model")
-    return folders[0].parent

@@ -2,24 +2,13 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import numpy as np
 import torch
 
 from ragstereo.inference.model import ContinualModel
+from ragstereo.inference.sizing import (MAX_UPSCALE, MIN_SIDE, PROBE_QUANTILE, PROBE_SCALE,  # noqa: F401 (re-exported)
+                                        UPSCALE_PIXELS, available_memory, check_min_size, finite_answer,
+                                        probe_scale, probe_step, scale_for, scaled_size)
 from ragstereo.nn.network import NetConfig, inference_bytes
-
-
-def available_memory() -> int | None:
-    """MemAvailable of /proc/meminfo in bytes (None where there is no such file)."""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        return None
-    return None
 
 
 # Rows each strip reads beyond the rows it answers for, above and below. The Matching Net's 1/12 level
@@ -54,24 +43,6 @@ def plan_strips(config: NetConfig, height: int, width: int, max_pixels: int | No
     return fits[-1]
 
 
-def finite_answer(answer: np.ndarray, suspect: str | None = None) -> np.ndarray:
-    """``answer`` where every value is finite; else a ValueError (``suspect`` names the likely cause)."""
-    if not np.isfinite(answer).all():
-        hint = f" (the {suspect.replace('_', '-')} too large?)" if suspect else ""
-        raise ValueError(f"the network answered NaN or infinite values on {int((~np.isfinite(answer)).sum())} "
-                         f"pixels{hint}; nothing is written")
-    return answer
-
-
-MIN_SIDE = 16  # px: below it the cost volume has no room for a disparity, and every answer is made up
-
-
-def check_min_size(height: int, width: int) -> None:
-    """Refuse a pair too small to match (either side under ``MIN_SIDE`` px)."""
-    if min(height, width) < MIN_SIDE:
-        raise ValueError(f"a {width} x {height} pair is too small to match: both sides need at least {MIN_SIDE} px")
-
-
 def check_size(config, height: int, width: int, max_pixels: int | None) -> None:
     """Refuse a pair that cannot run whole (``stream`` runs every frame whole): one under ``MIN_SIDE``,
     one over ``max_pixels``, or one that :func:`plan_strips` would split for this machine's memory."""
@@ -104,11 +75,6 @@ def forward_in_strips(model: ContinualModel, left: torch.Tensor, right: torch.Te
     return out
 
 
-def scaled_size(height: int, width: int, scale: float) -> tuple[int, int]:
-    """The size :func:`rescaled` runs a ``height`` x ``width`` pair at (at least 1 x 1)."""
-    return max(1, round(height * scale)), max(1, round(width * scale))
-
-
 def rescaled(predict, scale: float, disparity: bool = True):
     """A predictor that runs ``predict`` on the pair resized by ``scale`` (bilinear, antialiased when
     shrinking) and answers at the input size: the answer upsampled bilinearly and, for disparities,
@@ -132,15 +98,6 @@ def rescaled(predict, scale: float, disparity: bool = True):
     return run
 
 
-PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale (or larger, below)
-PROBE_QUANTILE = 0.95   # its estimate: this quantile of the coarse answer (0.995 caught a 3 % patch the
-                       # quarter-size pass had answered at its ceiling, 125 px, on Motorcycle at full size, true 60)
-PROBE_MIN_SIDE = 48    # the probe runs at the smallest scale from PROBE_SCALE up that gives it this many rows and columns
-FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
-MAX_UPSCALE = 2.5      # a pair whose disparities fill less of the range is enlarged, at most this much,
-UPSCALE_PIXELS = 200_000  # and never past this many pixels (about 1 s of the shipped base on 2 cores)
-
-
 def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
     """The scale to run ``predict`` (a network answering up to ``maxdisp`` px) at on this pair, and the
     coarse estimate of its disparity range (the :data:`PROBE_QUANTILE` quantile, px at the input size;
@@ -151,16 +108,13 @@ def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int)
     its error is about the same in its own pixels at every scale (the shipped base on Motorcycle at quarter
     size: 1.87 px at scale 1, 0.93 px at 2.2), so in the input's pixels it shrinks by the scale."""
     height, width = left.shape[-2:]
-    probe = max(PROBE_SCALE, PROBE_MIN_SIDE / min(height, width))
-    if probe > 1 or width <= maxdisp:  # too small to probe
+    probe = probe_scale(height, width, maxdisp)
+    if probe is None:
         return 1.0, None
     with torch.inference_mode():
         coarse = rescaled(predict, probe)(left, right).float()
-    estimate = float(torch.quantile(coarse.flatten()[:: max(1, coarse.numel() // 100_000)], PROBE_QUANTILE))
-    fill = FILL * maxdisp / max(estimate, 1e-3)
-    if fill < 1:
-        return max(probe, fill), estimate
-    return max(1.0, min(fill, MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5)), estimate
+    estimate = float(torch.quantile(coarse.flatten()[:: probe_step(coarse.numel())], PROBE_QUANTILE))
+    return scale_for(estimate, height, width, maxdisp, probe), estimate
 
 
 def auto_scaled(predict, maxdisp: int):
