@@ -128,10 +128,10 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     import yaml
 
     from ragstereo.data import formats
-    from ragstereo.inference import pretrained as models
+    from ragstereo.inference import pretrained as models, shipped
     from ragstereo.continual.presets import get_preset
 
-    monkeypatch.setattr(models, "PRETRAINED", tmp_path / "shipped")
+    monkeypatch.setattr(shipped, "PRETRAINED", tmp_path / "shipped")
     left, right = tmp_path / "l.png", tmp_path / "r.png"
     image = (np.random.default_rng(0).random((24, 36, 3)) * 255).astype(np.uint8)
     formats.write_image(left, image), formats.write_image(right, image)

@@ -6,7 +6,8 @@ import os
 from pathlib import Path
 
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
-from ragstereo.inference.shipped import PRETRAINED, shipped_base_model  # noqa: F401 (re-exported)
+from ragstereo.inference import shipped
+from ragstereo.inference.shipped import shipped_base_model  # noqa: F401 (re-exported)
 from ragstereo.nn.network import NetConfig, StereoNet, load_from
 
 
@@ -63,8 +64,8 @@ class Initialisation:
 
 
 def shipped_pretrained(config: NetConfig) -> Path | None:
-    """The shipped pretraining folder (``PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
-    folders = sorted(p for p in PRETRAINED.iterdir() if p.is_dir()) if PRETRAINED.is_dir() else []
+    """The shipped pretraining folder (``shipped.PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
+    folders = sorted(p for p in shipped.PRETRAINED.iterdir() if p.is_dir()) if shipped.PRETRAINED.is_dir() else []
     for folder in folders:
         if not (folder / "base" / "model" / "manifest.json").is_file():
             continue
@@ -86,7 +87,7 @@ def resolve_initialisation(spec: str | os.PathLike, config: NetConfig) -> Initia
         folder = shipped_pretrained(config)
         return None if folder is None else Initialisation(folder, config, name=f"pretrained:{folder.name}")
     if spec.startswith("pretrained:"):
-        folder = PRETRAINED / spec.split(":", 1)[1]
+        folder = shipped.PRETRAINED / spec.split(":", 1)[1]
         if not (folder / "base" / "model" / "manifest.json").is_file():
             raise CheckpointError(f"no shipped pretrained weights named {folder.name!r}")
         return Initialisation(folder, config, name=spec)
