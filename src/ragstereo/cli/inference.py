@@ -36,7 +36,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "auto (default) runs a model folder's ONNX export (MODEL/onnx, from `ragstereo export`; the shipped "
                    "base has one) on onnxruntime, which starts 1-2 s sooner than PyTorch, where that export was made "
                    "from the model's weights, nothing asked for needs PyTorch (--refine, --bf16, --strip-rows, --scene, "
-                   "a GPU, a detector, a routed model) and the network runs the pair at under about 0.7 megapixels "
+                   "a GPU, a detector, a routed model) and the network runs the pair at under 0.5 megapixels "
                    "(above, PyTorch's quicker forward pass wins); else PyTorch. -v says why PyTorch ran")
 
 

@@ -26,10 +26,12 @@ from ragstereo.inference.sizing import (Prediction, available_memory, check_min_
                                         UPSCALE_PIXELS)
 
 GRAPHS = "onnx"  # the export's folder inside a model folder
-# Above this many pixels at the size the network runs PyTorch's quicker forward pass outweighs its slower
-# start: the shipped base's export on onnxruntime took 1.55 us a pixel more (2.03 against 1.31 s at 384 x 1248)
-# and started 1.1 s sooner (2 cores of an AMD EPYC, docs/results.md, "predict on onnxruntime").
-ONNX_MAX_PIXELS = 700_000
+# Above this many pixels at the size the network runs, PyTorch's quicker forward pass outweighs its slower
+# start: on 2 cores of an AMD EPYC the shipped base's export took 1.5-2.2 us a pixel more than PyTorch at
+# 384 x 1248 (2.03-2.56 against 1.31-1.49 s) and started 1.1-1.2 s sooner, so the two break even at about
+# 550-700 k pixels by two runs' figures (docs/results.md, "predict on onnxruntime"); a KITTI frame (384 x 1248
+# padded, 479 k pixels) still answers sooner on onnxruntime.
+ONNX_MAX_PIXELS = 500_000
 
 
 @dataclass(frozen=True)
