@@ -93,3 +93,44 @@ def test_evaluate_scores_a_detector_on_its_benchmark_with_kittis_ap(detection_ru
     assert "synthetic-objects test split" in printed and printed.count("AP3D loose") == 3 and printed.count("AP3D") == 6
     assert main(["evaluate", "--model", str(detection_runs / "rag"), "--preset", "smoke", "--scale", "0.5"]) == 2
     assert "own size" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_detector_pretrained_on_other_worlds_is_where_every_method_starts(tmp_path, capsys):
+    from dataclasses import replace
+
+    import torch
+    import yaml
+
+    from ragstereo.continual.presets import get_preset
+    from ragstereo.core.checkpoint import load_checkpoint
+    from ragstereo.data.benchmarks import load_benchmark, object_pretraining_source
+    from ragstereo.inference.pretrained import resolve_initialisation
+    from ragstereo.nn.network import StereoNet
+
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--task", "detection", "--preset", "smoke", "--steps", "2", "--pairs", "8",
+                 "--no-supernet", "--out", str(out), "--device", "cpu"]) == 0
+    assert "validation 100 - AP3D loose" in capsys.readouterr().out
+    manifest, saved = load_checkpoint(out / "base" / "model")
+    assert manifest["model"]["config"]["task"] == "detection" and any(k.startswith("units.detection_head.") for k in saved)
+    # its worlds are none of the benchmark's: the render seed is offset from the run's
+    frames = {r.left.read_bytes() for r in object_pretraining_source("smoke", 0, 8, progress=False).train}
+    benchmark = [r.left.read_bytes() for scene in load_benchmark("synthetic-objects", preset="smoke", progress=False)
+                 for r in scene.train + scene.test]
+    assert len(frames) == 6 and benchmark and not frames.intersection(benchmark)
+
+    config = replace(get_preset("smoke").net, task="detection")
+    init = resolve_initialisation(str(out), config)
+    net = init.base_weights(StereoNet(config))  # the head too: a detector's pretraining
+    assert all(torch.equal(net.state_dict()[k], v) for k, v in saved.items())
+    with pytest.raises(ValueError, match="another network"):
+        resolve_initialisation(str(out), get_preset("smoke").net)  # a stereo run cannot start from a detector
+
+    run = tmp_path / "run"
+    assert main(["run", "--task", "detection", "--preset", "smoke", "--method", "finetune", "--init", str(out),
+                 "--steps", "1", "--out", str(run), "--device", "cpu"]) == 0
+    assert yaml.safe_load((run / "config.yaml").read_text())["init"]["folder"] == str(out.resolve())
+    with pytest.raises(SystemExit):
+        main(["pretrain", "--task", "depth", "--preset", "smoke", "--out", str(tmp_path / "d")])
+

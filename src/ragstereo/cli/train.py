@@ -118,6 +118,11 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "weights shipped for the preset's network) or an earlier ragstereo pretrain folder (a "
                    "curriculum: e.g. synthetic-dots first, then synthetic-dots-surfaces); where that folder has no "
                    "weight pool, the pool starts from its base network (the base genotype's op on each edge)")
+    p.add_argument("--task", choices=["stereo", "detection"], default="stereo", help="stereo (default), or "
+                   "detection: the detector of run --task detection (the stereo network and its detection head) on "
+                   "procedural object worlds that no run's benchmark renders (--pairs frames, default the preset's "
+                   "three folds' worth), from --init's stereo weights (e.g. pretrained) and a fresh head; run --task "
+                   "detection --init OUT then starts every method's detector from it, head included")
     p.add_argument("--seed", type=int, default=0)
     device_option(p)
 
@@ -131,11 +136,15 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from ragstereo.inference.pretrained import resolve_initialisation
     from ragstereo.continual.presets import get_preset
     from ragstereo.continual.pretrain import pretrain, pretrain_curriculum
+    from ragstereo.tasks.task import task_of
 
     preset = get_preset(args.preset)
     preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
     if args.curriculum and args.source:
         raise ValueError("--curriculum sets each stage's source; leave out --source")
+    if args.task == "detection" and (args.curriculum or args.source or args.retexture):
+        raise ValueError("--task detection pretrains on object worlds: leave out --curriculum, --source and --retexture")
+    preset = replace(preset, net=replace(preset.net, task=args.task))
     init = resolve_initialisation(args.init, preset.net)
     steps = args.steps or 10 * preset.train.steps
     seed_everything(args.seed)
@@ -149,10 +158,11 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
                 print(f"stage {stage['stage']}: {stage['source']}, seed {stage['seed']} -> {stage['folder']}")
         else:
             summary = pretrain(args.out, preset, steps, source_name=args.source or SOURCE_NAMES[0], **options)
+    metric = task_of(args.task).metric["epe"]
     for kind, run in summary["runs"].items():
         last = run["curve"][-1] if run["curve"] else {}
         print(f"{kind}: {run['steps']} steps on {summary['pairs']} pairs, {run['parameters']:,} parameters; "
-              f"validation EPE {last.get('val_epe', float('nan')):.3f} px -> {args.out / kind / 'model'}")
+              f"validation {metric} {last.get('val_epe', float('nan')):.3f} -> {args.out / kind / 'model'}")
         if kind == "supernet":
             print(f"base: the weight pool's base path -> {args.out / 'base' / 'model'}")
     print(f"curve: {args.out / 'pretrain.png'}")

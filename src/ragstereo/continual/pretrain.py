@@ -33,12 +33,13 @@ import torch
 
 from ragstereo.core.files import write_text
 from ragstereo.core.checkpoint import load_checkpoint, save_checkpoint
-from ragstereo.data.benchmarks import PRETRAINING_SOURCES, get_benchmark, load_benchmark, synthetic_root
+from ragstereo.data.benchmarks import (OBJECT_PRETRAINING, PRETRAINING_SOURCES, get_benchmark, load_benchmark,
+                                       object_pretraining_source, synthetic_root)
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.inference.pretrained import Initialisation
 from ragstereo.nn.cell import inherit_into_supernet
 from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype
-from ragstereo.nn.network import NetConfig, StereoNet, count_parameters
+from ragstereo.nn.network import NetConfig, StereoNet, count_parameters, load_from
 from ragstereo.continual.presets import Preset
 from ragstereo.core.seeds import derive_seed, seed_everything
 from ragstereo.train.trainer import JsonlLog, Trainer, TrainTarget, batch_stream, recalibrate_batchnorm
@@ -179,7 +180,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
                          "(leave out --no-supernet) or choose a new --out")
     done, curve = _resume(folder, net, source_name, preset.train.retexture, start, seed, len(source.train))
     if done == 0 and start_net is not None:
-        net.load_state_dict(start_net.state_dict())
+        load_from(net, start_net)  # a stereo pretraining's into a detector: its head starts fresh
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
     config = replace(preset.train, steps=steps)
     pool = kind == "supernet"
@@ -229,27 +230,40 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
              init: Initialisation | None = None) -> dict:
     """Pretrain the base network, or with ``supernet`` the weight pool (for ``supernet_steps``, default
     ``steps``; the base network is its base path), on the procedural benchmark ``source_name`` (one of ``PRETRAINING_SOURCES``) into ``out``, from scratch or
-    from ``init`` (an earlier pretraining: a curriculum); returns and writes ``out/pretrain.json``."""
-    if source_name not in PRETRAINING_SOURCES:
+    from ``init`` (an earlier pretraining: a curriculum); returns and writes ``out/pretrain.json``.
+
+    A detector (``preset.net.task`` detection) pretrains on object worlds instead
+    (:func:`~ragstereo.data.benchmarks.object_pretraining_source`: ``pairs`` frames of worlds no run's
+    benchmark renders), its Feature and Matching Nets from ``init``'s stereo weights and its head fresh."""
+    detector = preset.net.task == "detection"
+    if detector and source_name not in (SOURCE, OBJECT_PRETRAINING):
+        raise ValueError(f"a detector pretrains on {OBJECT_PRETRAINING} worlds, not on {source_name}")
+    if preset.net.task == "depth":
+        raise ValueError("pretraining is for the stereo and detection tasks")
+    source_name = OBJECT_PRETRAINING if detector else source_name
+    if source_name not in PRETRAINING_SOURCES + (OBJECT_PRETRAINING,):
         raise ValueError(f"pretraining source must be one of {PRETRAINING_SOURCES}, got {source_name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    root = None
-    if pairs is not None:  # a larger copy than the preset's, rendered once into the cache
-        size = replace(RENDER_SIZES[preset.name], train=pairs)
-        root = synthetic_root(source_name, preset.name, seed, pairs)
-        specs = get_benchmark(source_name).synthetic
-        if not is_complete(root, specs, size, seed):
-            write_scenes(root, specs, size, seed, progress=progress)
-    source = load_benchmark(source_name, root, preset.name, seed, progress=progress)[0]
+    if detector:
+        source = object_pretraining_source(preset.name, seed, pairs, progress)
+    else:
+        root = None
+        if pairs is not None:  # a larger copy than the preset's, rendered once into the cache
+            size = replace(RENDER_SIZES[preset.name], train=pairs)
+            root = synthetic_root(source_name, preset.name, seed, pairs)
+            specs = get_benchmark(source_name).synthetic
+            if not is_complete(root, specs, size, seed):
+                write_scenes(root, specs, size, seed, progress=progress)
+        source = load_benchmark(source_name, root, preset.name, seed, progress=progress)[0]
     kind = "supernet" if supernet else "base"
     budget = steps if supernet_steps is None or not supernet else supernet_steps
     results = {kind: pretrain_one(kind, out, preset, source, budget, seed, device, progress, meta, source_name, init)}
-    summary = {"source": source_name, "init": None if init is None else init.describe(),
+    summary = {"source": source_name, "task": preset.net.task, "init": None if init is None else init.describe(),
                "retexture": preset.train.retexture, "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
     write_text(out / "pretrain.json", json.dumps(summary, indent=2))
-    plot_curves(results, out / "pretrain.png", source_name)
+    plot_curves(results, out / "pretrain.png", source_name, preset.net.task)
     return summary
 
 
@@ -306,15 +320,16 @@ def plot_curriculum(stages: list[dict], path: Path) -> None:
     save_figure(fig, path)
 
 
-def plot_curves(results: dict, path: Path, source_name: str = SOURCE) -> None:
+def plot_curves(results: dict, path: Path, source_name: str = SOURCE, task: str = "stereo") -> None:
     from ragstereo.core.plotting import pyplot, save_figure
+    from ragstereo.tasks.task import task_of
 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.4))
     for kind, r in results.items():
         ax.plot([c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3, label=kind)
     ax.set_xlabel("pretraining step")
-    ax.set_ylabel(f"validation EPE on {source_name} (px)")
+    ax.set_ylabel(f"validation {task_of(task).metric['epe']} on {source_name}")
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)

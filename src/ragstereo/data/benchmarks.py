@@ -232,6 +232,33 @@ def ensure_objects(name: str, preset: str = "cpu", seed: int = 0, data_root: str
     return root
 
 
+OBJECT_PRETRAINING = "synthetic-objects"  # the worlds a detector is pretrained on (``ragstereo pretrain --task detection``)
+OBJECT_PRETRAINING_SEEDS = 1000  # their render seed's offset: the benchmark renders its worlds with the run's seed
+
+
+def object_pretraining_source(preset: str, seed: int, frames: int | None = None, progress: bool = True) -> Scene:
+    """One scene of ``frames`` procedural frames with KITTI object labels (default: the preset's three folds'
+    worth) from worlds of :data:`OBJECT_PRETRAINING`'s kind rendered with the seed ``seed +``
+    :data:`OBJECT_PRETRAINING_SEEDS`, so that no frame of the benchmark at any run's seed is among them;
+    90 % of the frames train (a tenth of those validate), the rest are left out."""
+    from ragstereo.data.synthetic.objects import write_object_set
+
+    spec, size = get_benchmark(OBJECT_PRETRAINING), RENDER_SIZES.get(preset)
+    if size is None:
+        raise ValueError(f"unknown preset {preset!r}; known: {sorted(RENDER_SIZES)}")
+    world, render_seed = spec.objects[0], seed + OBJECT_PRETRAINING_SEEDS
+    frames = frames or len(spec.scenes) * (size.train + size.test)
+    root = synthetic_root(OBJECT_PRETRAINING, preset, render_seed, frames)
+    if not (root / world.name / "training").is_dir():  # written whole or not at all
+        if root.exists():
+            shutil.rmtree(root)
+        write_object_set(root / world.name, world, replace(size, train=frames, test=0), render_seed,
+                         progress=progress, zoom=spec.zoom)
+    split = get_layout("kitti-object").scene_split(root / world.name, "all", render_seed)
+    val, train = seeded_split(split.train, 0.1, render_seed, "pretrain/val")
+    return Scene("pretrain", train, val, split.test, {"layout": "kitti-object", "root": str(root)})
+
+
 def disparity_range(name: str, maxdisp: int) -> int:
     """The disparity range of benchmark ``name``'s pairs: its own, else the network's ``maxdisp``
     (what a classical matcher is told to search, as a user sets it for a dataset)."""

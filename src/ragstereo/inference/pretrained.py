@@ -31,11 +31,12 @@ class Initialisation:
             self.folder / "supernet" / "model" / "manifest.json").is_file() else None
 
     def _load(self, kind: str, config: NetConfig, supernet: bool) -> StereoNet:
-        """The pretrained ``kind`` network; a detector (``config``) starts from a stereo network's (its Feature
-        and Matching Nets): the network loaded is then that one."""
-        config = config.matcher
+        """The pretrained ``kind`` network; a detector (``config``) starts from a detector's pretraining
+        whole (``ragstereo pretrain --task detection``), or from a stereo network's Feature and Matching
+        Nets: the network loaded is then that one."""
         manifest, tensors = load_checkpoint(self.folder / kind / "model")
         saved = NetConfig.from_dict(manifest["model"]["config"])
+        config = config if saved.task == "detection" else config.matcher
         changed = saved.differences(config)
         if changed:
             raise CheckpointError(f"{self.folder / kind}: pretrained for another network (its {', '.join(changed)} "
@@ -58,7 +59,8 @@ class Initialisation:
                 "weights": {kind: self.weights.get(kind) for kind in ("base", "supernet")}}
 
     def base_weights(self, net: StereoNet) -> StereoNet:
-        """``net`` (a base-genotype network) with the pretrained base weights (a detector's head keeps its own)."""
+        """``net`` (a base-genotype network) with the pretrained base weights (a detector's head too where the
+        pretraining was a detector's; from a stereo pretraining it keeps its own)."""
         load_from(net, self.base)
         return net
 

@@ -162,7 +162,7 @@ class RAG(Strategy):
             base = ctx.init.base if ctx.init is not None and preset.search.inherit_base and \
                 genotype == BASE_GENOTYPE else None
             for name, unit in units.items():
-                if name in (base or supernet).units:  # a detector's head: the scene's own, never pretrained
+                if name in (base or supernet).units:  # a detector's head too, where the pretraining was a detector's
                     inherit_weights(unit, (base or supernet).units[name])
             if base is not None:
                 inherited = {name: len(unit.state_dict()) for name, unit in units.items()}
