@@ -83,7 +83,7 @@ def why_not(options: dict, graph: Graph | None, reason: str, height: int, width:
     if options.get("device") == "cuda" or (options.get("device", "auto") == "auto" and gpu):
         return "a GPU runs on PyTorch"
     if importlib.util.find_spec("onnxruntime") is None:
-        return "onnxruntime is not installed (pip install 'ragstereo[onnx]')"
+        return "onnxruntime is not installed (pip install onnxruntime)"
     if graph is None:
         return reason
     largest = options.get("scale") or max(1.0, min(MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5))
