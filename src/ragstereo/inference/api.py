@@ -22,7 +22,7 @@ from ragstereo.inference.model import ContinualModel, load_model as load_checkpo
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.pretrained import shipped_base_model
-from ragstereo.inference.sizing import Prediction
+from ragstereo.inference.sizing import Prediction, image_array
 from ragstereo.tasks.task import task_of
 from ragstereo.train.precision import precision
 
@@ -45,11 +45,8 @@ class Model:
         return int(self.network.config.maxdisp)
 
     def _tensor(self, image) -> torch.Tensor:
-        array = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else np.asarray(image)
-        if array.ndim != 3 or array.shape[2] != 3:
-            raise ValueError(f"an image is (H, W, 3), got shape {array.shape}")
-        array = array.astype(np.float32) / 255.0 if array.dtype == np.uint8 else array.astype(np.float32)
-        return torch.from_numpy(np.ascontiguousarray(array.transpose(2, 0, 1)))[None].to(self.device)
+        array = image.detach().cpu().numpy() if isinstance(image, torch.Tensor) else image
+        return torch.from_numpy(image_array(array))[None].to(self.device)
 
     def predict(self, left, right=None, *, scene: str | None = None, scale: float | None = None, refine: int = 0,
                 refine_lr: float = 1e-3, bf16: bool = False, strip_rows: int | None = None,

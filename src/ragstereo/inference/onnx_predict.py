@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from ragstereo.core.checkpoint import read_manifest
-from ragstereo.inference.sizing import (Prediction, available_memory, check_min_size, finite_answer, probe_scale,
-                                        probe_step, resize, scale_for, scaled_size, MAX_UPSCALE, PROBE_QUANTILE,
-                                        UPSCALE_PIXELS)
+from ragstereo.inference.sizing import (PROBE_QUANTILE, Prediction, available_memory, check_min_size, finite_answer,
+                                        image_array, largest_scale, probe_scale, probe_step, resize, scale_for,
+                                        scaled_size)
 
 GRAPHS = "onnx"  # the export's folder inside a model folder
 # Above this many pixels at the size the network runs, PyTorch's quicker forward pass outweighs its slower
@@ -86,7 +86,7 @@ def why_not(options: dict, graph: Graph | None, reason: str, height: int, width:
         return "onnxruntime is not installed (pip install onnxruntime)"
     if graph is None:
         return reason
-    largest = options.get("scale") or max(1.0, min(MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5))
+    largest = options.get("scale") or largest_scale(height, width)
     rows, cols = (-(-n // graph.stride) * graph.stride for n in scaled_size(height, width, largest))
     if quickest and rows * cols > ONNX_MAX_PIXELS:
         return f"the network may run at {cols} x {rows}, where PyTorch's forward pass is the quicker"
@@ -94,15 +94,6 @@ def why_not(options: dict, graph: Graph | None, reason: str, height: int, width:
     if have is not None and rows * cols * graph.bytes_per_pixel > have:
         return "the pair needs more memory than is free whole, and PyTorch runs it in strips"
     return ""
-
-
-def image_array(image: np.ndarray) -> np.ndarray:
-    """An (H, W, 3) image (uint8, or floats in [0, 1]) as the network reads it: float32 (3, H, W) in [0, 1]."""
-    array = np.asarray(image)
-    if array.ndim != 3 or array.shape[2] != 3:
-        raise ValueError(f"an image is (H, W, 3), got shape {array.shape}")
-    array = array.astype(np.float32) / 255.0 if array.dtype == np.uint8 else array.astype(np.float32)
-    return np.ascontiguousarray(array.transpose(2, 0, 1))
 
 
 class OnnxStereo:

@@ -93,7 +93,22 @@ def scale_for(estimate: float, height: int, width: int, maxdisp: int, probe: flo
     fill = FILL * maxdisp / max(estimate, 1e-3)
     if fill < 1:
         return max(probe, fill)
-    return max(1.0, min(fill, MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5))
+    return min(fill, largest_scale(height, width))
+
+
+def largest_scale(height: int, width: int) -> float:
+    """The most :func:`scale_for` enlarges a ``height`` x ``width`` pair: :data:`MAX_UPSCALE`, and
+    :data:`UPSCALE_PIXELS` pixels, never below 1."""
+    return max(1.0, min(MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5))
+
+
+def image_array(image: np.ndarray) -> np.ndarray:
+    """An (H, W, 3) image (uint8, or floats in [0, 1]) as the network reads it: float32 (3, H, W) in [0, 1]."""
+    array = np.asarray(image)
+    if array.ndim != 3 or array.shape[2] != 3:
+        raise ValueError(f"an image is (H, W, 3), got shape {array.shape}")
+    array = array.astype(np.float32) / 255.0 if array.dtype == np.uint8 else array.astype(np.float32)
+    return np.ascontiguousarray(array.transpose(2, 0, 1))
 
 
 def _weights(size_in: int, size_out: int, antialias: bool) -> np.ndarray:
