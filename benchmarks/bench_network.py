@@ -11,7 +11,9 @@ of the preset's crops, channels-last volumes. Inference is one pair at each ``--
 the size the speed work started at, a KITTI frame, the Middlebury Motorcycle pair) under
 ``torch.inference_mode``. ``bf16`` runs both in the package's autocast context
 (``train.precision.precision``: bfloat16 with fp32 weights, or float32 where the CPU has no
-bfloat16 instructions, marked ``fp32*``; plain ``torch.autocast`` for revisions without it).
+bfloat16 instructions, marked ``fp32*``; plain ``torch.autocast`` for revisions without it), with ``malloc``
+set as the commands set it (``core.memory.keep_freed_memory``; ``RAGSTEREO_MALLOC=default`` measures glibc's
+default instead), and counts each pass's minor page faults.
 ``--against REV`` measures the same with the package as it was at commit REV (``git archive`` into
 a temporary folder), each measurement in its own subprocess, alternating, so the speed-up column
 compares runs on the same machine at the same time. ``--stream N`` also times ``ragstereo.stream``
@@ -91,6 +93,11 @@ def measure(preset_name: str, precision: str, infer_sizes: list[tuple[int, int]]
     from ragstereo.continual.presets import get_preset
 
     _count_mkldnn_convolutions()
+    try:  # malloc as the commands set it (core.memory); a revision before it measures glibc's default
+        from ragstereo.core.memory import keep_freed_memory
+        keep_freed_memory()
+    except ImportError:
+        pass
     torch.manual_seed(0)
     preset = get_preset(preset_name)
     cfg = preset.net
@@ -138,17 +145,20 @@ def measure(preset_name: str, precision: str, infer_sizes: list[tuple[int, int]]
 
         run()  # warm-up
         runs.append(run)
-    times = [[] for _ in runs]
+    times, faults = [[] for _ in runs], [[] for _ in runs]
     for _ in range(repeats):  # the sizes in turn, so a slow spell of the machine touches each size alike
-        for run, spent in zip(runs, times):
+        for run, spent, faulted in zip(runs, times, faults):
+            before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
             start = time.perf_counter()
             run()
             spent.append(time.perf_counter() - start)
+            faulted.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
     infer = []
-    for size, run, spent in zip(infer_sizes, runs, times):
+    for size, run, spent, faulted in zip(infer_sizes, runs, times, faults):
         with FlopCounterMode(display=False) as counter:
             run()
         infer.append({"size": list(size), "s": statistics.median(spent), "gflop": counter.get_total_flops() / 1e9,
+                      "faults": statistics.median(faulted),
                       "ops": _top_ops(run) if profile else []})
     return {"preset": preset_name, "precision": "fp32*" if fell_back else precision, "params": count_parameters(net),
             "crop": [h, w], "batch": bs, "maxdisp": cfg.maxdisp, "train_step_s": train_s,
@@ -262,7 +272,8 @@ def _row(label: str, r: dict, peak: float, base: dict | None) -> str:
     for k, inf in enumerate(r["infer"]):
         h, w = inf["size"]
         per_px = inf["s"] / (h * w) / (small["s"] / (small["size"][0] * small["size"][1]))
-        cells.append(f"| {inf['s']:7.3f} {1e6 * inf['s'] / (h * w):6.2f} {per_px:5.2f} {100 * inf['gflop'] / inf['s'] / peak:5.1f}")
+        cells.append(f"| {inf['s']:7.3f} {1e6 * inf['s'] / (h * w):6.2f} {per_px:5.2f} {100 * inf['gflop'] / inf['s'] / peak:5.1f}"
+                     f" {inf.get('faults', 0) / 1000:5.0f}")
         if base is not None:
             cells.append(f"{base['infer'][k]['s'] / inf['s']:5.2f}x")
     cells.append(f"| {r['peak_rss_mb']:7.0f}")
@@ -304,11 +315,12 @@ def main() -> None:
     peak = matmul_gflops()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, CPU capability "
           f"{torch.backends.cpu.get_cpu_capability()}; fp32 matmul 1024^3: {peak:.1f} GFLOP/s; train step: batch of "
-          f"the preset's crops; inference: batch 1, per size: s, us/px, per-px vs the first size, % of matmul; "
+          f"the preset's crops; inference: batch 1, per size: s, us/px, per-px vs the first size, % of matmul, "
+          f"thousands of minor page faults a pass; "
           f"fp32* = bf16 asked, float32 run (no bfloat16 instructions)")
     vs = "  vs" if args.against else ""
     print(f"{'preset':6s} {'prec':5s} {'code':10s} {'params':>9s} {'step s':>8s} {'GFLOP/s':>7s} {'% mm':>5s}{vs}"
-          + "".join(f" | {'x'.join(map(str, sz)):>27s}{vs}" for sz in sizes) + " | peak MB")
+          + "".join(f" | {'x'.join(map(str, sz)):>33s}{vs}" for sz in sizes) + " | peak MB")
     with tempfile.TemporaryDirectory() as tmp:
         old_src = _export(args.against, Path(tmp)) if args.against else None
         for preset in filter(None, args.presets.split(",")):  # --presets "" measures only what is asked below

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ragstereo.core.memory import keep_freed_memory
 from ragstereo.inference.adaptation import refined
 from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed, model_folder
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
@@ -126,7 +127,8 @@ class Model:
 
 def load_model(path: str | os.PathLike = "pretrained", device: str | torch.device = "cpu") -> Model:
     """A model from a folder (a run folder or its ``model/``), or ``"pretrained"``: the base network
-    that ships with ragstereo."""
+    that ships with ragstereo. Sets ``malloc`` to keep freed tensors' memory (:mod:`ragstereo.core.memory`)."""
+    keep_freed_memory()
     folder = shipped_base_model() if str(path) == "pretrained" else model_folder(path)
     device = torch.device(device)
     network, manifest = load_checkpointed(folder, device)
@@ -143,9 +145,10 @@ def stream(model: str | os.PathLike, frames: str | os.PathLike, out: str | os.Pa
     one path, ``router`` picks a router, ``window`` its majority window), into ``out`` (disparity/,
     color/, frames.csv, summary.json; with a ``camera``, depth/ and points/). ``adapt`` mad or full
     adapts the model online on each frame's photometric loss; ``save`` then writes the adapted model.
-    Returns the stream's summary (with ``adaptation`` when adapting)."""
+    Returns the stream's summary (with ``adaptation`` when adapting). Sets ``malloc`` as :func:`load_model` does."""
     from ragstereo.inference.streaming import infer_stream, read_frames
 
+    keep_freed_memory()
     source = model_folder(model)
     if save is not None and adapt == "none":
         raise ValueError("--save writes an adapted model: it needs --adapt mad or full")
