@@ -14,3 +14,13 @@ def test_the_plot_is_written_for_rows_with_sizes_and_skipped_without(tmp_path):
             {"method": "sgbm (classical)", "params": 0, "fae_epe": 1.2}]
     assert plot_pareto(rows, tmp_path / "pareto.png") and (tmp_path / "pareto.png").stat().st_size > 1000
     assert not plot_pareto(rows[2:], tmp_path / "none.png") and not (tmp_path / "none.png").exists()
+
+
+def test_labels_of_points_that_crowd_are_stacked_and_lone_ones_stay():
+    from ragstereo.analysis.pareto import stacked_labels
+
+    anchors = [(100.0, 50.0), (102.0, 51.0), (104.0, 50.5), (400.0, 50.0), (100.0, 300.0)]
+    rise = stacked_labels(anchors, [60.0] * 5, 10.0)
+    assert rise[0] == 0 and rise[3] == 0 and rise[4] == 0  # the lowest of the crowd, one far right, one far up
+    bottoms = sorted(anchors[i][1] + rise[i] for i in range(3))
+    assert all(b - a >= 10.0 - 1e-9 for a, b in zip(bottoms, bottoms[1:]))  # the crowd's labels no longer overlap
