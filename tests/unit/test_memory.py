@@ -18,6 +18,9 @@ PROBE = """
 import ctypes, json, resource, sys
 from ragstereo.core.memory import keep_freed_memory
 kept = keep_freed_memory() if sys.argv[1] == "keep" else None
+if sys.argv[1] == "load_model":  # what a Python caller does before predicting
+    import ragstereo
+    ragstereo.load_model("pretrained")
 libc = ctypes.CDLL(None)
 libc.malloc.restype, libc.malloc.argtypes, libc.free.argtypes = ctypes.c_void_p, (ctypes.c_size_t,), (ctypes.c_void_p,)
 faults = []
@@ -47,3 +50,8 @@ def test_a_freed_large_block_is_served_again_without_fresh_pages():
 def test_the_environment_opts_out():
     out = _probe("keep", RAGSTEREO_MALLOC="default")
     assert out["kept"] is False and out["faults"] > 4 * 10_000
+
+
+def test_load_model_sets_it_and_importing_ragstereo_does_not():
+    assert _probe("load_model")["faults"] < 100
+    assert _probe("import")["faults"] > 4 * 10_000  # PROBE imports ragstereo.core.memory and nothing more

@@ -13,7 +13,6 @@ import sys
 from ragstereo.cli import data, train, runs, studies, inference, evaluate, export  # noqa: F401  (they register, in --help order)
 from ragstereo.cli.common import COMMANDS, DISTRIBUTED_COMMANDS, load_stream, resolve_device
 from ragstereo.core.launch import launch_environment
-from ragstereo.core.memory import keep_freed_memory
 from ragstereo.cli.run_settings import resolve_preset
 
 __all__ = ["build_parser", "main", "load_stream", "resolve_device", "resolve_preset"]
@@ -50,7 +49,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     _, _, run = COMMANDS[args.command]
-    keep_freed_memory()  # large frames' tensors reuse freed memory instead of faulting in fresh pages
     try:
         if args.command in DISTRIBUTED_COMMANDS:  # the others run in one process whatever the environment says
             launch = launch_environment()

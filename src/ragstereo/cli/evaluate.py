@@ -38,6 +38,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from ragstereo.cli.score_lines import score_line
+    from ragstereo.core.memory import keep_freed_memory
     from ragstereo.data.benchmarks import disparity_range
     from ragstereo.inference.adaptation import refined
     from ragstereo.inference.model import load_model, model_scenes
@@ -45,6 +46,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from ragstereo.tasks.metrics import BandMeter
     from ragstereo.train.trainer import evaluate
 
+    keep_freed_memory()  # a full-size pair's tensors reuse freed memory instead of faulting in fresh pages
     device = resolve_device(args.device)
     edges = _band_edges(args.bands)
     if args.auto_scale and args.scale != 1:
