@@ -101,9 +101,11 @@ def write_depth(out: Path, disparity, image, camera, edge_threshold: float) -> s
 def cmd_predict(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ragstereo.core.memory import keep_freed_memory
     from ragstereo.data import formats
     from ragstereo.inference.shipped import shipped_base_model
 
+    keep_freed_memory()  # on either engine, as the figures in docs/results.md were measured
     folder = model_dir(args.model) if args.model else shipped_base_model()
     engine, why = choose_engine(args, folder)
     if engine == "torch":

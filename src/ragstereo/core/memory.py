@@ -7,8 +7,8 @@ cost volumes and 3D activations of about 40 MiB and more, above any threshold, s
 minor page faults (1.3 GiB of pages zeroed) against 5,000 with this setting, and 1.75-1.80 against 1.03-1.47 s on
 2 cores (docs/results.md, "Page faults on a large frame"). At the training crops the adaptive threshold settles
 within a few steps and nothing changes. :func:`keep_freed_memory` turns mmap off for ``malloc`` and keeps up to ``TRIM_THRESHOLD`` of
-freed memory at the heap's top. :func:`ragstereo.load_model` and :func:`ragstereo.stream` call it (so ``predict``
-and ``stream`` do), and ``evaluate``; the training commands leave ``malloc`` as it is. It changes no result, only where the memory comes from; the process's resident size
+freed memory at the heap's top. :func:`ragstereo.load_model` and :func:`ragstereo.stream` call it, and the inference commands
+(``predict`` on either engine, ``stream``, ``evaluate``); the training commands leave ``malloc`` as it is. It changes no result, only where the memory comes from; the process's resident size
 stays near its peak between passes. ``RAGSTEREO_MALLOC=default`` leaves ``malloc`` as it is.
 """
 
