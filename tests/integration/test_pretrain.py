@@ -195,6 +195,21 @@ def test_pretrain_records_its_retexture_share_and_refuses_to_continue_with_anoth
 
 
 
+def test_pretrain_trains_at_the_crop_given_records_it_and_refuses_another_or_one_too_large(tmp_path, capsys):
+    out = tmp_path / "pre"
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "2", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet", "--crop", "24x48"]) == 0
+    assert json.loads((out / "pretrain.json").read_text())["crop"] == [24, 48]
+    assert load_model(out / "base" / "model")[1]["pretrain"]["crop"] == [24, 48]
+    capsys.readouterr()
+    assert main(["pretrain", "--out", str(out), "--preset", "smoke", "--steps", "4", "--pairs", "4",
+                 "--device", "cpu", "--no-supernet"]) != 0  # the preset's crop now: not this pretraining's
+    assert "with --crop 24x48, not 36x72" in capsys.readouterr().err
+    assert main(["pretrain", "--out", str(tmp_path / "other"), "--preset", "smoke", "--crop", "64x96"]) == 2
+    assert "larger than the smoke preset's frames (48x96)" in capsys.readouterr().err
+    assert not (tmp_path / "other").exists()
+
+
 def test_a_pretraining_folder_of_another_network_is_not_continued(tmp_path):
     from dataclasses import replace
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ragstereo.core.files import write_text
 from ragstereo.cli.common import (CURRICULUM_NAMES, SOURCE_NAMES, command, device_option, number, pick_scene,
-                                   preset_option, resolve_device, scene_options)
+                                   preset_option, resolve_device, scene_options, size_type)
 from ragstereo.core.locks import folder_lock
 from ragstereo.core.seeds import seed_everything
 
@@ -123,6 +123,8 @@ def _pretrain_options(p: argparse.ArgumentParser) -> None:
                    "procedural object worlds that no run's benchmark renders (--pairs frames, default the preset's "
                    "three folds' worth), from --init's stereo weights (e.g. pretrained) and a fresh head; run --task "
                    "detection --init OUT then starts every method's detector from it, head included")
+    p.add_argument("--crop", type=size_type, metavar="HxW", help="training crop (default: the preset's, 72x144 for cpu); "
+                   "at most the source's frames (120x264 for cpu); recorded, and a pretraining is continued only with its own")
     p.add_argument("--seed", type=int, default=0)
     device_option(p)
 
@@ -136,10 +138,17 @@ def cmd_pretrain(args: argparse.Namespace) -> int:
     from ragstereo.inference.pretrained import resolve_initialisation
     from ragstereo.continual.presets import get_preset
     from ragstereo.continual.pretrain import pretrain, pretrain_curriculum
+    from ragstereo.data.synthetic import RENDER_SIZES
     from ragstereo.tasks.task import task_of
 
     preset = get_preset(args.preset)
     preset = replace(preset, train=replace(preset.train, retexture=args.retexture))
+    if args.crop is not None:
+        frames = RENDER_SIZES[preset.name]
+        if args.crop[0] > frames.height or args.crop[1] > frames.width:
+            raise ValueError(f"--crop {args.crop[0]}x{args.crop[1]} is larger than the {preset.name} preset's frames "
+                             f"({frames.height}x{frames.width})")
+        preset = replace(preset, train=replace(preset.train, crop=tuple(args.crop)))
     if args.curriculum and args.source:
         raise ValueError("--curriculum sets each stage's source; leave out --source")
     if args.task == "detection" and (args.curriculum or args.source or args.retexture):

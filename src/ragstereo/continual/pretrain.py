@@ -83,10 +83,11 @@ def _sandwich(supernet: StereoNet, seed: int, max_skip: int | None, done: int = 
 
 
 def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0.0,
-            start: dict | None = None, seed: int | None = None, pairs: int | None = None) -> tuple[int, list]:
+            start: dict | None = None, seed: int | None = None, pairs: int | None = None,
+            crop: tuple[int, int] | None = None) -> tuple[int, list]:
     """Steps done and the validation curve of an earlier, interrupted run in ``folder`` (0, [] if none);
-    a run of another start, source, retexture share, network, seed or number of pairs is refused
-    (``seed`` and ``pairs`` None: not checked; folders written before they were recorded are not either)."""
+    a run of another start, source, retexture share, network, seed, number of pairs or crop is refused
+    (``seed``, ``pairs`` and ``crop`` None: not checked; folders written before they were recorded are not either)."""
     if not (folder / "manifest.json").is_file():
         return 0, []
     manifest, tensors = load_checkpoint(folder)
@@ -102,6 +103,9 @@ def _resume(folder: Path, net: StereoNet, source_name: str, retexture: float = 0
     for name, mine in (("seed", seed), ("pairs", pairs)):
         if mine is not None and name in state and state[name] != mine:
             raise ValueError(f"{folder} holds a pretraining with --{name} {state[name]}, not {mine}; choose a new --out")
+    if crop is not None and "crop" in state and tuple(state["crop"]) != tuple(crop):
+        theirs, mine = ("x".join(map(str, c)) for c in (state["crop"], crop))
+        raise ValueError(f"{folder} holds a pretraining with --crop {theirs}, not {mine}; choose a new --out")
     changed = NetConfig.from_dict(manifest["model"]["config"]).differences(net.config)
     if changed:
         raise ValueError(f"{folder} holds a pretraining of another network (its {', '.join(changed)} differ); "
@@ -178,7 +182,8 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
             load_checkpoint(base_folder)[0].get("pretrain", {}).get("from_pool"):
         raise ValueError(f"{base_folder} is the base path of the weight pool in {out / 'supernet'}: continue that "
                          "(leave out --no-supernet) or choose a new --out")
-    done, curve = _resume(folder, net, source_name, preset.train.retexture, start, seed, len(source.train))
+    done, curve = _resume(folder, net, source_name, preset.train.retexture, start, seed, len(source.train),
+                          preset.train.crop)
     if done == 0 and start_net is not None:
         load_from(net, start_net)  # a stereo pretraining's into a detector: its head starts fresh
     chunk = max(1, preset.train.val_every, steps // 12)  # about 12 validations: the held-out set is large
@@ -212,7 +217,7 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         val = trainer.validate(source.val, f"pretrain {kind}")
         curve.append({"step": done, "val_epe": val["epe"], "val_d1": val["d1"]})
         state = {"kind": kind, "source": source_name, "retexture": preset.train.retexture, "preset": preset.name,
-                 "seed": seed, "pairs": len(source.train), "steps": steps, "steps_done": done, "init": start,
+                 "crop": list(preset.train.crop), "seed": seed, "pairs": len(source.train), "steps": steps, "steps_done": done, "init": start,
                  "curve": curve, **(meta or {})}
         _save_optimizer(folder.parent, done, trainer)  # before the weights: a resume finds the state of its step
         save_checkpoint(folder, net.state_dict(), _manifest(net, state))
@@ -260,7 +265,7 @@ def pretrain(out: str | os.PathLike, preset: Preset, steps: int, *, supernet: bo
     budget = steps if supernet_steps is None or not supernet else supernet_steps
     results = {kind: pretrain_one(kind, out, preset, source, budget, seed, device, progress, meta, source_name, init)}
     summary = {"source": source_name, "task": preset.net.task, "init": None if init is None else init.describe(),
-               "retexture": preset.train.retexture, "pairs": len(source.train),
+               "retexture": preset.train.retexture, "crop": list(preset.train.crop), "pairs": len(source.train),
                "preset": preset.name, "seed": seed, "runs": results}
     write_text(out / "pretrain.json", json.dumps(summary, indent=2))
     plot_curves(results, out / "pretrain.png", source_name, preset.net.task)
