@@ -217,8 +217,8 @@ def pretrain_one(kind: str, out: Path, preset: Preset, source, steps: int, seed:
         val = trainer.validate(source.val, f"pretrain {kind}")
         curve.append({"step": done, "val_epe": val["epe"], "val_d1": val["d1"]})
         state = {"kind": kind, "source": source_name, "retexture": preset.train.retexture, "preset": preset.name,
-                 "crop": list(preset.train.crop), "seed": seed, "pairs": len(source.train), "steps": steps, "steps_done": done, "init": start,
-                 "curve": curve, **(meta or {})}
+                 "crop": list(preset.train.crop), "seed": seed, "pairs": len(source.train), "steps": steps,
+                 "steps_done": done, "init": start, "curve": curve, **(meta or {})}
         _save_optimizer(folder.parent, done, trainer)  # before the weights: a resume finds the state of its step
         save_checkpoint(folder, net.state_dict(), _manifest(net, state))
         if pool:  # the base network is the pool's base path

@@ -6,10 +6,11 @@ pages, and the kernel zeroes every one on first touch. A forward pass on a KITTI
 cost volumes and 3D activations of about 40 MiB and more, above any threshold, so each pass took 320,000-330,000
 minor page faults (1.3 GiB of pages zeroed) against 5,000 with this setting, and 1.75-1.80 against 1.03-1.47 s on
 2 cores (docs/results.md, "Page faults on a large frame"). At the training crops the adaptive threshold settles
-within a few steps and nothing changes. :func:`keep_freed_memory` turns mmap off for ``malloc`` and keeps up to ``TRIM_THRESHOLD`` of
-freed memory at the heap's top. :func:`ragstereo.load_model` and :func:`ragstereo.stream` call it, and the inference commands
-(``predict`` on either engine, ``stream``, ``evaluate``); the training commands leave ``malloc`` as it is. It changes no result, only where the memory comes from; the process's resident size
-stays near its peak between passes. ``RAGSTEREO_MALLOC=default`` leaves ``malloc`` as it is.
+within a few steps and nothing changes. :func:`keep_freed_memory` turns mmap off for ``malloc`` and keeps up to
+``TRIM_THRESHOLD`` of freed memory at the heap's top. :func:`ragstereo.load_model` and :func:`ragstereo.stream`
+call it, and so do the inference commands (``predict`` on either engine, ``stream``, ``evaluate``); the training
+commands leave ``malloc`` as it is. It changes no result, only where the memory comes from; the process's resident
+size stays near its peak between passes. ``RAGSTEREO_MALLOC=default`` leaves ``malloc`` as it is.
 """
 
 from __future__ import annotations
