@@ -44,3 +44,34 @@ def test_a_new_rag_unit_holds_the_tensors_of_one_source():
     units, inherited = rag._start_units(other, searched)
     path = searched.subnet(other)
     assert inherited is None and all(_same(unit, path.units[name]) for name, unit in units.items())  # the pool's
+
+
+def test_a_detector_starts_from_a_shipped_detector_and_predict_from_the_stereo_base(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from ragstereo.core.checkpoint import save_checkpoint
+    from ragstereo.inference import shipped
+    from ragstereo.inference.pretrained import shipped_pretrained
+    from ragstereo.nn.network import StereoNet
+
+    stereo = get_preset("smoke").net
+    detector = replace(stereo, task="detection")
+
+    def ship(name, config):
+        net = StereoNet(config)
+        manifest = {"model": {"type": "stereonet", "config": config.to_dict(), "genotype": None},
+                    "pretrain": {"steps_done": 1}}
+        save_checkpoint(tmp_path / name / "base" / "model", net.state_dict(), manifest)
+        return net
+
+    monkeypatch.setattr(shipped, "PRETRAINED", tmp_path)
+    ship("smoke", stereo)
+    assert shipped_pretrained(detector) == tmp_path / "smoke"  # no detector ships: the stereo network's units
+    head = ship("smoke-detection", detector)  # sorts before "smoke": predict must not take it
+    assert shipped_pretrained(detector) == tmp_path / "smoke-detection"
+    assert shipped_pretrained(stereo) == tmp_path / "smoke"
+    assert shipped_base_model() == tmp_path / "smoke" / "base" / "model"
+    init = resolve_initialisation("pretrained", detector)
+    assert init.describe()["folder"] == "pretrained:smoke-detection"
+    started = init.base_weights(StereoNet(detector))
+    assert all(torch.equal(v, head.state_dict()[k]) for k, v in started.state_dict().items())  # head included

@@ -66,15 +66,21 @@ class Initialisation:
 
 
 def shipped_pretrained(config: NetConfig) -> Path | None:
-    """The shipped pretraining folder (``shipped.PRETRAINED/<preset>``) whose networks are ``config``'s, or None."""
+    """The shipped pretraining folder (``shipped.PRETRAINED/<name>``) whose networks are ``config``'s, or None.
+    A detector starts from a shipped detector's pretraining (``cpu-detection``) where one ships, else from
+    the shipped stereo network's (its head then starts fresh)."""
     folders = sorted(p for p in shipped.PRETRAINED.iterdir() if p.is_dir()) if shipped.PRETRAINED.is_dir() else []
+    saved = {}
     for folder in folders:
         if not (folder / "base" / "model" / "manifest.json").is_file():
             continue
         spec = read_manifest(folder / "base" / "model").get("model")
-        saved = spec.get("config") if isinstance(spec, dict) else None
-        if isinstance(saved, dict) and NetConfig.from_dict(saved) == config.matcher:
-            return folder
+        if isinstance(spec, dict) and isinstance(spec.get("config"), dict):
+            saved[folder] = NetConfig.from_dict(spec["config"])
+    for wanted in dict.fromkeys((config, config.matcher)):
+        for folder, network in saved.items():
+            if network == wanted:
+                return folder
     return None
 
 
