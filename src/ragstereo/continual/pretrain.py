@@ -332,9 +332,15 @@ def plot_curves(results: dict, path: Path, source_name: str = SOURCE, task: str 
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.4))
     for kind, r in results.items():
-        ax.plot([c["step"] for c in r["curve"]], [c["val_epe"] for c in r["curve"]], "o-", ms=3, label=kind)
+        steps = [c["step"] for c in r["curve"]]
+        if task == "detection":  # the AP itself (its moderate objects), higher is better, as KITTI plots it
+            ax.plot(steps, [100.0 - c["val_epe"] for c in r["curve"]], "o-", ms=3, label=f"{kind}: AP3D")
+            ax.plot(steps, [100.0 * (1.0 - c["val_d1"]) for c in r["curve"]], "s--", ms=3, label=f"{kind}: AP-BEV")
+        else:
+            ax.plot(steps, [c["val_epe"] for c in r["curve"]], "o-", ms=3, label=kind)
     ax.set_xlabel("pretraining step")
-    ax.set_ylabel(f"validation {task_of(task).metric['epe']} on {source_name}")
+    ax.set_ylabel(f"validation AP at IoU 0.5, moderate (%)\non {source_name}" if task == "detection"
+                  else f"validation {task_of(task).metric['epe']} on {source_name}")
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
