@@ -75,3 +75,8 @@ def test_a_detector_starts_from_a_shipped_detector_and_predict_from_the_stereo_b
     assert init.describe()["folder"] == "pretrained:smoke-detection"
     started = init.base_weights(StereoNet(detector))
     assert all(torch.equal(v, head.state_dict()[k]) for k, v in started.state_dict().items())  # head included
+    pool = init.search_start()  # no pool was pretrained: the search starts from one whose base path is the detector
+    assert init.supernet is None and pool.supernet
+    path = pool.subnet(BASE_GENOTYPE).state_dict()
+    assert path.keys() == head.state_dict().keys()
+    assert all(torch.equal(path[k], v) for k, v in head.state_dict().items())

@@ -37,7 +37,6 @@ from ragstereo.data.benchmarks import (OBJECT_PRETRAINING, PRETRAINING_SOURCES, 
                                        object_pretraining_source, synthetic_root)
 from ragstereo.data.synthetic import RENDER_SIZES, is_complete, write_scenes
 from ragstereo.inference.pretrained import Initialisation
-from ragstereo.nn.cell import inherit_into_supernet
 from ragstereo.nn.genotype import BASE_GENOTYPE, random_genotype
 from ragstereo.nn.network import NetConfig, StereoNet, count_parameters, load_from
 from ragstereo.continual.presets import Preset
@@ -153,10 +152,7 @@ def _start(kind: str, init: Initialisation | None) -> tuple[StereoNet | None, di
         return init.base, {"folder": folder, "steps": init.steps["base"]}
     if init.supernet is not None and init.pool:
         return init.supernet, {"folder": folder, "steps": init.steps["supernet"]}
-    supernet = StereoNet(init.base.config, supernet=True)
-    for name, unit in supernet.units.items():
-        inherit_into_supernet(unit, init.base.units[name])
-    return supernet, {"folder": folder, "steps": init.steps["base"], "from": "base"}
+    return init.pool_from_base(), {"folder": folder, "steps": init.steps["base"], "from": "base"}
 
 
 def _manifest(net: StereoNet, pretrain_state: dict) -> dict:

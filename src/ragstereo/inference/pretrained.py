@@ -8,6 +8,7 @@ from pathlib import Path
 from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
 from ragstereo.inference import shipped
 from ragstereo.inference.shipped import shipped_base_model  # noqa: F401 (re-exported)
+from ragstereo.nn.cell import inherit_into_supernet
 from ragstereo.nn.network import NetConfig, StereoNet, load_from
 
 
@@ -57,6 +58,19 @@ class Initialisation:
         return {"folder": self.name or str(self.folder.resolve()), "steps": self.steps["base"],
                 "supernet": self.supernet is not None, "supernet_steps": self.steps.get("supernet"),
                 "weights": {kind: self.weights.get(kind) for kind in ("base", "supernet")}}
+
+    def search_start(self) -> StereoNet:
+        """The weight pool a cell search starts from: the pretrained supernet, or where the pretraining
+        trained none (``--no-supernet``, as the shipped detector's) :meth:`pool_from_base`."""
+        return self.supernet if self.supernet is not None else self.pool_from_base()
+
+    def pool_from_base(self) -> StereoNet:
+        """A weight pool built from the base network: every op of the base genotype on its edge, and the
+        stems and head, from there; the other ops fresh."""
+        supernet = StereoNet(self.base.config, supernet=True)
+        for name, unit in supernet.units.items():
+            inherit_into_supernet(unit, self.base.units[name])
+        return supernet
 
     def base_weights(self, net: StereoNet) -> StereoNet:
         """``net`` (a base-genotype network) with the pretrained base weights (a detector's head too where the

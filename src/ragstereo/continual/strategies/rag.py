@@ -63,7 +63,7 @@ class RAG(Strategy):
             genotype, search_log, supernet = search_cells(search_train, search_val, preset.net, preset.train,
                                                           preset.search, ctx.device, self.seed_of(index, "search"),
                                                           ctx.logger, ctx.progress, f"search {scene.name}",
-                                                          start=ctx.init.supernet if ctx.init else None)
+                                                          start=ctx.init.search_start() if ctx.init else None)
         else:
             genotype, search_log = BASE_GENOTYPE, None
         features = scene_features(self._paths().features(), scene, ctx.device) if index > 0 else None
