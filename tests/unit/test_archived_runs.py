@@ -10,10 +10,10 @@ import yaml
 from ragstereo.analysis.report import load_results
 
 RUNS = Path(__file__).resolve().parents[2] / "docs" / "runs"
-# a row names its folder's seeds (seed0-2, or seed0 alone) and each seed's FAE, in px or a detector's AP points
+# a row names its folder's seeds (seed0-2, seed0-1 or seed0 alone) and each seed's FAE, in px or a detector's AP points
 ROWS = [(folder, [fae for fae in faes if fae])
         for folder, faes in ((m[0], m[1:]) for m in re.findall(
-            r"^\| `([^`]+)/seed0(?:-2)?` \| .*?\(FAE ([\d.]+)(?: / ([\d.]+) / ([\d.]+))? (?:px|AP points)",
+            r"^\| `([^`]+)/seed0(?:-[12])?` \| .*?\(FAE ([\d.]+)(?: / ([\d.]+))?(?: / ([\d.]+))? (?:px|AP points)",
             (RUNS / "README.md").read_text(), flags=re.M))]
 
 
