@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ragstereo.core.checkpoint import CheckpointError, load_checkpoint, read_manifest
+from ragstereo.core.checkpoint import CheckpointError, load_checkpoint
 from ragstereo.inference import shipped
 from ragstereo.inference.shipped import shipped_base_model  # noqa: F401 (re-exported)
 from ragstereo.nn.cell import inherit_into_supernet
@@ -83,14 +83,7 @@ def shipped_pretrained(config: NetConfig) -> Path | None:
     """The shipped pretraining folder (``shipped.PRETRAINED/<name>``) whose networks are ``config``'s, or None.
     A detector starts from a shipped detector's pretraining (``cpu-detection``) where one ships, else from
     the shipped stereo network's (its head then starts fresh)."""
-    folders = sorted(p for p in shipped.PRETRAINED.iterdir() if p.is_dir()) if shipped.PRETRAINED.is_dir() else []
-    saved = {}
-    for folder in folders:
-        if not (folder / "base" / "model" / "manifest.json").is_file():
-            continue
-        spec = read_manifest(folder / "base" / "model").get("model")
-        if isinstance(spec, dict) and isinstance(spec.get("config"), dict):
-            saved[folder] = NetConfig.from_dict(spec["config"])
+    saved = {folder: NetConfig.from_dict(network) for folder, network in shipped.shipped_networks().items()}
     for wanted in dict.fromkeys((config, config.matcher)):
         for folder, network in saved.items():
             if network == wanted:

@@ -11,15 +11,24 @@ from ragstereo.core.checkpoint import CheckpointError
 PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"  # shipped ``ragstereo pretrain`` folders, one per preset
 
 
+def shipped_networks() -> dict[Path, dict]:
+    """Each shipped pretraining folder (sorted by name) and the config its base network records (plain JSON
+    data); folders without a readable base manifest are left out."""
+    networks = {}
+    for manifest in sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []:
+        try:
+            config = json.loads(manifest.read_text())["model"]["config"]
+        except (ValueError, KeyError, TypeError):
+            continue
+        if isinstance(config, dict):
+            networks[manifest.parents[2]] = config
+    return networks
+
+
 def shipped_base_model() -> Path:
     """The shipped base network's model folder (what ``predict`` runs without ``--model``): a disparity
     network's, never a shipped detector's (``cpu-detection``)."""
-    folders = sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []
-    for manifest in folders:
-        try:
-            task = json.loads(manifest.read_text())["model"]["config"].get("task", "stereo")
-        except (ValueError, KeyError, TypeError, AttributeError):
-            continue
-        if task == "stereo":
-            return manifest.parent
+    for folder, config in shipped_networks().items():
+        if config.get("task", "stereo") == "stereo":
+            return folder / "base" / "model"
     raise CheckpointError("no pretrained model ships with this installation; pass --model")
