@@ -1,24 +1,18 @@
 """benchmarks/bench_router_seeds.py rebuilds a run's routers from its saved model: seed 0 is the run's own."""
 
-import importlib.util
 import json
 from dataclasses import replace
-from pathlib import Path
 
+import pytest
 import torch
 
-BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_router_seeds.py"
+
+@pytest.fixture(scope="module")
+def bench(benchmark_script):
+    return benchmark_script("bench_router_seeds")
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_router_seeds", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_seed_zero_rebuilds_the_runs_routers_exactly_and_other_seeds_differ(smoke_rag_run):
-    bench = _bench()
+def test_seed_zero_rebuilds_the_runs_routers_exactly_and_other_seeds_differ(bench, smoke_rag_run):
     config, model, rows = bench.frame_features(smoke_rag_run, torch.device("cpu"))
     assert [r[0] for r in rows] == ["cloudy", "foggy", "rainy", "sunny"]
     recorded = json.loads((smoke_rag_run / "results.json").read_text())["routing"]["routers"]

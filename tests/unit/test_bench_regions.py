@@ -1,20 +1,12 @@
 """The regions of benchmarks/bench_regions.py on constructed disparities with known answers."""
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_regions.py"
-
 
 @pytest.fixture(scope="module")
-def bench():
-    spec = importlib.util.spec_from_file_location("bench_regions", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def bench(benchmark_script):
+    return benchmark_script("bench_regions")
 
 
 def step(width: int = 160, at: int = 100, far: float = 10.0, near: float = 20.0, rows: int = 4) -> np.ndarray:

@@ -1,16 +1,11 @@
 """The headroom oracle's summary, rebuilt from what a (partial) run printed."""
 
-import importlib.util
-from pathlib import Path
-
-SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_search.py"
+import pytest
 
 
-def _bench():
-    spec = importlib.util.spec_from_file_location("bench_search", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+@pytest.fixture(scope="module")
+def bench(benchmark_script):
+    return benchmark_script("bench_search")
 
 
 LOG = """cloudy seed 0: mdenas search 64 s, derived the base
@@ -26,8 +21,7 @@ rainy seed 0: mdenas search 60 s, derived the base
 """
 
 
-def test_a_partial_log_gives_the_table_and_the_paired_summary(tmp_path, capsys):
-    bench = _bench()
+def test_a_partial_log_gives_the_table_and_the_paired_summary(bench, tmp_path, capsys):
     (tmp_path / "oracle.log").write_text(LOG)
     table = bench.table_from_log(tmp_path / "oracle.log")
     assert table == {"cloudy": {"base": {0: 0.7, 1: 0.8}, "derived": {0: 0.7, 1: 0.8}, "random 0": {0: 0.9, 1: 1.0}},
