@@ -3,10 +3,9 @@ onnxruntime starts without it)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from ragstereo.core.checkpoint import CheckpointError
+from ragstereo.core.checkpoint import CheckpointError, read_manifest
 
 PRETRAINED = Path(__file__).resolve().parents[1] / "pretrained"  # shipped ``ragstereo pretrain`` folders, one per preset
 
@@ -17,9 +16,10 @@ def shipped_networks() -> dict[Path, dict]:
     networks = {}
     for manifest in sorted(PRETRAINED.glob("*/base/model/manifest.json")) if PRETRAINED.is_dir() else []:
         try:
-            config = json.loads(manifest.read_text())["model"]["config"]
-        except (ValueError, KeyError, TypeError):
+            spec = read_manifest(manifest.parent).get("model")
+        except CheckpointError:
             continue
+        config = spec.get("config") if isinstance(spec, dict) else None
         if isinstance(config, dict):
             networks[manifest.parents[2]] = config
     return networks
