@@ -1,10 +1,12 @@
 """Where a model errs on a real pair, beside SGBM: by texture, by distance to depth edges, by occlusion.
 
     python benchmarks/bench_regions.py [--model pretrained] [--benchmark middlebury-motorcycle] [--scale S]
+                                       [--maxdisp D] [--no-polish]
 
 An EPE says how much a model errs, not where. This splits the valid pixels of each test pair of
-``--benchmark`` three ways and prints the model's EPE (at ``predict``'s own scale unless ``--scale``)
-and OpenCV SGBM's (``ragstereo sgbm``'s settings, the benchmark's range) in each region:
+``--benchmark`` three ways and prints the model's EPE (at ``predict``'s own scale unless ``--scale``, polished
+as ``predict`` polishes unless ``--no-polish``) and OpenCV SGBM's (``ragstereo sgbm``'s settings, the
+benchmark's range) in each region:
 
 - textured / textureless: the 25 % of the pixels with the least image gradient in a 9 x 9 window;
 - near / away from depth edges: within 3 px of a ground-truth step of more than 1 px;
@@ -21,16 +23,7 @@ import argparse
 import numpy as np
 from scipy import ndimage
 
-
-def occluded_mask(disparity: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(H, W) bool: left-view pixels the right view does not see. A pixel is hidden when a pixel to its
-    right lands within half a pixel of its own target column or left of it (a nearer surface in front),
-    or when its target column is outside the right view."""
-    h, w = disparity.shape
-    target = np.arange(w)[None, :] - np.where(valid, disparity, -np.inf)  # invalid pixels hide nothing
-    right_min = np.minimum.accumulate(target[:, ::-1], axis=1)[:, ::-1]  # min over x' >= x
-    beyond = np.concatenate([right_min[:, 1:], np.full((h, 1), np.inf)], axis=1)  # min over x' > x
-    return valid & ((beyond < target + 0.5) | (target < 0))
+from ragstereo.inference.polish import occluded_mask  # noqa: F401 (the regions' occlusion, re-exported)
 
 
 def edge_mask(disparity: np.ndarray, valid: np.ndarray, radius: int = 3, step: float = 1.0) -> np.ndarray:
@@ -92,6 +85,7 @@ def main() -> None:
     parser.add_argument("--maxdisp", type=int, default=None,
                         help="build a one-network model with this range from the same weights (the Matching Net's "
                              "3D convolutions slide along disparity), e.g. 72 with --scale 2")
+    parser.add_argument("--no-polish", dest="polish", action="store_false", help="the network's answer as it is")
     args = parser.parse_args()
 
     import ragstereo
@@ -105,11 +99,11 @@ def main() -> None:
             sample = load_record(record)
             left, right = (sample[k].numpy().transpose(1, 2, 0) for k in ("left", "right"))
             truth, valid = sample["disparity"].numpy(), sample["valid"].numpy().astype(bool)
-            net = model.predict(left, right, scale=args.scale)
+            net = model.predict(left, right, scale=args.scale, polish=args.polish)
             sgbm = sgbm_disparity(left, right, disparity_range(args.benchmark, model.maxdisp))
             net_err, sgbm_err = np.abs(net - truth), np.abs(sgbm - truth)
             print(f"\n{scene.name} / {record.left.name}, {truth.shape[0]} x {truth.shape[1]}, "
-                  f"network at scale {model.last.scale:.2f}")
+                  f"network at scale {model.last.scale:.2f}{', polished' if model.last.polished else ''}")
             print(f"{'region':<24}{'pixels':>9}{'network EPE':>13}{'SGBM EPE':>10}{'of the network error':>22}")
             for name, mask in region_rows(left, truth, valid):
                 print(f"{name:<24}{100 * mask.sum() / valid.sum():>8.1f}%{net_err[mask].mean():>13.3f}"

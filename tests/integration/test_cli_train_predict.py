@@ -61,11 +61,12 @@ def _pair(tmp_path, h, w):
     return tmp_path / "l.png", tmp_path / "r.png"
 
 
-def test_predict_any_size_png_reads_back_within_quantisation(trained, tmp_path):
+def test_predict_any_size_png_reads_back_within_quantisation(trained, tmp_path, capsys):
     left, right = _pair(tmp_path, 41, 67)
     out = tmp_path / "disp.png"
     assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right),
-                 "--out", str(out)]) == 0
+                 "--out", str(out), "--no-polish"]) == 0
+    assert "polished" not in capsys.readouterr().out
     disp, _ = formats.read_kitti_disparity(out)
     assert disp.shape == (41, 67)
     assert Image.open(tmp_path / "disp_color.png").mode == "RGB"
@@ -74,6 +75,15 @@ def test_predict_any_size_png_reads_back_within_quantisation(trained, tmp_path):
     with torch.no_grad():
         direct = model(to_t(left), to_t(right))[0].numpy()
     assert np.abs(disp - direct).max() <= 1 / 256
+    # by default the answer is the network's polished at the pair's size, and says so
+    assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right),
+                 "--out", str(tmp_path / "polished.npy")]) == 0
+    assert "; polished (local census matching" in capsys.readouterr().out
+    from ragstereo.inference.polish import polish
+
+    polished, _ = formats.read_npy_disparity(tmp_path / "polished.npy")
+    want = polish(formats.read_image(left), formats.read_image(right), direct)
+    assert np.abs(polished - np.clip(want, 0, None)).max() < 1e-3
 
 
 @pytest.mark.parametrize("fmt", ["pfm", "npy"])
@@ -171,7 +181,7 @@ def test_predict_runs_a_pair_in_strips_when_the_whole_does_not_fit(trained, tmp_
     from ragstereo.nn.network import inference_bytes
 
     left, right = _pair(tmp_path, 400, 40)
-    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
+    args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right), "--no-polish"]
     assert main(args + ["--out", str(tmp_path / "whole.npy")]) == 0
     config = models.load_model(trained / "model")[0].config
     from ragstereo.inference import tiling
@@ -203,6 +213,9 @@ def test_evaluate_at_a_scale_names_it(trained, capsys):
     assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--scale", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "run at scale 0.5" in out and "EPE" in out
+    assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--polish",
+                 "--limit", "1"]) == 0
+    assert "each answer polished, the first 1 pairs of each scene" in capsys.readouterr().out
 
 
 def test_predict_and_evaluate_refine_on_each_pair_and_leave_the_model_as_saved(trained, tmp_path, capsys):

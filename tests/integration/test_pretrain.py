@@ -167,7 +167,8 @@ def test_shipped_weights_are_the_default_start_and_predict_needs_no_model(tmp_pa
     assert main(finetune) == 0 and "finetune: reusing" in capsys.readouterr().out
     assert main(["run", "--preset", "smoke", "--method", "finetune", "--out", str(run), "--device", "cpu",
                  "--init", "scratch"]) == 2
-    assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.npy")]) == 0
+    assert main(["predict", "--left", str(left), "--right", str(right), "--out", str(tmp_path / "d.npy"),
+                 "--no-polish"]) == 0  # the network's own answer: which weights answered
     net, _ = load_model(tmp_path / "shipped" / "smoke" / "base" / "model")
     with torch.no_grad():
         to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)))[None]

@@ -112,7 +112,8 @@ def test_predict_with_a_continual_model_runs_the_chosen_scene_path(tmp_path, cap
     rag = RAG(StrategyContext(preset, torch.device("cpu"), seed=0, progress=False))
     run_stream(rag, stream[:2], tmp_path / "run", "synthetic-weather", "smoke", progress=False)
     left, right = stream[1].test[0].left, stream[1].test[0].right
-    args = ["predict", "--model", str(tmp_path / "run"), "--left", str(left), "--right", str(right), "--scale", "1"]
+    args = ["predict", "--model", str(tmp_path / "run"), "--left", str(left), "--right", str(right), "--scale", "1",
+            "--no-polish"]
     assert main(args + ["--out", str(tmp_path / "d.npy"), "--scene", "cloudy"]) == 0
     assert "path of scene cloudy" in capsys.readouterr().out
     from ragstereo.data import formats

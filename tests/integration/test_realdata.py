@@ -57,3 +57,17 @@ def test_evaluate_puts_sgbm_and_the_error_by_disparity_band_beside_the_network(m
     cells = line("network EPE / bias").split("bias")[1].split()
     network = [float(c) for c in cells[::3]]  # "0.93 / +0.74" per band
     assert len(network) == 4 and sum(s / 100 * e for s, e in zip(shares, network)) == pytest.approx(epe, abs=0.02)
+
+
+def test_the_polish_lowers_the_shipped_base_s_error_on_the_real_pair(motorcycle):
+    import numpy as np
+
+    import ragstereo
+
+    sample = load_record(motorcycle[0].test[0])
+    left, right = (sample[k].permute(1, 2, 0).numpy() for k in ("left", "right"))
+    truth, valid = sample["disparity"].numpy(), sample["valid"].numpy().astype(bool)
+    model = ragstereo.load_model("pretrained")
+    raw = np.abs(model.predict(left, right, polish=False) - truth)[valid].mean()
+    polished = np.abs(model.predict(left, right) - truth)[valid].mean()
+    assert model.last.polished and polished < 0.9 * raw  # 1.297 -> 1.087 px when the defaults were chosen

@@ -1,4 +1,4 @@
-"""The Python interface: ragstereo.load_model(...).predict(left, right) is the network's answer."""
+"""The Python interface: ragstereo.load_model(...).predict(left, right) is the network's answer, polished."""
 
 import numpy as np
 import pytest
@@ -6,6 +6,7 @@ import torch
 
 import ragstereo
 from ragstereo.inference.model import load_model as load_checkpointed
+from ragstereo.inference.polish import polish
 from ragstereo.inference.pretrained import shipped_base_model
 
 
@@ -14,14 +15,18 @@ def test_predict_with_the_shipped_base_is_its_forward_pass():
     left, right = (rng.random((24, 36, 3)) * 255).astype(np.uint8), (rng.random((24, 36, 3)) * 255).astype(np.uint8)
     model = ragstereo.load_model("pretrained")
     assert model.scenes == ["pretrain"] and model.maxdisp == 36
-    disparity = model.predict(left, right)
+    disparity = model.predict(left, right, polish=False)
+    assert not model.last.polished
     net, _ = load_checkpointed(shipped_base_model())
     to_t = lambda im: torch.from_numpy(np.ascontiguousarray(im.transpose(2, 0, 1)).astype(np.float32) / 255)[None]
     with torch.no_grad():
         want = net(to_t(left), to_t(right))[0].numpy()
     assert disparity.shape == (24, 36) and np.abs(disparity - np.clip(want, 0, None)).max() < 1e-5
     # floats in [0, 1] and tensors are the same images
-    assert np.array_equal(model.predict(left / 255.0, right / 255.0), disparity)
+    assert np.array_equal(model.predict(left / 255.0, right / 255.0, polish=False), disparity)
+    polished = model.predict(left, right)  # by default the answer is polished at the pair's size
+    assert model.last.polished and polished.shape == disparity.shape and not np.array_equal(polished, disparity)
+    assert np.array_equal(polished, polish(left, right, disparity))  # the network's answer, then the polish
     assert model.last.size == (24, 36) and model.last.strip_rows is None
     assert model.route(left) == "pretrain"  # no router: the one path
 

@@ -47,13 +47,13 @@ def test_onnxruntime_answers_as_pytorch_does_until_the_weights_change(tmp_path, 
     fast, model = OnnxStereo(graph), load_model(folder)
     left, right = _pair()
     for scale in (None, 0.5, 1.5):
-        got, want = fast.predict(left, right, scale=scale), model.predict(left, right, scale=scale)
+        got, want = (m.predict(left, right, scale=scale, polish=False) for m in (fast, model))
         assert got.shape == want.shape == left.shape[:2]
         assert np.abs(got - want).max() < 1e-3, scale
         assert fast.last.size == model.last.size and fast.last.scale == pytest.approx(model.last.scale, rel=1e-5)
     assert fast.last.chosen is False and model.last.chosen is False
-    fast.predict(left, right)
-    model.predict(left, right)
+    got, want = fast.predict(left, right), model.predict(left, right)  # both engines polish the same answer
+    assert fast.last.polished and model.last.polished and np.abs(got - want).mean() < 1e-3
     assert fast.last.chosen and fast.last.estimate == pytest.approx(model.last.estimate, rel=1e-5)
 
     with torch.no_grad():

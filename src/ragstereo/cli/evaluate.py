@@ -27,6 +27,8 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--auto-scale", action="store_true", help="choose the scale per pair as predict does without "
                    "--scale (a coarse pass at quarter size estimates the pair's disparities)")
     refine_options(p, "each pair")
+    p.add_argument("--polish", action="store_true", help="polish each answer at the pair's size as predict does by "
+                   "default (census matching within a few px of it; stereo models)")
     p.add_argument("--sgbm", action="store_true", help="OpenCV SGBM on the same pairs beside it (the benchmark's "
                    "disparity range, the default settings of ragstereo sgbm; extra ragstereo[sgbm])")
     p.add_argument("--bands", metavar="EDGES", help="the error by true disparity in these bands too, px, e.g. "
@@ -42,7 +44,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from ragstereo.data.benchmarks import disparity_range
     from ragstereo.inference.adaptation import refined
     from ragstereo.inference.model import load_model, model_scenes
-    from ragstereo.inference.tiling import auto_scaled, rescaled
+    from ragstereo.inference.polish import PolishSettings
+    from ragstereo.inference.tiling import auto_scaled, polished, rescaled
     from ragstereo.tasks.metrics import BandMeter
     from ragstereo.train.trainer import evaluate
 
@@ -55,8 +58,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     task = task_of(model.config)
     if args.refine and not task.photometric:
         raise ValueError(DEPTH_REFINE)
-    if task.output != "disparity" and (args.sgbm or args.bands or args.auto_scale):
-        raise ValueError(f"--sgbm, --bands and --auto-scale are for stereo models (disparities); this one answers "
+    if task.output != "disparity" and (args.sgbm or args.bands or args.auto_scale or args.polish):
+        raise ValueError(f"--sgbm, --bands, --auto-scale and --polish are for stereo models (disparities); this one answers "
                          f"{task.output}")
     if task.output == "boxes" and args.scale != 1:
         raise ValueError("--scale: a detector answers boxes at the pair's own size")
@@ -64,8 +67,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
     network = refined(model, model, args.refine, args.refine_lr)
-    predict = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
+    scaled_run = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
         rescaled(network, args.scale, disparity=task.scales_with_width)
+    predict = polished(scaled_run, PolishSettings()) if args.polish else scaled_run
     rows, beside = {}, {}
     with torch.inference_mode():
         for scene in stream:
@@ -81,8 +85,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                                                   edges)
     scaled = f", run at scale {args.scale:g}" if args.scale != 1 else ""
     if args.auto_scale:
-        scaled += f", scale chosen per pair ({', '.join(f'{s:.2f}' for s in sorted(set(predict.scales)))})"
+        scaled += f", scale chosen per pair ({', '.join(f'{s:.2f}' for s in sorted(set(scaled_run.scales)))})"
     scaled += f", refined on each pair for {args.refine} steps (lr {args.refine_lr:g})" if args.refine else ""
+    scaled += ", each answer polished" if args.polish else ""
     scaled += f", the first {args.limit} pairs of each scene" if args.limit else ""
     print(f"model trained on {', '.join(trained) or '?'}; {args.benchmark} {args.split} split{scaled}")
     for name, r in rows.items():

@@ -31,6 +31,9 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
                    "many rows (default: whole, or the tallest strips that fit the memory where the whole pair does not)")
     scale_option(p, "; --max-pixels and --strip-rows then count the resized pair", auto=True)
     refine_options(p)
+    p.add_argument("--no-polish", dest="polish", action="store_false", help="answer with the network's disparity as "
+                   "it is (default: polished at the pair's own size by census matching within a few px of it, edges kept "
+                   "by a guided filter; docs/results.md, Polishing the network's answer)")
     camera_options(p)
     p.add_argument("--engine", choices=["auto", "torch", "onnxruntime"], default="auto", help="what runs the network: "
                    "auto (default) runs a model folder's ONNX export (MODEL/onnx, from `ragstereo export`; the shipped "
@@ -144,10 +147,10 @@ def cmd_predict(args: argparse.Namespace) -> int:
     if any(path.resolve() in inputs for path in outputs):
         raise ValueError(f"--out {out} would overwrite an input image; choose another name")
     if model is None:
-        disp = api.predict(left, right, scale=args.scale, max_pixels=args.max_pixels)
+        disp = api.predict(left, right, scale=args.scale, max_pixels=args.max_pixels, polish=args.polish)
     else:
         disp = api.predict(left, right, scene=args.scene, scale=args.scale, refine=args.refine, refine_lr=args.refine_lr,
-                           bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels)
+                           bf16=args.bf16, strip_rows=args.strip_rows, max_pixels=args.max_pixels, polish=args.polish)
     (height, width), rows, seconds, scale = api.last.size, api.last.strip_rows, api.last.seconds, api.last.scale
     note = "" if model is None else _path_note(model)
     if api.last.chosen and api.last.estimate is not None:
@@ -156,6 +159,8 @@ def cmd_predict(args: argparse.Namespace) -> int:
         note += f"; run at {width}x{height} (scale {scale:g})"
     if args.refine:
         note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
+    if api.last.polished:
+        note += "; polished (local census matching around it; --no-polish: the network's own answer)"
     if rows is not None:
         from ragstereo.inference.tiling import STRIP_OVERLAP
 

@@ -22,6 +22,7 @@ from ragstereo.inference.adaptation import refined
 from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed, model_folder
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
+from ragstereo.inference.polish import PolishSettings, polish as polish_disparity, polish_settings
 from ragstereo.inference.pretrained import shipped_base_model
 from ragstereo.inference.sizing import Prediction, image_array
 from ragstereo.tasks.task import task_of
@@ -51,13 +52,15 @@ class Model:
 
     def predict(self, left, right=None, *, scene: str | None = None, scale: float | None = None, refine: int = 0,
                 refine_lr: float = 1e-3, bf16: bool = False, strip_rows: int | None = None,
-                max_pixels: int | None = None) -> np.ndarray:
+                max_pixels: int | None = None, polish: bool | PolishSettings = True) -> np.ndarray:
         """The disparity (H, W) in px of the pair (a depth model: the left view's depth in metres; ``right``
         may then be None). ``scene`` forces that scene's path (default: the router's choice); ``scale`` runs
         the network on the pair resized (answers up to ``maxdisp / scale`` px; default: chosen from a coarse
         pass, :func:`~ragstereo.inference.tiling.choose_scale`; a depth model runs at 1); ``refine`` adapts a copy of
         the weights to the pair for that many self-supervised steps first; ``strip_rows`` runs horizontal
-        strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs."""
+        strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs; ``polish``
+        refines a disparity at the pair's own size by local census matching around it
+        (:mod:`~ragstereo.inference.polish`; True: its default settings, False: the network's answer as it is)."""
         import time
 
         task = task_of(self.network.config)
@@ -88,8 +91,13 @@ class Model:
         start = time.perf_counter()
         with torch.inference_mode(), precision(self.device, bf16):
             disp = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
-        self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen)
-        return np.clip(finite_answer(disp, "refine_lr" if refine else None), 0.0, None)
+        disp = finite_answer(disp, "refine_lr" if refine else None)
+        settings = polish_settings(polish) if task.output == "disparity" else None
+        if settings is not None:
+            disp = polish_disparity(*(x[0].cpu().numpy().transpose(1, 2, 0) for x in pair), disp, settings)
+        self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen,
+                               settings is not None)
+        return np.clip(disp, 0.0, None)
 
     def detect(self, left, right, projection, *, scene: str | None = None, threshold: float = 0.3,
                top_k: int = 50, bf16: bool = False) -> list:

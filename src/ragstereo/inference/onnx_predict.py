@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ragstereo.core.checkpoint import read_manifest
+from ragstereo.inference.polish import PolishSettings, polish as polish_disparity, polish_settings
 from ragstereo.inference.sizing import (PROBE_QUANTILE, Prediction, available_memory, check_min_size, finite_answer,
                                         image_array, largest_scale, probe_scale, probe_step, resize, scale_for,
                                         scaled_size)
@@ -124,8 +125,10 @@ class OnnxStereo:
         answer = self._forward(*(resize(x, size, antialias=scale < 1) for x in (left, right)))
         return resize(answer, (height, width)) * np.float32(width / size[1])
 
-    def predict(self, left, right, scale: float | None = None, max_pixels: int | None = None) -> np.ndarray:
-        """The disparity (H, W) in px of the pair; ``scale`` as :meth:`Model.predict`'s (None: chosen)."""
+    def predict(self, left, right, scale: float | None = None, max_pixels: int | None = None,
+                polish: "bool | PolishSettings" = True) -> np.ndarray:
+        """The disparity (H, W) in px of the pair; ``scale`` and ``polish`` as :meth:`Model.predict`'s."""
+        settings = polish_settings(polish)
         pair = image_array(left), image_array(right)
         if pair[0].shape != pair[1].shape:
             raise ValueError(f"left {pair[0].shape[1:]} and right {pair[1].shape[1:]} differ in size")
@@ -148,6 +151,8 @@ class OnnxStereo:
             raise ValueError(f"the pair runs at {size[1]} x {size[0]}, under the export's least size of "
                              f"{2 * self.graph.stride} px a side; --engine torch runs it")
         start = time.perf_counter()
-        disp = self._rescaled(*pair, scale)
-        self.last = Prediction(size, None, time.perf_counter() - start, scale, estimate, chosen)
-        return np.clip(finite_answer(disp), 0.0, None)
+        disp = finite_answer(self._rescaled(*pair, scale))
+        if settings is not None:
+            disp = polish_disparity(*(x.transpose(1, 2, 0) for x in pair), disp, settings)
+        self.last = Prediction(size, None, time.perf_counter() - start, scale, estimate, chosen, settings is not None)
+        return np.clip(disp, 0.0, None)

@@ -20,8 +20,8 @@ import numpy as np
 @dataclass
 class Prediction:
     """What one prediction ran (:meth:`ragstereo.inference.api.Model.predict`, or on onnxruntime): the
-    network's input size, the strips (None: whole), seconds, the scale, and where the scale was chosen,
-    the coarse estimate of the largest disparity."""
+    network's input size, the strips (None: whole), seconds (the polish's included), the scale, and where
+    the scale was chosen, the coarse estimate of the largest disparity; whether the answer was polished."""
 
     size: tuple[int, int]
     strip_rows: int | None
@@ -29,6 +29,7 @@ class Prediction:
     scale: float = 1.0
     estimate: float | None = None
     chosen: bool = False
+    polished: bool = False
 
 
 PROBE_SCALE = 0.25     # the coarse pass that estimates a pair's disparity range runs at this scale (or larger, below)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from ragstereo.inference.model import ContinualModel
@@ -115,6 +116,20 @@ def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int)
         coarse = rescaled(predict, probe)(left, right).float()
     estimate = float(torch.quantile(coarse.flatten()[:: probe_step(coarse.numel())], PROBE_QUANTILE))
     return scale_for(estimate, height, width, maxdisp, probe), estimate
+
+
+def polished(predict, settings):
+    """A predictor whose answers are ``predict``'s polished (:func:`ragstereo.inference.polish.polish` with
+    ``settings``) at the pair's size, pair by pair, as ``ragstereo predict`` answers by default."""
+    from ragstereo.inference.polish import polish
+
+    def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
+        answer = predict(left, right).float()
+        views = [x.float().permute(0, 2, 3, 1).cpu().numpy() for x in (left, right)]
+        out = [polish(views[0][b], views[1][b], answer[b].cpu().numpy(), settings) for b in range(answer.shape[0])]
+        return torch.from_numpy(np.stack(out)).to(answer.device)
+
+    return run
 
 
 def auto_scaled(predict, maxdisp: int):

@@ -1,0 +1,139 @@
+"""Tune predict's polish (local census matching around the network's answer) on synthetic pairs, score it on a real one.
+
+    python benchmarks/bench_polish.py [--model pretrained] [--pairs 8] [--top 8]
+
+The polish (:mod:`ragstereo.inference.polish`) has eleven settings. This runs the model as ``predict`` does
+(its own scale per pair, no polish) on held-out synthetic pairs: the first ``--pairs`` training pairs of
+every scene of the embedded benchmark (synthetic-weather, cpu render, as ``bench_sgbm.py`` tunes SGBM) and
+``4 * --pairs`` validation pairs of synthetic-photo-planes (the base's last pretraining source, pairs it
+never trained on). It grid-searches the settings there in three stages, ranking them by the mean over the
+five sets of the polished EPE divided by the network's own, in four stages: the local search's five settings
+without the propagation, the occlusion fill and the median; then the propagation's hops and window (one round)
+with the first stage's best; then the occlusion fill with the second's; then the propagation's rounds and the
+median with the third's. Only then it scores
+the best few and the defaults on the Middlebury Motorcycle pair at quarter, half and full size beside the
+network alone and SGBM (``ragstereo sgbm``'s settings). Motorcycle plays no part in the ranking; the
+defaults are its winner but for the occlusion fill, chosen with Motorcycle in view (PolishSettings says why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+
+import ragstereo
+from ragstereo.data.benchmarks import disparity_range, load_benchmark, synthetic_root
+from ragstereo.data.dataset import load_record
+from ragstereo.inference.polish import PolishSettings, polish
+from ragstereo.inference.sgbm import sgbm_disparity
+from ragstereo.tasks.metrics import StereoMeter
+
+GRID = {"search": (3, 4), "window": (5, 7, 9), "census": (3, 4), "softness": (0.015, 0.03), "eps": (0.01,)}
+# Two earlier grids ranked the largest they held first (search 4 of 2-4 and census 4 of 2-4; then search 6 of 3-6 and
+# census 5 of 3-5, tuning score 0.895 against 0.915 for search 4 and census 4): each step up costs about 1.5x the
+# time, and the polish is held to about 0.2 s without propagation for a 370 x 250 pair (predict's budget is 3 s with
+# the network); eps 0.001-0.03 moved the tuning score by under 0.2 %.
+PROPAGATION = {"hops": ((), (2,), (2, 4), (3, 6), (2, 4, 8), (2, 4, 8, 16)), "hop_window": (3, 5, 7, 9)}
+OCCLUSION = {"occlusion": ("none", "network", "polished"), "occlusion_grow": (0, 1, 2)}
+FINISH = {"rounds": (1, 2), "median": (0, 1, 2)}  # a third round would take predict past 3 s at 370 x 250
+SIZES = {"quarter": "middlebury-motorcycle-quarter", "half": "middlebury-motorcycle", "full": "middlebury-motorcycle-full"}
+PHOTO = ("synthetic-photo-planes", 3, 2000)  # the shipped base's last stage: its benchmark, seed and pairs
+
+
+def answered(model, records) -> list[tuple]:
+    """(left, right, the network's disparity, truth, valid) per record, the network run as predict runs it."""
+    pairs = []
+    for record in records:
+        sample = load_record(record)
+        left, right = (sample[k].permute(1, 2, 0).numpy() for k in ("left", "right"))
+        pairs.append((left, right, model.predict(left, right, polish=False), sample["disparity"].numpy(),
+                      sample["valid"].numpy()))
+    return pairs
+
+
+def score(pairs, settings: PolishSettings | None) -> dict:
+    """EPE and D1 over ``pairs`` of the network's answers, polished with ``settings`` (None: as they are)."""
+    meter = StereoMeter()
+    for left, right, disp, truth, valid in pairs:
+        meter.update(disp if settings is None else polish(left, right, disp, settings), truth, valid)
+    return meter.result()
+
+
+def grid(axes: dict, start: PolishSettings) -> list[PolishSettings]:
+    """``start`` with every combination of the values of ``axes``."""
+    return [replace(start, **dict(zip(axes, values))) for values in itertools.product(*axes.values())]
+
+
+def ranked(sets: dict, raw: dict, candidates: list[PolishSettings]) -> list[tuple]:
+    """(mean polished / network EPE over the sets, EPE per set, settings), best first."""
+    rows = []
+    for settings in candidates:
+        epes = {k: score(v, settings)["epe"] for k, v in sets.items()}
+        rows.append((float(np.mean([epes[k] / raw[k] for k in sets])), epes, settings))
+    return sorted(rows, key=lambda row: row[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default="pretrained")
+    parser.add_argument("--pairs", type=int, default=8, help="training pairs per weather scene that tune; four "
+                        "times as many photo-planes validation pairs (default 8)")
+    parser.add_argument("--top", type=int, default=5, help="settings shown and scored on Motorcycle")
+    args = parser.parse_args()
+    model = ragstereo.load_model(args.model)
+    name, seed, count = PHOTO
+    photo = load_benchmark(name, synthetic_root(name, "cpu", seed, count), "cpu", seed, progress=False)[0]
+    sets = {"photo-planes val": answered(model, list(photo.val)[: 4 * args.pairs])}
+    for scene in load_benchmark("synthetic-weather", preset="cpu", progress=False):
+        sets[f"{scene.name} train"] = answered(model, list(scene.train)[: args.pairs])
+    raw = {k: score(v, None)["epe"] for k, v in sets.items()}
+    print(f"tuning on {', '.join(f'{len(v)} {k}' for k, v in sets.items())} pairs; the network alone: "
+          + ", ".join(f"{k} {e:.3f} px" for k, e in raw.items()))
+    start = time.perf_counter()
+    first = ranked(sets, raw, grid(GRID, PolishSettings(hops=(), occlusion="none", rounds=1, median=0)))
+    print(f"stage 1, {len(first)} settings without propagation, searched in {time.perf_counter() - start:.0f} s; "
+          f"best {first[0][0]:.3f}: {asdict(first[0][2])}")
+    second = ranked(sets, raw, grid(PROPAGATION, first[0][2]))
+    print(f"stage 2, {len(second)} propagations, in {time.perf_counter() - start:.0f} s in all; best "
+          f"{second[0][0]:.3f}: hops {second[0][2].hops}, window {second[0][2].hop_window}")
+    third = ranked(sets, raw, grid(OCCLUSION, second[0][2]))
+    print(f"stage 3, {len(third)} occlusion fills, in {time.perf_counter() - start:.0f} s in all; best "
+          f"{third[0][0]:.3f}: {third[0][2].occlusion} / {third[0][2].occlusion_grow}")
+    both = ranked(sets, raw, grid(FINISH, third[0][2]))
+    print(f"stage 4, {len(both)} rounds and medians, in {time.perf_counter() - start:.0f} s in all")
+    default = PolishSettings()
+    if all(row[2] != default for row in both):  # the defaults were tuned on another grid: score them too
+        both += ranked(sets, raw, [default])
+    real = {size: answered(model, load_benchmark(b, progress=False)[0].test) for size, b in SIZES.items()}
+    rows = [(f"tuned #{k + 1}", *row) for k, row in enumerate(both[: args.top])]
+    rows += [("stage 1's best, no propagation", *first[0]), ("stage 2's best, no occlusion fill", *second[0]),
+             ("stage 3's best, one round, no median", *third[0]), ("default", *next(r for r in both if r[2] == default))]
+    print("| settings | search | window | census | softness | hops / window | occlusions / grown | rounds / median | "
+          "tuning EPE / network's | "
+          + " | ".join(f"Motorcycle {n} EPE / D1" for n in SIZES) + " |")
+    print("|---" * (9 + len(SIZES)) + "|")
+    lines = [("the network alone", None, "1.000")] + [(label, s, f"{ratio:.3f}") for label, ratio, _, s in rows]
+    for label, s, ratio in lines:
+        motor = [score(pairs, s) for pairs in real.values()]
+        cells = ["-"] * 7 if s is None else [s.search, s.window, s.census, f"{s.softness:g}",
+                                             f"{','.join(map(str, s.hops)) or 'none'} / {s.hop_window}",
+                                             f"{s.occlusion} / {s.occlusion_grow}", f"{s.rounds} / {s.median}"]
+        print(f"| {label} | " + " | ".join(map(str, cells)) + f" | {ratio} | "
+              + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %" for m in motor) + " |")
+    sgbm = []
+    for size, b in SIZES.items():
+        meter = StereoMeter()
+        for left, right, _, truth, valid in real[size]:
+            meter.update(sgbm_disparity(left, right, disparity_range(b, model.maxdisp)), truth, valid)
+        sgbm.append(meter.result())
+    print("| SGBM (ragstereo sgbm) | - | - | - | - | - | - | - | - | " + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %"
+                                                                   for m in sgbm) + " |")
+    print("tuned #1:", asdict(both[0][2]), "; default:", asdict(default))
+
+
+if __name__ == "__main__":
+    main()

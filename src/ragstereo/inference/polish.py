@@ -1,0 +1,299 @@
+"""Polish: a network's disparity refined at the pair's own resolution by local census matching around it.
+
+The network matches on a cost volume at a third of the size it runs at, so its answer is smooth: on the
+Middlebury Motorcycle pair about twice SGBM's error on surfaces away from depth edges, and blurred for
+about 5 px either side of them (docs/results.md, "Polishing the network's answer"). Polishing tests the
+offsets ``-search .. search`` px around each pixel's answer on the full-size views:
+
+1. a soft census of the grey views (``tanh`` of each neighbour's difference from the centre over a
+   ``(2 census + 1)^2`` window: robust to the views' gain and offset, smooth for the sub-pixel fit);
+2. each offset's cost (the mean census difference) aggregated by a guided filter steered by the left view
+   (radius ``window``), which averages within surfaces and not across their edges (the cost-volume
+   filtering of Hosni et al.);
+3. the cheapest offset per pixel and a parabola through it and its two neighbours for the sub-pixel; where
+   the cheapest is at the end of the search (no minimum inside it) the network's answer is kept;
+4. then, where ``hops`` is set, each pixel tries the answers of the pixels ``hops`` px above, below, left and
+   right of it and keeps the cheapest (PatchMatch's spatial propagation: a pixel in the blurred band of a
+   depth edge takes the disparity of the surface it belongs to), and steps 1-3 run once more; ``rounds``
+   times, so that an answer travels further than the largest hop;
+5. pixels the right view does not see (by the network's answer, where ``occlusion`` is "network") have no
+   match to find: they take the farther of the nearest seen answers along their row (the KITTI devkit's
+   background fill; an occluded band lies beside a nearer surface, on the far one);
+6. a median filter over ``median`` px either side removes the single pixels that matched wrongly.
+
+NumPy only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ragstereo.inference.sgbm import fill_gaps
+
+
+OCCLUSIONS = ("network", "polished", "none")
+STRIP_PIXELS = 500_000  # larger pairs are polished in strips of rows (the census alone holds 80 floats a pixel)
+
+
+@dataclass(frozen=True)
+class PolishSettings:
+    """The polish's settings, tuned on held-out synthetic pairs (``benchmarks/bench_polish.py``) but for the
+    occlusion fill: the synthetic pairs' pick (occlusions of the polished answer, grown by 2 px) erases
+    structures a few px thin, which they lack and the Motorcycle pair has, so the default fills only what
+    the network's answer hides (docs/results.md, "Polishing the network's answer")."""
+
+    search: int = 4          # offsets -search .. search px around the network's answer
+    window: int = 7          # guided filter radius (px) that aggregates each offset's cost
+    eps: float = 0.01        # guided filter regulariser (grey levels in [0, 1], squared)
+    census: int = 4          # census window radius (px)
+    softness: float = 0.03   # grey-level difference at which a census bit is about 3/4 decided
+    hops: tuple[int, ...] = (2, 4, 8, 16)  # step 4's distances (px); () leaves it out
+    hop_window: int = 7      # guided filter radius of step 4's costs
+    occlusion: str = "network"  # step 5's occlusions: from the network's answer, the polished one, or "none"
+    occlusion_grow: int = 0  # the occluded pixels' mask grown by this many px
+    rounds: int = 2          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
+    median: int = 2          # step 6's median filter radius (px); 0 leaves it out
+
+    @property
+    def reach(self) -> int:
+        """How many px away an answer's inputs lie at most: a cost reads the census window and is filtered twice
+        over the window (the guided filter's two box passes); propagation reads its hops and its own window."""
+        search = 2 * self.window + self.census
+        rounds = self.rounds if self.hops else 0
+        reach = search + rounds * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
+        reach += self.occlusion_grow if self.occlusion == "polished" else 0  # the fill reads along rows only
+        return reach + self.median
+
+    def __post_init__(self):
+        if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hops):
+            raise ValueError(f"the polish's hops must be whole numbers of at least 1 px, got {self.hops!r}")
+        if self.occlusion not in OCCLUSIONS:
+            raise ValueError(f"the polish's occlusion must be one of {OCCLUSIONS}, got {self.occlusion!r}")
+        if isinstance(self.occlusion_grow, bool) or not isinstance(self.occlusion_grow, int) or self.occlusion_grow < 0:
+            raise ValueError(f"the polish's occlusion_grow must be a whole number of px, got {self.occlusion_grow!r}")
+        for name in ("rounds", "median"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"the polish's {name} must be a whole number (0 or more), got {value!r}")
+        for name in ("search", "window", "census", "hop_window"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"the polish's {name} must be a whole number of at least 1 px, got {value!r}")
+        if not (self.eps > 0 and self.softness > 0):
+            raise ValueError(f"the polish's eps and softness must be positive, got {self.eps}, {self.softness}")
+
+
+def polish_settings(choice: "bool | PolishSettings") -> PolishSettings | None:
+    """The settings a ``polish`` argument asks for: True the defaults, False None (no polish)."""
+    if isinstance(choice, PolishSettings):
+        return choice
+    if not isinstance(choice, bool):
+        raise ValueError(f"polish is True, False or a PolishSettings, got {choice!r}")
+    return PolishSettings() if choice else None
+
+
+def box_mean(x: np.ndarray, radius: int) -> np.ndarray:
+    """The mean of (H, W) ``x`` over the (2 radius + 1)^2 window around each pixel, edges replicated."""
+    k = 2 * radius + 1
+    padded = np.pad(x.astype(np.float64), radius, mode="edge")
+    integral = np.zeros((padded.shape[0] + 1, padded.shape[1] + 1))
+    integral[1:, 1:] = padded.cumsum(0).cumsum(1)
+    h, w = x.shape
+    total = integral[k:k + h, k:k + w] - integral[:h, k:k + w] - integral[k:k + h, :w] + integral[:h, :w]
+    return (total / (k * k)).astype(np.float32)
+
+
+class GuidedFilter:
+    """He et al.'s guided filter steered by the grey (H, W) ``guide``, radius and eps fixed: the guide's
+    window statistics are computed once for every source it filters."""
+
+    def __init__(self, guide: np.ndarray, radius: int, eps: float):
+        self.guide, self.radius = guide, radius
+        self.mean = box_mean(guide, radius)
+        self.inverse = 1.0 / (box_mean(guide * guide, radius) - self.mean * self.mean + eps)
+
+    def __call__(self, source: np.ndarray) -> np.ndarray:
+        mean_s = box_mean(source, self.radius)
+        a = (box_mean(self.guide * source, self.radius) - self.mean * mean_s) * self.inverse
+        b = mean_s - a * self.mean
+        return box_mean(a, self.radius) * self.guide + box_mean(b, self.radius)
+
+
+def guided_filter(guide: np.ndarray, source: np.ndarray, radius: int, eps: float) -> np.ndarray:
+    """(H, W) ``source`` filtered by :class:`GuidedFilter` of ``guide``."""
+    return GuidedFilter(guide, radius, eps)(source)
+
+
+def _neighbours(radius: int) -> list[tuple[int, int]]:
+    return [(dy, dx) for dy in range(2 * radius + 1) for dx in range(2 * radius + 1) if not dy == dx == radius]
+
+
+def census_bits(image: np.ndarray, radius: int, softness: float) -> np.ndarray:
+    """(N, H, W) soft census of the grey (H, W) ``image``: ``tanh`` of each of the N window neighbours'
+    difference from the centre over ``softness`` (edges replicated)."""
+    h, w = image.shape
+    padded = np.pad(image, radius, mode="edge")
+    bits = np.empty((len(_neighbours(radius)), h, w), np.float32)
+    for n, (dy, dx) in enumerate(_neighbours(radius)):
+        np.subtract(padded[dy:dy + h, dx:dx + w], image, out=bits[n])
+    bits /= softness
+    return np.tanh(bits, out=bits)
+
+
+def census_cost(left_bits: np.ndarray, grey_warped: np.ndarray, radius: int, softness: float) -> np.ndarray:
+    """(H, W) mean absolute difference of the left view's soft census (:func:`census_bits`) and that of
+    ``grey_warped`` (the right view read at the disparities tried)."""
+    h, w = grey_warped.shape
+    padded = np.pad(grey_warped, radius, mode="edge")
+    cost, bit = np.zeros((h, w), np.float32), np.empty((h, w), np.float32)
+    for n, (dy, dx) in enumerate(_neighbours(radius)):
+        np.subtract(padded[dy:dy + h, dx:dx + w], grey_warped, out=bit)
+        bit /= softness
+        np.tanh(bit, out=bit)
+        bit -= left_bits[n]
+        cost += np.abs(bit, out=bit)
+    return cost / len(left_bits)
+
+
+def warp_row(image: np.ndarray, columns: np.ndarray) -> np.ndarray:
+    """(H, W) ``image`` read at the fractional ``columns`` (H, W) of each row (linear, clamped to the image)."""
+    h, w = image.shape
+    x = np.clip(columns, 0, w - 1)
+    low = np.floor(x).astype(np.int64)
+    high = np.minimum(low + 1, w - 1)
+    frac = (x - low).astype(np.float32)
+    rows = np.arange(h)[:, None]
+    return image[rows, low] * (1 - frac) + image[rows, high] * frac
+
+
+def grey(image: np.ndarray) -> np.ndarray:
+    """(H, W) float32 mean of an (H, W, 3) image, uint8 read as 0..255 and floats as 0..1."""
+    array = np.asarray(image)
+    scale = 255.0 if array.dtype == np.uint8 else 1.0
+    return (array.astype(np.float32) / scale).mean(axis=2)
+
+
+class Matcher:
+    """The pair's grey views with what every cost reuses: the left view's census and guided filters."""
+
+    def __init__(self, grey_left: np.ndarray, grey_right: np.ndarray, settings: "PolishSettings"):
+        self.left, self.right, self.settings = grey_left, grey_right, settings
+        self.bits = census_bits(grey_left, settings.census, settings.softness)
+        self.filters: dict[int, GuidedFilter] = {}
+        self.columns = np.arange(grey_left.shape[1], dtype=np.float32)[None, :]
+
+    def cost(self, disparity: np.ndarray, window: int) -> np.ndarray:
+        """(H, W) cost of matching each left pixel at its ``disparity``: the soft census difference from the
+        right view read there, aggregated by a guided filter of radius ``window`` steered by the left view."""
+        if window not in self.filters:
+            self.filters[window] = GuidedFilter(self.left, window, self.settings.eps)
+        warped = warp_row(self.right, self.columns - disparity)
+        return self.filters[window](census_cost(self.bits, warped, self.settings.census, self.settings.softness))
+
+
+def search_around(match: Matcher, disparity: np.ndarray) -> np.ndarray:
+    """Steps 1-3: the cheapest of the offsets ``-search .. search`` around ``disparity``, to a parabola's
+    sub-pixel; ``disparity`` itself where the cheapest is at the end of the search."""
+    search = match.settings.search
+    offsets = range(-search, search + 1)
+    costs = np.stack([match.cost(disparity + o, match.settings.window) for o in offsets])
+    best = costs.argmin(axis=0)
+    inside = (best > 0) & (best < len(offsets) - 1)
+    centre = np.clip(best, 1, len(offsets) - 2)
+    before, at, after = (np.take_along_axis(costs, (centre + j)[None], 0)[0] for j in (-1, 0, 1))
+    curvature = before - 2 * at + after
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sub = np.where(curvature > 1e-9, (before - after) / (2 * curvature), 0.0)
+    shift = centre - search + np.clip(sub, -0.5, 0.5)
+    return np.where(inside, disparity + shift, disparity).astype(np.float32)
+
+
+def shifted(field: np.ndarray, step: int, axis: int) -> np.ndarray:
+    """``field`` moved by ``step`` px along ``axis`` (positive: down or right), the edge repeated into the gap."""
+    out = np.roll(field, step, axis)
+    edge = [slice(None)] * 2
+    edge[axis] = slice(0, step) if step > 0 else slice(step, None)
+    source = [slice(None)] * 2
+    source[axis] = slice(0, 1) if step > 0 else slice(-1, None)
+    out[tuple(edge)] = field[tuple(source)]
+    return out
+
+
+def propagate(match: Matcher, disparity: np.ndarray) -> np.ndarray:
+    """Step 4: per pixel the cheapest of its own disparity and those of the pixels ``hops`` px above, below,
+    left and right of it (cost aggregated over radius ``hop_window``)."""
+    candidates = [disparity] + [shifted(disparity, sign * hop, axis) for hop in match.settings.hops
+                                for sign in (1, -1) for axis in (0, 1)]
+    costs = np.stack([match.cost(c, match.settings.hop_window) for c in candidates])
+    return np.take_along_axis(np.stack(candidates), costs.argmin(axis=0)[None], 0)[0]
+
+
+def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
+           settings: PolishSettings = PolishSettings()) -> np.ndarray:
+    """``disparity`` (H, W, px) of the pair (H, W, 3) refined by local census matching around it (the
+    module's steps); the same shape, float32."""
+    disparity = np.asarray(disparity, dtype=np.float32)
+    gl, gr = grey(left), grey(right)
+    if gl.shape != disparity.shape or gr.shape != gl.shape:
+        raise ValueError(f"the views {gl.shape} / {gr.shape} and the disparity {disparity.shape} differ in size")
+    height, width = gl.shape
+    rows = max(1, STRIP_PIXELS // width)
+    if height <= rows:
+        return _polish_whole(gl, gr, disparity, settings)
+    margin = settings.reach  # rows beyond a strip that its answers depend on: strips answer as the whole does
+    out = np.empty_like(disparity)
+    for top in range(0, height, rows):
+        low, high = max(0, top - margin), min(height, top + rows + margin)
+        part = _polish_whole(gl[low:high], gr[low:high], disparity[low:high], settings)
+        out[top:top + rows] = part[top - low:top - low + rows]
+    return out
+
+
+def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, settings: PolishSettings) -> np.ndarray:
+    match = Matcher(gl, gr, settings)
+    polished = search_around(match, disparity)
+    for _ in range(settings.rounds if settings.hops else 0):
+        polished = search_around(match, propagate(match, polished))
+    if settings.occlusion != "none":
+        hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
+        polished = fill_gaps(polished, ~grown(hidden, settings.occlusion_grow))
+    return median_filtered(polished, settings.median)
+
+
+def occluded_mask(disparity: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """(H, W) bool: left-view pixels the right view does not see at ``disparity``. A pixel is hidden when a
+    pixel to its right lands within half a pixel of its own target column or left of it (a nearer surface
+    in front), or when its target column is outside the right view; ``valid`` False pixels hide nothing and
+    are not hidden."""
+    h, w = disparity.shape
+    valid = np.ones((h, w), bool) if valid is None else valid
+    target = np.arange(w)[None, :] - np.where(valid, disparity, -np.inf)
+    right_min = np.minimum.accumulate(target[:, ::-1], axis=1)[:, ::-1]  # min over x' >= x
+    beyond = np.concatenate([right_min[:, 1:], np.full((h, 1), np.inf)], axis=1)  # min over x' > x
+    return valid & ((beyond < target + 0.5) | (target < 0))
+
+
+def median_filtered(field: np.ndarray, radius: int) -> np.ndarray:
+    """(H, W) median of ``field`` over the (2 radius + 1)^2 window around each pixel, edges replicated."""
+    if radius == 0:
+        return field
+    h, w = field.shape
+    padded = np.pad(field, radius, mode="edge")
+    k = 2 * radius + 1
+    window = np.stack([padded[dy:dy + h, dx:dx + w] for dy in range(k) for dx in range(k)])
+    return np.median(window, axis=0).astype(np.float32)
+
+
+def grown(mask: np.ndarray, radius: int) -> np.ndarray:
+    """``mask`` dilated by a (2 radius + 1)^2 square."""
+    if radius == 0:
+        return mask
+    padded = np.pad(mask, radius)
+    h, w = mask.shape
+    out = np.zeros_like(mask)
+    for dy in range(2 * radius + 1):
+        for dx in range(2 * radius + 1):
+            out |= padded[dy:dy + h, dx:dx + w]
+    return out

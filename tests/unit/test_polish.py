@@ -1,0 +1,165 @@
+"""predict's polish: local census matching within a few px of the network's answer, at the pair's size."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ragstereo.inference.polish import (PolishSettings, box_mean, census_bits, census_cost, guided_filter, median_filtered, polish,
+                                        polish_settings, warp_row)
+
+
+def _slanted_pair(height=60, width=120, seed=0):
+    """A textured left view and the right view it implies for a slanted plane, with that plane's disparity."""
+    rng = np.random.default_rng(seed)
+    big = rng.random((height, width + 40)).astype(np.float32)
+    texture = (big + np.roll(big, 1, 1) + np.roll(big, 1, 0)) / 3  # a little smoothness: sub-pixel reads are meaningful
+    xs = np.arange(width, dtype=np.float32)[None, :].repeat(height, 0)
+    truth = 8.0 + 4.0 * xs / width + 2.0 * np.arange(height, dtype=np.float32)[:, None] / height
+    right_grey = texture[:, 20:20 + width]
+    # left(x) = right(x - d): read the right view's texture at x - d
+    left_grey = warp_row(texture, xs + 20 - truth)
+    as_rgb = lambda g: np.repeat(g[..., None], 3, axis=2)
+    return as_rgb(left_grey), as_rgb(right_grey), truth
+
+
+def test_box_mean_is_the_window_mean_with_edges_replicated():
+    x = np.random.default_rng(1).random((9, 13)).astype(np.float32)
+    padded = np.pad(x, 2, mode="edge")
+    brute = np.array([[padded[i:i + 5, j:j + 5].mean() for j in range(13)] for i in range(9)])
+    assert np.abs(box_mean(x, 2) - brute).max() < 1e-6
+
+
+def test_guided_filter_keeps_a_constant_and_a_copy_of_its_guide():
+    guide = np.random.default_rng(2).random((20, 30)).astype(np.float32)
+    assert np.abs(guided_filter(guide, np.full_like(guide, 0.7), 3, 0.01) - 0.7).max() < 1e-5
+    # filtering the guide itself with a tiny eps returns it (the filter preserves its edges)
+    assert np.abs(guided_filter(guide, guide, 2, 1e-8) - guide).max() < 1e-3
+
+
+def test_census_cost_is_zero_for_the_same_image_and_ignores_gain_and_offset():
+    g = np.random.default_rng(3).random((16, 16)).astype(np.float32)
+    bits = census_bits(g, 2, 0.03)
+    assert bits.shape == (24, 16, 16) and census_cost(bits, g, 2, 0.03).max() == 0
+    # census compares neighbours with the centre: a brighter copy costs little, another image a lot
+    sharp = census_bits(g, 2, 0.001)
+    brighter = census_cost(sharp, 0.5 * g + 0.2, 2, 0.001).mean()
+    other = census_cost(sharp, np.random.default_rng(4).random((16, 16)).astype(np.float32), 2, 0.001).mean()
+    assert brighter < 0.05 < 0.5 < other
+
+
+def test_polish_brings_an_answer_off_by_a_px_or_two_back_to_the_truth():
+    left, right, truth = _slanted_pair()
+    inner = (slice(5, -5), slice(30, -5))  # away from the band the right view does not see
+    for off in (1.3, -2.2):
+        rough = truth + off
+        fine = polish(left, right, rough)
+        assert np.abs(rough - truth)[inner].mean() == pytest.approx(abs(off), rel=1e-4)
+        assert np.abs(fine - truth)[inner].mean() < 0.2, off
+
+
+def test_polish_keeps_the_answer_where_no_minimum_lies_inside_its_search():
+    flat = np.full((30, 40, 3), 0.5, np.float32)  # no texture: every offset costs the same, none is a minimum
+    rough = np.random.default_rng(5).random((30, 40)).astype(np.float32) * 10
+    assert np.array_equal(polish(flat, flat, rough, PolishSettings(occlusion="none", median=0)), rough)
+    left, right, truth = _slanted_pair()
+    inner = (slice(5, -5), slice(30, -5))
+    far = polish(left, right, truth + 7.0, PolishSettings(search=3))  # the truth out of reach: not found
+    assert np.abs(far - truth)[inner].mean() > 3
+    wide = polish(left, right, truth + 7.0, PolishSettings(search=8))  # a search that reaches the truth finds it
+    assert np.abs(wide - truth)[inner].mean() < 0.2
+
+
+def test_polish_reads_uint8_views_as_floats():
+    left, right, truth = _slanted_pair()
+    as_uint8 = lambda x: np.round(x * 255).astype(np.uint8)
+    a = polish(as_uint8(left), as_uint8(right), truth + 1)
+    b = polish(as_uint8(left).astype(np.float32) / 255, as_uint8(right).astype(np.float32) / 255, truth + 1)
+    assert np.array_equal(a, b)
+
+
+def test_polish_refuses_bad_input():
+    left, right, truth = _slanted_pair(30, 40)
+    with pytest.raises(ValueError, match="differ in size"):
+        polish(left, right, truth[:, :-1])
+    with pytest.raises(ValueError, match="differ in size"):
+        polish(left, right[:, :-1], truth)
+    for bad in ({"search": 0}, {"window": 2.5}, {"census": True}, {"eps": 0}, {"softness": -1}, {"hops": (0,)},
+                {"occlusion": "mine"}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}):
+        with pytest.raises(ValueError):
+            PolishSettings(**bad)
+    assert polish_settings(True) == PolishSettings() and polish_settings(False) is None
+    with pytest.raises(ValueError, match="polish is"):
+        polish_settings("yes")
+
+
+def _step_pair(height=64, width=128, near=14, far=6, seed=6):
+    """A far textured wall and a nearer textured rectangle in front of it, both views rendered from the two
+    textures (occlusions exact), with the left view's disparity."""
+    rng = np.random.default_rng(seed)
+    smooth = lambda t: (t + np.roll(t, 1, 1) + np.roll(t, 1, 0)) / 3
+    wall, card = (smooth(rng.random((height, width + 32)).astype(np.float32)) for _ in range(2))
+    rows, cols = slice(16, 48), slice(40, 90)
+    inside = np.zeros((height, width), bool)
+    inside[rows, cols] = True
+    truth = np.where(inside, near, far).astype(np.float32)
+    left = np.where(inside, card[:, :width], wall[:, :width])
+    xr = np.arange(width)
+    right = wall[:, xr + far].copy()
+    covered = (xr + near >= cols.start) & (xr + near < cols.stop)
+    right[rows.start:rows.stop, covered] = card[rows.start:rows.stop][:, (xr + near)[covered]]
+    as_rgb = lambda g: np.repeat(g[..., None], 3, axis=2)
+    return as_rgb(left), as_rgb(right), truth
+
+
+def test_propagation_takes_the_surface_s_disparity_in_a_blurred_edge_band():
+    left, right, truth = _step_pair()
+    blurred = sum(np.roll(truth, k, 1) for k in range(-5, 6)) / 11  # the network's answer: a ramp 10 px wide
+    band = (np.abs(blurred - truth) > 1)[:, 20:]  # where the ramp is off by more than a px, past the unseen band
+    settings = PolishSettings(search=3, window=5, census=3, hops=(2, 4), hop_window=3, occlusion="none")
+    local = polish(left, right, blurred, replace(settings, hops=()))[:, 20:]  # offsets the window shares: no cure
+    spread = polish(left, right, blurred, settings)[:, 20:]
+    err = lambda d: float(np.abs(d - truth[:, 20:])[band].mean())
+    assert err(blurred[:, 20:]) > 2 and err(spread) < 0.75 * min(err(local), err(blurred[:, 20:]))
+
+
+def test_occluded_pixels_take_the_far_surface_s_answer():
+    from ragstereo.inference.polish import occluded_mask
+
+    left, right, truth = _step_pair()
+    hidden = occluded_mask(truth)  # the band left of the card the right view cannot see, and the left border's
+    assert set(np.unique(np.nonzero(hidden)[1])) == set(range(6)) | set(range(32, 40))
+    rough = truth + np.random.default_rng(8).normal(0, 0.3, truth.shape).astype(np.float32)
+    matched = polish(left, right, rough, PolishSettings(occlusion="none"))  # no true match there: a wrong one
+    filled = polish(left, right, rough)  # the farther of the nearest seen answers along the row
+    assert np.abs(matched - truth)[hidden].mean() > 1.5 and np.abs(filled - truth)[hidden].mean() < 0.4
+    assert np.abs(filled - truth)[~hidden].mean() == pytest.approx(np.abs(matched - truth)[~hidden].mean(), abs=0.02)
+
+
+def test_shifted_moves_a_field_and_repeats_its_edge():
+    from ragstereo.inference.polish import shifted
+
+    field = np.arange(12, dtype=np.float32).reshape(3, 4)
+    assert np.array_equal(shifted(field, 1, 1), [[0, 0, 1, 2], [4, 4, 5, 6], [8, 8, 9, 10]])
+    assert np.array_equal(shifted(field, -2, 0), [[8, 9, 10, 11]] * 3)
+
+
+def test_a_large_pair_is_polished_in_strips_that_answer_as_the_whole(monkeypatch):
+    from ragstereo.inference import polish as module
+
+    left, right, truth = _step_pair(height=96)
+    rough = truth + np.random.default_rng(7).normal(0, 1.0, truth.shape).astype(np.float32)
+    whole = polish(left, right, rough)
+    monkeypatch.setattr(module, "STRIP_PIXELS", 128 * 20)  # strips of 20 rows, each reading its reach beyond
+    strips = polish(left, right, rough)
+    assert np.mean(np.abs(strips - whole) < 1e-4) > 0.999  # the same but for float rounding of the box sums
+
+
+def test_the_median_removes_a_lone_wrong_pixel_and_keeps_a_step():
+    field = np.where(np.arange(12)[None, :] < 6, 5.0, 20.0).repeat(10, axis=0).astype(np.float32)
+    spiked = field.copy()
+    spiked[4, 2] = 90.0
+    assert np.array_equal(median_filtered(spiked, 2), field)  # the step's columns stay where they are
+    assert median_filtered(spiked, 0) is spiked
+    window = np.random.default_rng(3).random((7, 9)).astype(np.float32)
+    assert median_filtered(window, 1)[3, 4] == np.median(window[2:5, 3:6])
