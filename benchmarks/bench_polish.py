@@ -2,7 +2,7 @@
 
     python benchmarks/bench_polish.py [--model pretrained] [--pairs 8] [--top 8]
 
-The polish (:mod:`ragstereo.inference.polish`) has eleven settings. This runs the model as ``predict`` does
+The polish (:mod:`ragstereo.inference.polish`) has twelve settings. This runs the model as ``predict`` does
 (its own scale per pair, no polish) on held-out synthetic pairs: the first ``--pairs`` training pairs of
 every scene of the embedded benchmark (synthetic-weather, cpu render, as ``bench_sgbm.py`` tunes SGBM) and
 ``4 * --pairs`` validation pairs of synthetic-photo-planes (the base's last pretraining source, pairs it
@@ -10,7 +10,7 @@ never trained on). It grid-searches the settings there in three stages, ranking 
 five sets of the polished EPE divided by the network's own, in four stages: the local search's five settings
 without the propagation, the occlusion fill and the median; then the propagation's hops and window (one round)
 with the first stage's best; then the occlusion fill with the second's; then the propagation's rounds and the
-median with the third's. Only then it scores
+weighted median with the third's. Only then it scores
 the best few and the defaults on the Middlebury Motorcycle pair at quarter, half and full size beside the
 network alone and SGBM (``ragstereo sgbm``'s settings). Motorcycle plays no part in the ranking; the
 defaults are its winner but for the occlusion fill, chosen with Motorcycle in view (PolishSettings says why).
@@ -39,7 +39,8 @@ GRID = {"search": (3, 4), "window": (5, 7, 9), "census": (3, 4), "softness": (0.
 # the network); eps 0.001-0.03 moved the tuning score by under 0.2 %.
 PROPAGATION = {"hops": ((), (2,), (2, 4), (3, 6), (2, 4, 8), (2, 4, 8, 16)), "hop_window": (3, 5, 7, 9)}
 OCCLUSION = {"occlusion": ("none", "network", "polished"), "occlusion_grow": (0, 1, 2)}
-FINISH = {"rounds": (1, 2), "median": (0, 1, 2)}  # a third round would take predict past 3 s at 370 x 250
+FINISH = {"rounds": (1, 2), "median": (2, 3, 4), "median_sigma": (0.05, 0.1, 0.2)}  # more rounds or a wider
+# median would take predict past 3 s at 370 x 250
 SIZES = {"quarter": "middlebury-motorcycle-quarter", "half": "middlebury-motorcycle", "full": "middlebury-motorcycle-full"}
 PHOTO = ("synthetic-photo-planes", 3, 2000)  # the shipped base's last stage: its benchmark, seed and pairs
 
@@ -112,7 +113,7 @@ def main() -> None:
     rows = [(f"tuned #{k + 1}", *row) for k, row in enumerate(both[: args.top])]
     rows += [("stage 1's best, no propagation", *first[0]), ("stage 2's best, no occlusion fill", *second[0]),
              ("stage 3's best, one round, no median", *third[0]), ("default", *next(r for r in both if r[2] == default))]
-    print("| settings | search | window | census | softness | hops / window | occlusions / grown | rounds / median | "
+    print("| settings | search | window | census | softness | hops / window | occlusions / grown | rounds / median, its sigma | "
           "tuning EPE / network's | "
           + " | ".join(f"Motorcycle {n} EPE / D1" for n in SIZES) + " |")
     print("|---" * (9 + len(SIZES)) + "|")
@@ -121,7 +122,7 @@ def main() -> None:
         motor = [score(pairs, s) for pairs in real.values()]
         cells = ["-"] * 7 if s is None else [s.search, s.window, s.census, f"{s.softness:g}",
                                              f"{','.join(map(str, s.hops)) or 'none'} / {s.hop_window}",
-                                             f"{s.occlusion} / {s.occlusion_grow}", f"{s.rounds} / {s.median}"]
+                                             f"{s.occlusion} / {s.occlusion_grow}", f"{s.rounds} / {s.median}, {s.median_sigma:g}"]
         print(f"| {label} | " + " | ".join(map(str, cells)) + f" | {ratio} | "
               + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %" for m in motor) + " |")
     sgbm = []

@@ -5,8 +5,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ragstereo.inference.polish import (PolishSettings, box_mean, census_bits, census_cost, guided_filter, median_filtered, polish,
-                                        polish_settings, warp_row)
+from ragstereo.inference.polish import (PolishSettings, box_mean, census_bits, census_cost, guided_filter, polish,
+                                        polish_settings, warp_row, weighted_median)
 
 
 def _slanted_pair(height=60, width=120, seed=0):
@@ -85,7 +85,7 @@ def test_polish_refuses_bad_input():
     with pytest.raises(ValueError, match="differ in size"):
         polish(left, right[:, :-1], truth)
     for bad in ({"search": 0}, {"window": 2.5}, {"census": True}, {"eps": 0}, {"softness": -1}, {"hops": (0,)},
-                {"occlusion": "mine"}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}):
+                {"occlusion": "mine"}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0}):
         with pytest.raises(ValueError):
             PolishSettings(**bad)
     assert polish_settings(True) == PolishSettings() and polish_settings(False) is None
@@ -155,11 +155,17 @@ def test_a_large_pair_is_polished_in_strips_that_answer_as_the_whole(monkeypatch
     assert np.mean(np.abs(strips - whole) < 1e-4) > 0.999  # the same but for float rounding of the box sums
 
 
-def test_the_median_removes_a_lone_wrong_pixel_and_keeps_a_step():
+def test_the_weighted_median_removes_a_lone_wrong_pixel_and_keeps_what_the_image_outlines():
     field = np.where(np.arange(12)[None, :] < 6, 5.0, 20.0).repeat(10, axis=0).astype(np.float32)
     spiked = field.copy()
     spiked[4, 2] = 90.0
-    assert np.array_equal(median_filtered(spiked, 2), field)  # the step's columns stay where they are
-    assert median_filtered(spiked, 0) is spiked
+    flat = np.zeros_like(field)  # a flat guide: every weight 1, the plain median
+    assert np.array_equal(weighted_median(spiked, flat, 2, 0.1), field)  # the step's columns stay where they are
+    assert weighted_median(spiked, flat, 0, 0.1) is spiked
     window = np.random.default_rng(3).random((7, 9)).astype(np.float32)
-    assert median_filtered(window, 1)[3, 4] == np.median(window[2:5, 3:6])
+    assert weighted_median(window, np.zeros_like(window), 1, np.inf)[3, 4] == np.median(window[2:5, 3:6])
+    pole = np.full((20, 20), 10.0, np.float32)  # a pole 2 px wide, nearer than the wall behind it
+    pole[:, 9:11] = 30.0
+    outline = np.where(pole > 20, 0.8, 0.2).astype(np.float32)  # and brighter in the left view
+    assert np.array_equal(weighted_median(pole, outline, 3, 0.1, rows=7), pole)  # kept, in blocks of 7 rows
+    assert (weighted_median(pole, np.zeros_like(pole), 3, 0.1)[:, 9:11] == 10.0).all()  # the plain median erases it

@@ -19,7 +19,9 @@ offsets ``-search .. search`` px around each pixel's answer on the full-size vie
 5. pixels the right view does not see (by the network's answer, where ``occlusion`` is "network") have no
    match to find: they take the farther of the nearest seen answers along their row (the KITTI devkit's
    background fill; an occluded band lies beside a nearer surface, on the far one);
-6. a median filter over ``median`` px either side removes the single pixels that matched wrongly.
+6. a weighted median over ``median`` px either side, each neighbour weighted by its grey level's likeness to
+   the centre's, replaces the pixels that matched wrongly by their surface's answer and keeps depth edges
+   where the image has them (the weighted median of Hosni et al.'s occlusion filling).
 
 NumPy only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
 """
@@ -54,7 +56,8 @@ class PolishSettings:
     occlusion: str = "network"  # step 5's occlusions: from the network's answer, the polished one, or "none"
     occlusion_grow: int = 0  # the occluded pixels' mask grown by this many px
     rounds: int = 2          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
-    median: int = 2          # step 6's median filter radius (px); 0 leaves it out
+    median: int = 4          # step 6's weighted median radius (px); 0 leaves it out
+    median_sigma: float = 0.1  # the grey-level difference at which a neighbour's weight there falls to 1/e
 
     @property
     def reach(self) -> int:
@@ -81,8 +84,9 @@ class PolishSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"the polish's {name} must be a whole number of at least 1 px, got {value!r}")
-        if not (self.eps > 0 and self.softness > 0):
-            raise ValueError(f"the polish's eps and softness must be positive, got {self.eps}, {self.softness}")
+        if not (self.eps > 0 and self.softness > 0 and self.median_sigma > 0):
+            raise ValueError(f"the polish's eps, softness and median_sigma must be positive, got {self.eps}, "
+                             f"{self.softness}, {self.median_sigma}")
 
 
 def polish_settings(choice: "bool | PolishSettings") -> PolishSettings | None:
@@ -95,14 +99,17 @@ def polish_settings(choice: "bool | PolishSettings") -> PolishSettings | None:
 
 
 def box_mean(x: np.ndarray, radius: int) -> np.ndarray:
-    """The mean of (H, W) ``x`` over the (2 radius + 1)^2 window around each pixel, edges replicated."""
+    """The mean of (H, W) ``x`` over the (2 radius + 1)^2 window around each pixel, edges replicated: running
+    sums down the columns, then along the rows (float32; within 1e-4 of float64 for values of order 1)."""
     k = 2 * radius + 1
-    padded = np.pad(x.astype(np.float64), radius, mode="edge")
-    integral = np.zeros((padded.shape[0] + 1, padded.shape[1] + 1))
-    integral[1:, 1:] = padded.cumsum(0).cumsum(1)
     h, w = x.shape
-    total = integral[k:k + h, k:k + w] - integral[:h, k:k + w] - integral[k:k + h, :w] + integral[:h, :w]
-    return (total / (k * k)).astype(np.float32)
+    padded = np.pad(np.asarray(x, np.float32), radius, mode="edge")
+    down = np.zeros((padded.shape[0] + 1, padded.shape[1]), np.float32)
+    np.cumsum(padded, axis=0, out=down[1:])
+    columns = down[k:k + h] - down[:h]
+    along = np.zeros((h, padded.shape[1] + 1), np.float32)
+    np.cumsum(columns, axis=1, out=along[:, 1:])
+    return (along[:, k:k + w] - along[:, :w]) * np.float32(1.0 / (k * k))
 
 
 class GuidedFilter:
@@ -134,11 +141,11 @@ def census_bits(image: np.ndarray, radius: int, softness: float) -> np.ndarray:
     """(N, H, W) soft census of the grey (H, W) ``image``: ``tanh`` of each of the N window neighbours'
     difference from the centre over ``softness`` (edges replicated)."""
     h, w = image.shape
-    padded = np.pad(image, radius, mode="edge")
+    scaled = np.asarray(image, np.float32) * np.float32(1.0 / softness)  # as census_cost scales: the same bits
+    padded = np.pad(scaled, radius, mode="edge")
     bits = np.empty((len(_neighbours(radius)), h, w), np.float32)
     for n, (dy, dx) in enumerate(_neighbours(radius)):
-        np.subtract(padded[dy:dy + h, dx:dx + w], image, out=bits[n])
-    bits /= softness
+        np.subtract(padded[dy:dy + h, dx:dx + w], scaled, out=bits[n])
     return np.tanh(bits, out=bits)
 
 
@@ -146,11 +153,11 @@ def census_cost(left_bits: np.ndarray, grey_warped: np.ndarray, radius: int, sof
     """(H, W) mean absolute difference of the left view's soft census (:func:`census_bits`) and that of
     ``grey_warped`` (the right view read at the disparities tried)."""
     h, w = grey_warped.shape
-    padded = np.pad(grey_warped, radius, mode="edge")
+    scaled = grey_warped * np.float32(1.0 / softness)  # differences of scaled values: one division saved each
+    padded = np.pad(scaled, radius, mode="edge")
     cost, bit = np.zeros((h, w), np.float32), np.empty((h, w), np.float32)
     for n, (dy, dx) in enumerate(_neighbours(radius)):
-        np.subtract(padded[dy:dy + h, dx:dx + w], grey_warped, out=bit)
-        bit /= softness
+        np.subtract(padded[dy:dy + h, dx:dx + w], scaled, out=bit)
         np.tanh(bit, out=bit)
         bit -= left_bits[n]
         cost += np.abs(bit, out=bit)
@@ -259,7 +266,7 @@ def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, setting
     if settings.occlusion != "none":
         hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
         polished = fill_gaps(polished, ~grown(hidden, settings.occlusion_grow))
-    return median_filtered(polished, settings.median)
+    return weighted_median(polished, gl, settings.median, settings.median_sigma)
 
 
 def occluded_mask(disparity: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
@@ -275,15 +282,27 @@ def occluded_mask(disparity: np.ndarray, valid: np.ndarray | None = None) -> np.
     return valid & ((beyond < target + 0.5) | (target < 0))
 
 
-def median_filtered(field: np.ndarray, radius: int) -> np.ndarray:
-    """(H, W) median of ``field`` over the (2 radius + 1)^2 window around each pixel, edges replicated."""
+def weighted_median(field: np.ndarray, guide: np.ndarray, radius: int, sigma: float, rows: int = 64) -> np.ndarray:
+    """(H, W) weighted median of ``field`` over the (2 radius + 1)^2 window around each pixel, each neighbour
+    weighted by ``exp(-|its guide value - the centre's| / sigma)`` (edges replicated; ``sigma`` inf: the plain
+    median). Computed ``rows`` rows at a time, so that its memory stays small on a large pair."""
     if radius == 0:
         return field
     h, w = field.shape
-    padded = np.pad(field, radius, mode="edge")
     k = 2 * radius + 1
-    window = np.stack([padded[dy:dy + h, dx:dx + w] for dy in range(k) for dx in range(k)])
-    return np.median(window, axis=0).astype(np.float32)
+    values, grey_levels = np.pad(field, radius, mode="edge"), np.pad(guide, radius, mode="edge")
+    out = np.empty((h, w), np.float32)
+    for top in range(0, h, rows):
+        n = min(rows, h - top)
+        centre = guide[top:top + n]
+        window = np.stack([values[top + dy:top + dy + n, dx:dx + w] for dy in range(k) for dx in range(k)])
+        weights = np.stack([np.exp(-np.abs(grey_levels[top + dy:top + dy + n, dx:dx + w] - centre) / sigma)
+                            for dy in range(k) for dx in range(k)])
+        order = np.argsort(window, axis=0)
+        below = np.cumsum(np.take_along_axis(weights, order, 0), axis=0)
+        middle = (below < below[-1] / 2).sum(axis=0)  # the first value whose weights below reach half the total
+        out[top:top + n] = np.take_along_axis(np.take_along_axis(window, order, 0), middle[None], 0)[0]
+    return out
 
 
 def grown(mask: np.ndarray, radius: int) -> np.ndarray:
