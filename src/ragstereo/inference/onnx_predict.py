@@ -105,6 +105,9 @@ class OnnxStereo:
 
         options = ort.SessionOptions()
         options.log_severity_level = 3  # errors only
+        # idle threads sleep instead of spinning: the NumPy between and after the runs (the resize, the polish)
+        # then has the cores to itself (a half-size Motorcycle pair: 0.61-0.67 s against 0.83-0.88 s a predict)
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self.graph = graph
         self.session = ort.InferenceSession(str(graph.file), options, providers=["CPUExecutionProvider"])
         self.last: Prediction | None = None

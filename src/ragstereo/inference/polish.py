@@ -290,18 +290,18 @@ def weighted_median(field: np.ndarray, guide: np.ndarray, radius: int, sigma: fl
         return field
     h, w = field.shape
     k = 2 * radius + 1
-    values, grey_levels = np.pad(field, radius, mode="edge"), np.pad(guide, radius, mode="edge")
+    sliding = np.lib.stride_tricks.sliding_window_view
+    values = sliding(np.pad(field, radius, mode="edge"), (k, k))  # (H, W, k, k) views, no copy
+    grey_levels = sliding(np.pad(guide, radius, mode="edge"), (k, k))
     out = np.empty((h, w), np.float32)
     for top in range(0, h, rows):
         n = min(rows, h - top)
-        centre = guide[top:top + n]
-        window = np.stack([values[top + dy:top + dy + n, dx:dx + w] for dy in range(k) for dx in range(k)])
-        weights = np.stack([np.exp(-np.abs(grey_levels[top + dy:top + dy + n, dx:dx + w] - centre) / sigma)
-                            for dy in range(k) for dx in range(k)])
-        order = np.argsort(window, axis=0)
-        below = np.cumsum(np.take_along_axis(weights, order, 0), axis=0)
-        middle = (below < below[-1] / 2).sum(axis=0)  # the first value whose weights below reach half the total
-        out[top:top + n] = np.take_along_axis(np.take_along_axis(window, order, 0), middle[None], 0)[0]
+        window = values[top:top + n].reshape(n, w, k * k)  # the window along the last axis: sorted contiguously
+        weights = np.exp(-np.abs(grey_levels[top:top + n].reshape(n, w, k * k) - guide[top:top + n, :, None]) / sigma)
+        order = np.argsort(window, axis=-1)
+        below = np.cumsum(np.take_along_axis(weights, order, -1), axis=-1)
+        middle = (below < below[..., -1:] / 2).sum(axis=-1)  # the first value whose weights below reach half the total
+        out[top:top + n] = np.take_along_axis(window, np.take_along_axis(order, middle[..., None], -1), -1)[..., 0]
     return out
 
 
