@@ -1,19 +1,20 @@
 """Tune predict's polish (local census matching around the network's answer) on synthetic pairs, score it on a real one.
 
-    python benchmarks/bench_polish.py [--model pretrained] [--pairs 8] [--top 8]
+    python benchmarks/bench_polish.py [--model pretrained] [--pairs 8] [--top 5]
 
 The polish (:mod:`ragstereo.inference.polish`) has twelve settings. This runs the model as ``predict`` does
 (its own scale per pair, no polish) on held-out synthetic pairs: the first ``--pairs`` training pairs of
-every scene of the embedded benchmark (synthetic-weather, cpu render, as ``bench_sgbm.py`` tunes SGBM) and
-``4 * --pairs`` validation pairs of synthetic-photo-planes (the base's last pretraining source, pairs it
-never trained on). It grid-searches the settings there in three stages, ranking them by the mean over the
-five sets of the polished EPE divided by the network's own, in four stages: the local search's five settings
-without the propagation, the occlusion fill and the median; then the propagation's hops and window (one round)
-with the first stage's best; then the occlusion fill with the second's; then the propagation's rounds and the
-weighted median with the third's. Only then it scores
-the best few and the defaults on the Middlebury Motorcycle pair at quarter, half and full size beside the
-network alone and SGBM (``ragstereo sgbm``'s settings). Motorcycle plays no part in the ranking; the
-defaults are its winner but for the occlusion fill, chosen with Motorcycle in view (PolishSettings says why).
+every scene of the embedded benchmark (synthetic-weather, cpu render, as ``bench_sgbm.py`` tunes SGBM) and up
+to ``4 * --pairs`` validation pairs of synthetic-photo-planes (the base's last pretraining source, pairs it
+never trained on; it has 10). It grid-searches the settings there, ranking them by the mean over the five sets
+of the polished EPE divided by the network's own, in five stages: the local search's four settings without the
+propagation, the occlusion fill and the median; then the propagation's hops and window (one round) with the
+first stage's best; then the occlusion fill with the second's; then the propagation's rounds and the weighted
+median with the third's, but the default's occlusion fill; then the guided filter's eps with the fourth's.
+Only then it scores the best few and the defaults on the Middlebury Motorcycle pair at quarter, half and full
+size beside the network alone and SGBM (``ragstereo sgbm``'s settings). Motorcycle plays no part in the
+ranking; the defaults are its winner but for the occlusion fill, chosen with Motorcycle in view
+(PolishSettings says why).
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ PROPAGATION = {"hops": ((), (2,), (2, 4), (3, 6), (2, 4, 8), (2, 4, 8, 16)), "ho
 OCCLUSION = {"occlusion": ("none", "network", "polished"), "occlusion_grow": (0, 1, 2)}
 FINISH = {"rounds": (1, 2), "median": (2, 3, 4), "median_sigma": (0.05, 0.1, 0.2)}  # more rounds or a wider
 # median would take predict past 3 s at 370 x 250
+EPS = {"eps": (0.0003, 0.001, 0.003, 0.01)}
+KEPT_OCCLUSION = {"occlusion": "network", "occlusion_grow": 0}  # PolishSettings says why not stage 3's pick
 SIZES = {"quarter": "middlebury-motorcycle-quarter", "half": "middlebury-motorcycle", "full": "middlebury-motorcycle-full"}
 PHOTO = ("synthetic-photo-planes", 3, 2000)  # the shipped base's last stage: its benchmark, seed and pairs
 
@@ -104,23 +107,28 @@ def main() -> None:
     third = ranked(sets, raw, grid(OCCLUSION, second[0][2]))
     print(f"stage 3, {len(third)} occlusion fills, in {time.perf_counter() - start:.0f} s in all; best "
           f"{third[0][0]:.3f}: {third[0][2].occlusion} / {third[0][2].occlusion_grow}")
-    both = ranked(sets, raw, grid(FINISH, third[0][2]))
-    print(f"stage 4, {len(both)} rounds and medians, in {time.perf_counter() - start:.0f} s in all")
+    fourth = ranked(sets, raw, grid(FINISH, replace(third[0][2], **KEPT_OCCLUSION)))
+    print(f"stage 4 (from occlusions {KEPT_OCCLUSION['occlusion']} / {KEPT_OCCLUSION['occlusion_grow']}), {len(fourth)} "
+          f"rounds and medians, in {time.perf_counter() - start:.0f} s in all; best {fourth[0][0]:.3f}: rounds "
+          f"{fourth[0][2].rounds}, median {fourth[0][2].median}, {fourth[0][2].median_sigma:g}")
+    both = ranked(sets, raw, grid(EPS, fourth[0][2]))
+    print(f"stage 5, {len(both)} guided filter eps, in {time.perf_counter() - start:.0f} s in all")
     default = PolishSettings()
     if all(row[2] != default for row in both):  # the defaults were tuned on another grid: score them too
         both += ranked(sets, raw, [default])
     real = {size: answered(model, load_benchmark(b, progress=False)[0].test) for size, b in SIZES.items()}
     rows = [(f"tuned #{k + 1}", *row) for k, row in enumerate(both[: args.top])]
     rows += [("stage 1's best, no propagation", *first[0]), ("stage 2's best, no occlusion fill", *second[0]),
-             ("stage 3's best, one round, no median", *third[0]), ("default", *next(r for r in both if r[2] == default))]
-    print("| settings | search | window | census | softness | hops / window | occlusions / grown | rounds / median, its sigma | "
+             ("stage 3's best, one round, no median", *third[0]), ("stage 4's best, eps 0.01", *fourth[0]),
+             ("default", *next(r for r in both if r[2] == default))]
+    print("| settings | search | window | eps | census | softness | hops / window | occlusions / grown | rounds / median, its sigma | "
           "tuning EPE / network's | "
           + " | ".join(f"Motorcycle {n} EPE / D1" for n in SIZES) + " |")
-    print("|---" * (9 + len(SIZES)) + "|")
+    print("|---" * (10 + len(SIZES)) + "|")
     lines = [("the network alone", None, "1.000")] + [(label, s, f"{ratio:.3f}") for label, ratio, _, s in rows]
     for label, s, ratio in lines:
         motor = [score(pairs, s) for pairs in real.values()]
-        cells = ["-"] * 7 if s is None else [s.search, s.window, s.census, f"{s.softness:g}",
+        cells = ["-"] * 8 if s is None else [s.search, s.window, f"{s.eps:g}", s.census, f"{s.softness:g}",
                                              f"{','.join(map(str, s.hops)) or 'none'} / {s.hop_window}",
                                              f"{s.occlusion} / {s.occlusion_grow}", f"{s.rounds} / {s.median}, {s.median_sigma:g}"]
         print(f"| {label} | " + " | ".join(map(str, cells)) + f" | {ratio} | "
@@ -131,7 +139,7 @@ def main() -> None:
         for left, right, _, truth, valid in real[size]:
             meter.update(sgbm_disparity(left, right, disparity_range(b, model.maxdisp)), truth, valid)
         sgbm.append(meter.result())
-    print("| SGBM (ragstereo sgbm) | - | - | - | - | - | - | - | - | " + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %"
+    print("| SGBM (ragstereo sgbm) | - | - | - | - | - | - | - | - | - | " + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %"
                                                                    for m in sgbm) + " |")
     print("tuned #1:", asdict(both[0][2]), "; default:", asdict(default))
 

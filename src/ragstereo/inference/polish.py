@@ -48,7 +48,7 @@ class PolishSettings:
 
     search: int = 4          # offsets -search .. search px around the network's answer
     window: int = 7          # guided filter radius (px) that aggregates each offset's cost
-    eps: float = 0.01        # guided filter regulariser (grey levels in [0, 1], squared)
+    eps: float = 0.001       # guided filter regulariser (grey levels in [0, 1], squared)
     census: int = 4          # census window radius (px)
     softness: float = 0.03   # grey-level difference at which a census bit is about 3/4 decided
     hops: tuple[int, ...] = (2, 4, 8, 16)  # step 4's distances (px); () leaves it out
@@ -57,7 +57,7 @@ class PolishSettings:
     occlusion_grow: int = 0  # the occluded pixels' mask grown by this many px
     rounds: int = 2          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
     median: int = 4          # step 6's weighted median radius (px); 0 leaves it out
-    median_sigma: float = 0.1  # the grey-level difference at which a neighbour's weight there falls to 1/e
+    median_sigma: float = 0.2  # the grey-level difference at which a neighbour's weight there falls to 1/e
 
     @property
     def reach(self) -> int:
