@@ -23,7 +23,7 @@ import argparse
 import numpy as np
 from scipy import ndimage
 
-from ragstereo.inference.polish import occluded_mask  # noqa: F401 (the regions' occlusion, re-exported)
+from ragstereo.inference.polish import occluded_mask
 
 
 def edge_mask(disparity: np.ndarray, valid: np.ndarray, radius: int = 3, step: float = 1.0) -> np.ndarray:

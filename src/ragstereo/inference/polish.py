@@ -64,29 +64,33 @@ class PolishSettings:
         """How many px away an answer's inputs lie at most: a cost reads the census window and is filtered twice
         over the window (the guided filter's two box passes); propagation reads its hops and its own window."""
         search = 2 * self.window + self.census
-        rounds = self.rounds if self.hops else 0
-        reach = search + rounds * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
+        reach = search + self.propagations * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
         reach += self.occlusion_grow if self.occlusion == "polished" else 0  # the fill reads along rows only
         return reach + self.median
 
+    @property
+    def propagations(self) -> int:
+        """How many rounds of step 4 run: ``rounds``, none without ``hops``."""
+        return self.rounds if self.hops else 0
+
     def __post_init__(self):
-        if any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hops):
+        if any(not _whole(h, 1) for h in self.hops):
             raise ValueError(f"the polish's hops must be whole numbers of at least 1 px, got {self.hops!r}")
         if self.occlusion not in OCCLUSIONS:
             raise ValueError(f"the polish's occlusion must be one of {OCCLUSIONS}, got {self.occlusion!r}")
-        if isinstance(self.occlusion_grow, bool) or not isinstance(self.occlusion_grow, int) or self.occlusion_grow < 0:
-            raise ValueError(f"the polish's occlusion_grow must be a whole number of px, got {self.occlusion_grow!r}")
-        for name in ("rounds", "median"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"the polish's {name} must be a whole number (0 or more), got {value!r}")
-        for name in ("search", "window", "census", "hop_window"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"the polish's {name} must be a whole number of at least 1 px, got {value!r}")
+        for least, names in ((0, ("occlusion_grow", "rounds", "median")), (1, ("search", "window", "census", "hop_window"))):
+            for name in names:
+                if not _whole(getattr(self, name), least):
+                    raise ValueError(f"the polish's {name} must be a whole number of at least {least}, "
+                                     f"got {getattr(self, name)!r}")
         if not (self.eps > 0 and self.softness > 0 and self.median_sigma > 0):
             raise ValueError(f"the polish's eps, softness and median_sigma must be positive, got {self.eps}, "
                              f"{self.softness}, {self.median_sigma}")
+
+
+def _whole(value, least: int) -> bool:
+    """Whether ``value`` is an int (not a bool) of at least ``least``."""
+    return isinstance(value, int) and not isinstance(value, bool) and value >= least
 
 
 def polish_settings(choice: "bool | PolishSettings") -> PolishSettings | None:
@@ -261,7 +265,7 @@ def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
 def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, settings: PolishSettings) -> np.ndarray:
     match = Matcher(gl, gr, settings)
     polished = search_around(match, disparity)
-    for _ in range(settings.rounds if settings.hops else 0):
+    for _ in range(settings.propagations):
         polished = search_around(match, propagate(match, polished))
     if settings.occlusion != "none":
         hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
@@ -309,10 +313,5 @@ def grown(mask: np.ndarray, radius: int) -> np.ndarray:
     """``mask`` dilated by a (2 radius + 1)^2 square."""
     if radius == 0:
         return mask
-    padded = np.pad(mask, radius)
-    h, w = mask.shape
-    out = np.zeros_like(mask)
-    for dy in range(2 * radius + 1):
-        for dx in range(2 * radius + 1):
-            out |= padded[dy:dy + h, dx:dx + w]
-    return out
+    k = 2 * radius + 1
+    return np.lib.stride_tricks.sliding_window_view(np.pad(mask, radius), (k, k)).any(axis=(-2, -1))
