@@ -2,19 +2,22 @@
 
     python benchmarks/bench_polish.py [--model pretrained] [--pairs 8] [--top 5]
 
-The polish (:mod:`ragstereo.inference.polish`) has twelve settings. This runs the model as ``predict`` does
+The polish (:mod:`ragstereo.inference.polish`) has thirteen settings. This runs the model as ``predict`` does
 (its own scale per pair, no polish) on held-out synthetic pairs: the first ``--pairs`` training pairs of
 every scene of the embedded benchmark (synthetic-weather, cpu render, as ``bench_sgbm.py`` tunes SGBM) and up
 to ``4 * --pairs`` validation pairs of synthetic-photo-planes (the base's last pretraining source, pairs it
 never trained on; it has 10). It grid-searches the settings there, ranking them by the mean over the five sets
-of the polished EPE divided by the network's own, in five stages: the local search's four settings without the
-propagation, the occlusion fill and the median; then the propagation's hops and window (one round) with the
-first stage's best; then the occlusion fill with the second's; then the propagation's rounds and the weighted
-median with the third's, but the default's occlusion fill; then the guided filter's eps with the fourth's.
+of the polished EPE divided by the network's own, in five stages: whether SGBM's answer competes and the local
+search's four settings, without the propagation, the occlusion fill and the median; then the propagation's hops
+and window (one round) with the first stage's best; then the occlusion fill with the second's; then the
+propagation's rounds and the weighted median with the third's; then the guided filter's eps with the fourth's.
 Only then it scores the best few and the defaults on the Middlebury Motorcycle pair at quarter, half and full
-size beside the network alone and SGBM (``ragstereo sgbm``'s settings). Motorcycle plays no part in the
-ranking; the defaults are its winner but for the occlusion fill, chosen with Motorcycle in view
-(PolishSettings says why).
+size beside the network alone and SGBM (``ragstereo sgbm``'s settings), and last what the network brings:
+every set polished from SGBM's answer in place of the network's. Motorcycle plays no part in the
+ranking but for one choice made with it in view: the occlusion fill from the polished answer's own geometry is
+left out of stage 3's grid, because the synthetic pairs picked it (grown by 2 px) in an earlier search and it
+erased the bike's spokes and cables, structures a few px thin that the procedural scenes lack (docs/results.md,
+"Polishing the network's answer").
 """
 
 from __future__ import annotations
@@ -29,21 +32,20 @@ import numpy as np
 import ragstereo
 from ragstereo.data.benchmarks import disparity_range, load_benchmark, synthetic_root
 from ragstereo.data.dataset import load_record
-from ragstereo.inference.polish import PolishSettings, polish
-from ragstereo.inference.sgbm import sgbm_disparity
+from ragstereo.inference.polish import PolishSettings, classical_answer, polish
+from ragstereo.inference.sgbm import fill_gaps, sgbm_disparity
 from ragstereo.tasks.metrics import StereoMeter
 
-GRID = {"search": (3, 4), "window": (5, 7, 9), "census": (3, 4), "softness": (0.015, 0.03), "eps": (0.01,)}
+GRID = {"sgbm": (False, True), "search": (3, 4), "window": (5, 7, 9), "census": (3, 4), "softness": (0.015, 0.03), "eps": (0.01,)}
 # Two earlier grids ranked the largest they held first (search 4 of 2-4 and census 4 of 2-4; then search 6 of 3-6 and
 # census 5 of 3-5, tuning score 0.895 against 0.915 for search 4 and census 4): each step up costs about 1.5x the
 # time, and the polish is held to about 0.2 s without propagation for a 370 x 250 pair (predict's budget is 3 s with
 # the network); eps 0.001-0.03 moved the tuning score by under 0.2 %.
 PROPAGATION = {"hops": ((), (2,), (2, 4), (3, 6), (2, 4, 8), (2, 4, 8, 16)), "hop_window": (3, 5, 7, 9)}
-OCCLUSION = {"occlusion": ("none", "network", "polished"), "occlusion_grow": (0, 1, 2)}
+OCCLUSION = {"occlusion": ("none", "network", "sgbm"), "occlusion_grow": (0, 1, 2)}  # not "polished": see the docstring
 FINISH = {"rounds": (1, 2), "median": (2, 3, 4), "median_sigma": (0.05, 0.1, 0.2)}  # more rounds or a wider
 # median would take predict past 3 s at 370 x 250
 EPS = {"eps": (0.0003, 0.001, 0.003, 0.01)}
-KEPT_OCCLUSION = {"occlusion": "network", "occlusion_grow": 0}  # PolishSettings says why not stage 3's pick
 SIZES = {"quarter": "middlebury-motorcycle-quarter", "half": "middlebury-motorcycle", "full": "middlebury-motorcycle-full"}
 PHOTO = ("synthetic-photo-planes", 3, 2000)  # the shipped base's last stage: its benchmark, seed and pairs
 
@@ -107,9 +109,8 @@ def main() -> None:
     third = ranked(sets, raw, grid(OCCLUSION, second[0][2]))
     print(f"stage 3, {len(third)} occlusion fills, in {time.perf_counter() - start:.0f} s in all; best "
           f"{third[0][0]:.3f}: {third[0][2].occlusion} / {third[0][2].occlusion_grow}")
-    fourth = ranked(sets, raw, grid(FINISH, replace(third[0][2], **KEPT_OCCLUSION)))
-    print(f"stage 4 (from occlusions {KEPT_OCCLUSION['occlusion']} / {KEPT_OCCLUSION['occlusion_grow']}), {len(fourth)} "
-          f"rounds and medians, in {time.perf_counter() - start:.0f} s in all; best {fourth[0][0]:.3f}: rounds "
+    fourth = ranked(sets, raw, grid(FINISH, third[0][2]))
+    print(f"stage 4, {len(fourth)} rounds and medians, in {time.perf_counter() - start:.0f} s in all; best {fourth[0][0]:.3f}: rounds "
           f"{fourth[0][2].rounds}, median {fourth[0][2].median}, {fourth[0][2].median_sigma:g}")
     both = ranked(sets, raw, grid(EPS, fourth[0][2]))
     print(f"stage 5, {len(both)} guided filter eps, in {time.perf_counter() - start:.0f} s in all")
@@ -121,14 +122,14 @@ def main() -> None:
     rows += [("stage 1's best, no propagation", *first[0]), ("stage 2's best, no occlusion fill", *second[0]),
              ("stage 3's best, one round, no median", *third[0]), ("stage 4's best, eps 0.01", *fourth[0]),
              ("default", *next(r for r in both if r[2] == default))]
-    print("| settings | search | window | eps | census | softness | hops / window | occlusions / grown | rounds / median, its sigma | "
+    print("| settings | SGBM's answer | search | window | eps | census | softness | hops / window | occlusions / grown | rounds / median, its sigma | "
           "tuning EPE / network's | "
           + " | ".join(f"Motorcycle {n} EPE / D1" for n in SIZES) + " |")
-    print("|---" * (10 + len(SIZES)) + "|")
+    print("|---" * (11 + len(SIZES)) + "|")
     lines = [("the network alone", None, "1.000")] + [(label, s, f"{ratio:.3f}") for label, ratio, _, s in rows]
     for label, s, ratio in lines:
         motor = [score(pairs, s) for pairs in real.values()]
-        cells = ["-"] * 8 if s is None else [s.search, s.window, f"{s.eps:g}", s.census, f"{s.softness:g}",
+        cells = ["-"] * 9 if s is None else ["competes" if s.sgbm else "-", s.search, s.window, f"{s.eps:g}", s.census, f"{s.softness:g}",
                                              f"{','.join(map(str, s.hops)) or 'none'} / {s.hop_window}",
                                              f"{s.occlusion} / {s.occlusion_grow}", f"{s.rounds} / {s.median}, {s.median_sigma:g}"]
         print(f"| {label} | " + " | ".join(map(str, cells)) + f" | {ratio} | "
@@ -139,9 +140,27 @@ def main() -> None:
         for left, right, _, truth, valid in real[size]:
             meter.update(sgbm_disparity(left, right, disparity_range(b, model.maxdisp)), truth, valid)
         sgbm.append(meter.result())
-    print("| SGBM (ragstereo sgbm) | - | - | - | - | - | - | - | - | - | " + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %"
+    print("| SGBM (ragstereo sgbm) | - | - | - | - | - | - | - | - | - | - | " + " | ".join(f"{m['epe']:.3f} / {100 * m['d1']:.2f} %"
                                                                    for m in sgbm) + " |")
     print("tuned #1:", asdict(both[0][2]), "; default:", asdict(default))
+    # what the network brings: SGBM's own answer (gaps filled) in its place, alone and polished with the defaults
+    print("| answer polished, EPE | " + " | ".join([*sets, *(f"Motorcycle {n}" for n in SIZES)]) + " |")
+    print("|---" * (1 + len(sets) + len(SIZES)) + "|")
+    every = [*sets.values(), *real.values()]
+    for label, pairs, s in (("the network's, with SGBM's competing (default)", every, default),
+                            ("the network's alone (sgbm=False)", every, replace(default, sgbm=False)),
+                            ("SGBM's, not polished", [in_place_of_network(p) for p in every], None),
+                            ("SGBM's alone", [in_place_of_network(p) for p in every], default)):
+        print(f"| {label} | " + " | ".join(f"{score(p, s)['epe']:.3f}" for p in pairs) + " |")
+
+
+def in_place_of_network(pairs) -> list[tuple]:
+    """``pairs`` with SGBM's answer (over the range the polish gives it, gaps filled) instead of the network's."""
+    out = []
+    for left, right, disp, truth, valid in pairs:
+        raw = classical_answer(left, right, disp)
+        out.append((left, right, fill_gaps(raw, raw > 0), truth, valid))
+    return out
 
 
 if __name__ == "__main__":

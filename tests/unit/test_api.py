@@ -58,7 +58,7 @@ def test_predict_chooses_a_scale_that_holds_disparities_beyond_the_network_range
     assert model.last.chosen and model.last.scale < 0.6 and model.last.estimate > 0.85 * model.maxdisp
     inner = disparity[20:-20, 80:-20]  # away from the border the left view cannot see
     assert abs(float(np.median(inner)) - 60) < 6
-    forced = model.predict(left, right, scale=1.0)  # forced, the network answers at most its range
+    forced = model.predict(left, right, scale=1.0, polish=False)  # forced, the network answers at most its range
     assert not model.last.chosen and float(np.median(forced[20:-20, 80:-20])) < 37
 
 

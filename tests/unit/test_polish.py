@@ -9,6 +9,9 @@ from ragstereo.inference.polish import (PolishSettings, box_mean, census_bits, c
                                         polish_settings, warp_row, weighted_median)
 
 
+LOCAL = PolishSettings(sgbm=False, occlusion="network", occlusion_grow=0)  # the network's answer alone, as it starts
+
+
 def _slanted_pair(height=60, width=120, seed=0):
     """A textured left view and the right view it implies for a slanted plane, with that plane's disparity."""
     rng = np.random.default_rng(seed)
@@ -64,9 +67,9 @@ def test_polish_keeps_the_answer_where_no_minimum_lies_inside_its_search():
     assert np.array_equal(polish(flat, flat, rough, PolishSettings(occlusion="none", median=0)), rough)
     left, right, truth = _slanted_pair()
     inner = (slice(5, -5), slice(30, -5))
-    far = polish(left, right, truth + 7.0, PolishSettings(search=3))  # the truth out of reach: not found
+    far = polish(left, right, truth + 7.0, replace(LOCAL, search=3))  # the truth out of reach: not found
     assert np.abs(far - truth)[inner].mean() > 3
-    wide = polish(left, right, truth + 7.0, PolishSettings(search=8))  # a search that reaches the truth finds it
+    wide = polish(left, right, truth + 7.0, replace(LOCAL, search=8))  # a search that reaches the truth finds it
     assert np.abs(wide - truth)[inner].mean() < 0.2
 
 
@@ -85,7 +88,7 @@ def test_polish_refuses_bad_input():
     with pytest.raises(ValueError, match="differ in size"):
         polish(left, right[:, :-1], truth)
     for bad in ({"search": 0}, {"window": 2.5}, {"census": True}, {"eps": 0}, {"softness": -1}, {"hops": (0,)},
-                {"occlusion": "mine"}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0}):
+                {"occlusion": "mine"}, {"sgbm": 1}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0}):
         with pytest.raises(ValueError):
             PolishSettings(**bad)
     assert polish_settings(True) == PolishSettings() and polish_settings(False) is None
@@ -116,7 +119,7 @@ def test_propagation_takes_the_surface_s_disparity_in_a_blurred_edge_band():
     left, right, truth = _step_pair()
     blurred = sum(np.roll(truth, k, 1) for k in range(-5, 6)) / 11  # the network's answer: a ramp 10 px wide
     band = (np.abs(blurred - truth) > 1)[:, 20:]  # where the ramp is off by more than a px, past the unseen band
-    settings = PolishSettings(search=3, window=5, census=3, hops=(2, 4), hop_window=3, occlusion="none")
+    settings = replace(LOCAL, search=3, window=5, census=3, hops=(2, 4), hop_window=3, occlusion="none")
     local = polish(left, right, blurred, replace(settings, hops=()))[:, 20:]  # offsets the window shares: no cure
     spread = polish(left, right, blurred, settings)[:, 20:]
     err = lambda d: float(np.abs(d - truth[:, 20:])[band].mean())
@@ -130,8 +133,8 @@ def test_occluded_pixels_take_the_far_surface_s_answer():
     hidden = occluded_mask(truth)  # the band left of the card the right view cannot see, and the left border's
     assert set(np.unique(np.nonzero(hidden)[1])) == set(range(6)) | set(range(32, 40))
     rough = truth + np.random.default_rng(8).normal(0, 0.3, truth.shape).astype(np.float32)
-    matched = polish(left, right, rough, PolishSettings(occlusion="none"))  # no true match there: a wrong one
-    filled = polish(left, right, rough)  # the farther of the nearest seen answers along the row
+    matched = polish(left, right, rough, replace(LOCAL, occlusion="none"))  # no true match there: a wrong one
+    filled = polish(left, right, rough, LOCAL)  # the farther of the nearest seen answers along the row
     assert np.abs(matched - truth)[hidden].mean() > 1.5 and np.abs(filled - truth)[hidden].mean() < 0.4
     assert np.abs(filled - truth)[~hidden].mean() == pytest.approx(np.abs(matched - truth)[~hidden].mean(), abs=0.02)
 
@@ -169,3 +172,44 @@ def test_the_weighted_median_removes_a_lone_wrong_pixel_and_keeps_what_the_image
     outline = np.where(pole > 20, 0.8, 0.2).astype(np.float32)  # and brighter in the left view
     assert np.array_equal(weighted_median(pole, outline, 3, 0.1, rows=7), pole)  # kept, in blocks of 7 rows
     assert (weighted_median(pole, np.zeros_like(pole), 3, 0.1)[:, 9:11] == 10.0).all()  # the plain median erases it
+
+
+def test_sgbm_s_answer_mends_what_the_search_cannot_reach():
+    left, right, truth = _step_pair()
+    seen = (slice(4, -4), slice(44, -4))  # right of the card's occluded band and clear of the borders
+    wrong = np.full_like(truth, truth.max() + 9.0)  # everywhere 9 px or more off: no offset or hop reaches the truth
+    settings = replace(LOCAL, occlusion="none")
+    alone = polish(left, right, wrong, settings)
+    helped = polish(left, right, wrong, replace(settings, sgbm=True))
+    assert np.abs(alone - truth)[seen].mean() > 5 and np.abs(helped - truth)[seen].mean() < 0.3
+
+
+def test_sgbm_s_rejects_mark_the_band_the_right_view_does_not_see():
+    from ragstereo.inference.polish import classical_answer, occluded_mask
+
+    left, right, truth = _step_pair()
+    rejected = classical_answer(left, right, truth) <= 0
+    hidden = occluded_mask(truth)[:, 20:]  # the band left of the card (the left border aside)
+    assert rejected[:, 20:][hidden].mean() > 0.6 and rejected[:, 20:][~hidden].mean() < 0.05
+    rough = truth + np.random.default_rng(8).normal(0, 0.3, truth.shape).astype(np.float32)
+    matched = polish(left, right, rough, replace(LOCAL, occlusion="none"))[:, 20:]
+    filled = polish(left, right, rough, replace(LOCAL, occlusion="sgbm"))[:, 20:]
+    assert np.abs(filled - truth[:, 20:])[hidden].mean() < 0.5 * np.abs(matched - truth[:, 20:])[hidden].mean()
+
+
+def test_strips_with_sgbm_answer_as_the_whole(monkeypatch):
+    from ragstereo.inference import polish as module
+
+    left, right, truth = _step_pair(height=96)
+    rough = truth + np.random.default_rng(7).normal(0, 1.0, truth.shape).astype(np.float32)
+    settings = PolishSettings(sgbm=True, occlusion="sgbm", occlusion_grow=1)
+    whole = polish(left, right, rough, settings)
+    monkeypatch.setattr(module, "STRIP_PIXELS", 128 * 20)  # SGBM answers the whole pair once, the strips share it
+    assert np.mean(np.abs(polish(left, right, rough, settings) - whole) < 1e-4) > 0.999
+
+
+def test_a_row_with_nothing_seen_keeps_its_answers():
+    flat = np.full((30, 40, 3), 0.5, np.float32)  # SGBM rejects every pixel of a textureless pair
+    rough = np.random.default_rng(5).random((30, 40)).astype(np.float32) * 10 + 2
+    out = polish(flat, flat, rough, PolishSettings(median=0))
+    assert np.array_equal(out, rough)

@@ -30,7 +30,7 @@ def _evaluate_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--polish", action="store_true", help="polish each answer at the pair's size as predict does by "
                    "default (census matching within a few px of it; stereo models)")
     p.add_argument("--sgbm", action="store_true", help="OpenCV SGBM on the same pairs beside it (the benchmark's "
-                   "disparity range, the default settings of ragstereo sgbm; extra ragstereo[sgbm])")
+                   "disparity range, the default settings of ragstereo sgbm)")
     p.add_argument("--bands", metavar="EDGES", help="the error by true disparity in these bands too, px, e.g. "
                    "0,8,16,24,32,48,64 (pixels outside them are left out of the bands only)")
 
@@ -98,7 +98,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if name in beside:
             g = beside[name]
             print(f"{'  SGBM':14s} EPE {g['epe']:7.3f} px   D1 {100 * g['d1']:6.2f} %   (range {g['range']} px; "
-                  f"the network's EPE is {r['epe'] / g['epe']:.2f}x SGBM's)")
+                  f"the {'polished answer' if args.polish else 'network'}'s EPE is {r['epe'] / g['epe']:.2f}x SGBM's)")
         if r["bands"]:
             _print_bands(r["bands"], beside.get(name, {}).get("bands"))
     return 0

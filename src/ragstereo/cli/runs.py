@@ -197,15 +197,11 @@ def _compare(args: argparse.Namespace, preset, methods: list[str], device) -> in
     return 0
 
 
-def _sgbm_rows(stream, span: int, cache: Path) -> dict | None:
+def _sgbm_rows(stream, span: int, cache: Path) -> dict:
     """SGBM's error on every scene's test split with the default settings over the benchmark's range ``span``
-    (cached beside the comparison, reused while the settings are the same); None without OpenCV."""
-    import importlib.util
+    (cached beside the comparison, reused while the settings are the same)."""
     from dataclasses import asdict
 
-    if importlib.util.find_spec("cv2") is None:
-        print("OpenCV is not installed (pip install 'ragstereo[sgbm]'): no SGBM row")
-        return None
     from ragstereo.inference.sgbm import SgbmSettings, evaluate_sgbm
 
     settings = {**asdict(SgbmSettings()), "range": span}

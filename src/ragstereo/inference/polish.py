@@ -16,14 +16,15 @@ offsets ``-search .. search`` px around each pixel's answer on the full-size vie
    right of it and keeps the cheapest (PatchMatch's spatial propagation: a pixel in the blurred band of a
    depth edge takes the disparity of the surface it belongs to), and steps 1-3 run once more; ``rounds``
    times, so that an answer travels further than the largest hop;
-5. pixels the right view does not see (by the network's answer, where ``occlusion`` is "network") have no
-   match to find: they take the farther of the nearest seen answers along their row (the KITTI devkit's
+5. pixels the right view does not see have no match to find (``occlusion``: those SGBM's uniqueness and
+   left-right checks reject, "sgbm"; or those the network's or the polished answer hides by its own
+   geometry): they take the farther of the nearest seen answers along their row (the KITTI devkit's
    background fill; an occluded band lies beside a nearer surface, on the far one);
 6. a weighted median over ``median`` px either side, each neighbour weighted by its grey level's likeness to
    the centre's, replaces the pixels that matched wrongly by their surface's answer and keeps depth edges
    where the image has them (the weighted median of Hosni et al.'s occlusion filling).
 
-NumPy only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
+NumPy and OpenCV (for SGBM) only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
 """
 
 from __future__ import annotations
@@ -32,41 +33,49 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ragstereo.inference.sgbm import fill_gaps
+from ragstereo.inference.sgbm import fill_gaps, sgbm_disparity
 
 
-OCCLUSIONS = ("network", "polished", "none")
+OCCLUSIONS = ("sgbm", "network", "polished", "none")
 STRIP_PIXELS = 500_000  # larger pairs are polished in strips of rows (the census alone holds 80 floats a pixel)
 
 
 @dataclass(frozen=True)
 class PolishSettings:
-    """The polish's settings, tuned on held-out synthetic pairs (``benchmarks/bench_polish.py``) but for the
-    occlusion fill: the synthetic pairs' pick (occlusions of the polished answer, grown by 2 px) erases
-    structures a few px thin, which they lack and the Motorcycle pair has, so the default fills only what
-    the network's answer hides (docs/results.md, "Polishing the network's answer")."""
+    """The polish's settings: the winner of ``benchmarks/bench_polish.py``'s ranking on held-out synthetic pairs.
+    One choice there was made with the Motorcycle pair in view: its occlusion fills leave out the polished
+    answer's own geometry, which the synthetic pairs once picked (grown by 2 px) and which erased structures a
+    few px thin that they lack and Motorcycle has (docs/results.md, "Polishing the network's answer")."""
 
+    sgbm: bool = True        # step 0: SGBM's answer competes with the network's per pixel
     search: int = 4          # offsets -search .. search px around the network's answer
-    window: int = 7          # guided filter radius (px) that aggregates each offset's cost
-    eps: float = 0.001       # guided filter regulariser (grey levels in [0, 1], squared)
+    window: int = 9          # guided filter radius (px) that aggregates each offset's cost
+    eps: float = 0.01        # guided filter regulariser (grey levels in [0, 1], squared)
     census: int = 4          # census window radius (px)
     softness: float = 0.03   # grey-level difference at which a census bit is about 3/4 decided
     hops: tuple[int, ...] = (2, 4, 8, 16)  # step 4's distances (px); () leaves it out
     hop_window: int = 7      # guided filter radius of step 4's costs
-    occlusion: str = "network"  # step 5's occlusions: from the network's answer, the polished one, or "none"
-    occlusion_grow: int = 0  # the occluded pixels' mask grown by this many px
-    rounds: int = 2          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
+    occlusion: str = "sgbm"  # step 5's occlusions: SGBM's rejects, hidden by the network's or the polished answer, "none"
+    occlusion_grow: int = 1  # the occluded pixels' mask grown by this many px
+    rounds: int = 1          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
     median: int = 4          # step 6's weighted median radius (px); 0 leaves it out
-    median_sigma: float = 0.2  # the grey-level difference at which a neighbour's weight there falls to 1/e
+    median_sigma: float = 0.1  # the grey-level difference at which a neighbour's weight there falls to 1/e
 
     @property
     def reach(self) -> int:
         """How many px away an answer's inputs lie at most: a cost reads the census window and is filtered twice
-        over the window (the guided filter's two box passes); propagation reads its hops and its own window."""
+        over the window (the guided filter's two box passes); step 0 and propagation read their own window,
+        propagation its hops too (SGBM answers the whole pair, so its reach is not counted)."""
         search = 2 * self.window + self.census
-        reach = search + self.propagations * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
-        reach += self.occlusion_grow if self.occlusion == "polished" else 0  # the fill reads along rows only
+        reach = search + (2 * self.hop_window + self.census if self.sgbm else 0)
+        reach += self.propagations * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
+        reach += self.occlusion_grow if self.occlusion != "none" else 0  # the fill reads along rows only
         return reach + self.median
+
+    @property
+    def needs_sgbm(self) -> bool:
+        """Whether step 0 or step 5 reads SGBM's answer."""
+        return self.sgbm or self.occlusion == "sgbm"
 
     @property
     def propagations(self) -> int:
@@ -76,6 +85,8 @@ class PolishSettings:
     def __post_init__(self):
         if any(not _whole(h, 1) for h in self.hops):
             raise ValueError(f"the polish's hops must be whole numbers of at least 1 px, got {self.hops!r}")
+        if not isinstance(self.sgbm, bool):
+            raise ValueError(f"the polish's sgbm is True or False, got {self.sgbm!r}")
         if self.occlusion not in OCCLUSIONS:
             raise ValueError(f"the polish's occlusion must be one of {OCCLUSIONS}, got {self.occlusion!r}")
         for least, names in ((0, ("occlusion_grow", "rounds", "median")), (1, ("search", "window", "census", "hop_window"))):
@@ -181,9 +192,13 @@ def warp_row(image: np.ndarray, columns: np.ndarray) -> np.ndarray:
 
 def grey(image: np.ndarray) -> np.ndarray:
     """(H, W) float32 mean of an (H, W, 3) image, uint8 read as 0..255 and floats as 0..1."""
+    return unit_image(image).mean(axis=2)
+
+
+def unit_image(image: np.ndarray) -> np.ndarray:
+    """An (H, W, 3) image as float32 in [0, 1], uint8 read as 0..255 and floats as they are."""
     array = np.asarray(image)
-    scale = 255.0 if array.dtype == np.uint8 else 1.0
-    return (array.astype(np.float32) / scale).mean(axis=2)
+    return array.astype(np.float32) / np.float32(255.0) if array.dtype == np.uint8 else array.astype(np.float32)
 
 
 class Matcher:
@@ -237,7 +252,12 @@ def propagate(match: Matcher, disparity: np.ndarray) -> np.ndarray:
     left and right of it (cost aggregated over radius ``hop_window``)."""
     candidates = [disparity] + [shifted(disparity, sign * hop, axis) for hop in match.settings.hops
                                 for sign in (1, -1) for axis in (0, 1)]
-    costs = np.stack([match.cost(c, match.settings.hop_window) for c in candidates])
+    return cheapest(match, candidates, match.settings.hop_window)
+
+
+def cheapest(match: Matcher, candidates: list[np.ndarray], window: int) -> np.ndarray:
+    """Per pixel the one of the (H, W) ``candidates`` that matches cheapest (cost aggregated over ``window``)."""
+    costs = np.stack([match.cost(c, window) for c in candidates])
     return np.take_along_axis(np.stack(candidates), costs.argmin(axis=0)[None], 0)[0]
 
 
@@ -249,27 +269,44 @@ def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     gl, gr = grey(left), grey(right)
     if gl.shape != disparity.shape or gr.shape != gl.shape:
         raise ValueError(f"the views {gl.shape} / {gr.shape} and the disparity {disparity.shape} differ in size")
+    classical = classical_answer(left, right, disparity) if settings.needs_sgbm else None
     height, width = gl.shape
     rows = max(1, STRIP_PIXELS // width)
     if height <= rows:
-        return _polish_whole(gl, gr, disparity, settings)
+        return _polish_whole(gl, gr, disparity, classical, settings)
     margin = settings.reach  # rows beyond a strip that its answers depend on: strips answer as the whole does
     out = np.empty_like(disparity)
     for top in range(0, height, rows):
         low, high = max(0, top - margin), min(height, top + rows + margin)
-        part = _polish_whole(gl[low:high], gr[low:high], disparity[low:high], settings)
+        part = _polish_whole(gl[low:high], gr[low:high], disparity[low:high],
+                             None if classical is None else classical[low:high], settings)
         out[top:top + rows] = part[top - low:top - low + rows]
     return out
 
 
-def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, settings: PolishSettings) -> np.ndarray:
+def classical_answer(left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> np.ndarray:
+    """(H, W) SGBM's answer for the pair (``ragstereo sgbm``'s settings, the whole pair at once), 0 where its
+    uniqueness, left-right or speckle checks reject a match or it lands outside the right view. Its range is
+    1.25 times the 99.9th percentile of the network's ``disparity`` plus 8 px (rounded up to 16 by SGBM)."""
+    top = float(np.percentile(disparity, 99.9))
+    return sgbm_disparity(unit_image(left), unit_image(right), int(np.ceil(1.25 * max(top, 0.0))) + 8, fill=False)
+
+
+def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classical: np.ndarray | None,
+                  settings: PolishSettings) -> np.ndarray:
     match = Matcher(gl, gr, settings)
-    polished = search_around(match, disparity)
+    start = disparity
+    if settings.sgbm:  # step 0
+        start = cheapest(match, [disparity, np.where(classical > 0, classical, disparity)], settings.hop_window)
+    polished = search_around(match, start)
     for _ in range(settings.propagations):
         polished = search_around(match, propagate(match, polished))
     if settings.occlusion != "none":
-        hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
-        polished = fill_gaps(polished, ~grown(hidden, settings.occlusion_grow))
+        hidden = {"sgbm": lambda: classical <= 0, "network": lambda: occluded_mask(disparity),
+                  "polished": lambda: occluded_mask(polished)}[settings.occlusion]()
+        seen = ~grown(hidden, settings.occlusion_grow)
+        polished = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
+        # nothing seen (a textureless one SGBM rejects whole) keeps its answers
     return weighted_median(polished, gl, settings.median, settings.median_sigma)
 
 

@@ -1,6 +1,6 @@
 """Classical references: OpenCV StereoSGBM, and the constant mean-disparity predictor.
 
-OpenCV is an optional extra (``pip install ragstereo[sgbm]``).
+OpenCV (``opencv-python-headless``) is one of ragstereo's dependencies: predict's polish runs SGBM too.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ def _cv2():
     try:
         import cv2
     except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise RuntimeError("OpenCV is needed for SGBM: pip install 'ragstereo[sgbm]'") from exc
+        raise RuntimeError("OpenCV is needed for SGBM: pip install opencv-python-headless") from exc
     return cv2
 
 
