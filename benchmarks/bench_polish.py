@@ -116,7 +116,7 @@ def main() -> None:
     print(f"stage 5, {len(both)} guided filter eps, in {time.perf_counter() - start:.0f} s in all")
     default = PolishSettings()
     if all(row[2] != default for row in both):  # the defaults were tuned on another grid: score them too
-        both += ranked(sets, raw, [default])
+        both = sorted(both + ranked(sets, raw, [default]), key=lambda row: row[0])
     real = {size: answered(model, load_benchmark(b, progress=False)[0].test) for size, b in SIZES.items()}
     rows = [(f"tuned #{k + 1}", *row) for k, row in enumerate(both[: args.top])]
     rows += [("stage 1's best, no propagation", *first[0]), ("stage 2's best, no occlusion fill", *second[0]),

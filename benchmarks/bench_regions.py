@@ -104,12 +104,13 @@ def main() -> None:
             net_err, sgbm_err = np.abs(net - truth), np.abs(sgbm - truth)
             print(f"\n{scene.name} / {record.left.name}, {truth.shape[0]} x {truth.shape[1]}, "
                   f"network at scale {model.last.scale:.2f}{', polished' if model.last.polished else ''}")
-            print(f"{'region':<24}{'pixels':>9}{'network EPE':>13}{'SGBM EPE':>10}{'of the network error':>22}")
+            ours = "polished" if model.last.polished else "network"
+            print(f"{'region':<24}{'pixels':>9}{ours + ' EPE':>13}{'SGBM EPE':>10}{'of the ' + ours + ' error':>23}")
             for name, mask in region_rows(left, truth, valid):
                 print(f"{name:<24}{100 * mask.sum() / valid.sum():>8.1f}%{net_err[mask].mean():>13.3f}"
-                      f"{sgbm_err[mask].mean():>10.3f}{100 * net_err[mask].sum() / net_err[valid].sum():>21.1f}%")
+                      f"{sgbm_err[mask].mean():>10.3f}{100 * net_err[mask].sum() / net_err[valid].sum():>22.1f}%")
             print(f"the better of the two per pixel: {np.minimum(net_err, sgbm_err)[valid].mean():.3f} px "
-                  f"(the network better on {100 * (net_err < sgbm_err)[valid].mean():.1f} % of the pixels)")
+                  f"(the {ours} answer better on {100 * (net_err < sgbm_err)[valid].mean():.1f} % of the pixels)")
 
 
 if __name__ == "__main__":

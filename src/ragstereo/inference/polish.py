@@ -42,7 +42,9 @@ STRIP_PIXELS = 500_000  # larger pairs are polished in strips of rows (the censu
 
 @dataclass(frozen=True)
 class PolishSettings:
-    """The polish's settings: the winner of ``benchmarks/bench_polish.py``'s ranking on held-out synthetic pairs.
+    """The polish's settings: the best ranked of those ``benchmarks/bench_polish.py`` scores on held-out synthetic
+    pairs (its staged search ends one px of occlusion growth away, 0.600 against 0.584: its third stage
+    chose before the median was in).
     One choice there was made with the Motorcycle pair in view: its occlusion fills leave out the polished
     answer's own geometry, which the synthetic pairs once picked (grown by 2 px) and which erased structures a
     few px thin that they lack and Motorcycle has (docs/results.md, "Polishing the network's answer")."""
