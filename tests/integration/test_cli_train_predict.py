@@ -239,3 +239,7 @@ def test_predict_and_evaluate_refine_on_each_pair_and_leave_the_model_as_saved(t
     out = capsys.readouterr().out
     assert "refined on each pair for 1 steps (lr 0.001), the first 1 pairs of each scene" in out
     assert out.count("(1 pairs)") == 4
+    assert main(["evaluate", "--model", str(trained), "--preset", "smoke", "--device", "cpu", "--refine", "1",
+                 "--polish", "--auto-scale", "--limit", "1"]) == 0  # pair by pair as predict refines
+    out = capsys.readouterr().out
+    assert "scale chosen per pair" in out and "each answer polished" in out and out.count("(1 pairs)") == 4

@@ -94,3 +94,21 @@ def test_run_is_the_function_the_command_line_calls(tmp_path, smoke_rag_run):
         ragstereo.run("rag", preset="smoke", out=copy, steps=7, device="cpu", progress=False)
     with pytest.raises(ValueError, match="supervision must be self or supervised"):
         ragstereo.learn(copy, tmp_path, "night", tmp_path / "learned", supervision="labels")
+
+
+def test_refine_adapts_to_the_polished_answer_unless_the_polish_is_off(monkeypatch):
+    from ragstereo.inference import api
+
+    model = ragstereo.load_model("pretrained")
+    left, right = _dots_pair(12, height=48, width=96)
+    targets = []
+    real = api.polished_target
+    monkeypatch.setattr(api, "polished_target", lambda *a: targets.append(real(*a)) or targets[-1])
+    before = {k: v.clone() for k, v in model.network.state_dict().items()}
+    answer = model.predict(left, right, scale=1.0, refine=2)
+    disparity, mask = targets[0]
+    assert disparity.shape == mask.shape == (1, 48, 96) and mask.float().mean() > 0.5  # SGBM agrees on most dots
+    assert abs(float(np.median(answer[8:-8, 24:-8])) - 12) < 1
+    model.predict(left, right, scale=1.0, refine=2, polish=False)  # the photometric loss: no target
+    assert len(targets) == 1
+    assert all(torch.equal(v, model.network.state_dict()[k]) for k, v in before.items())  # the weights as loaded

@@ -69,3 +69,34 @@ def test_it_runs_under_inference_mode_as_the_commands_call_it(sensitive_net, wei
 def test_bad_settings_are_refused(sensitive_net, steps, lr, message):
     with pytest.raises(ValueError, match=message):
         refined(sensitive_net, sensitive_net, steps, lr)
+
+
+def test_with_a_target_it_moves_to_the_target_on_its_mask_only():
+    left, right = _pair(5)  # the views say 5 px; the target says 7 where its mask holds
+    model = ConstantDisparity(4.0)
+    disparity = torch.full((1, 36, 72), 7.0)
+    mask = torch.zeros((1, 36, 72), dtype=torch.bool)
+    mask[:, :, :36] = True
+    disparity[:, :, 36:] = 100.0  # off the mask: ignored
+    answer = refined(model, model, 60, lr=0.1, target=(disparity, mask))(left, right)
+    assert abs(float(answer.mean()) - 7.0) < 0.15 and float(model.value) == 4.0
+    with torch.inference_mode():  # as evaluate calls it: the target made under inference mode too
+        goal = (torch.full((1, 36, 72), 7.0), torch.ones((1, 36, 72), dtype=torch.bool))
+        assert abs(float(refined(model, model, 60, lr=0.1, target=goal)(left, right).mean()) - 7.0) < 0.15
+
+
+def test_the_polished_target_is_resized_to_the_network_and_masked_where_sgbm_agrees():
+    import numpy as np
+
+    from ragstereo.inference.adaptation import AGREE_PX, polished_target
+
+    polished = np.full((8, 16), 10.0, np.float32)
+    classical = np.full((8, 16), 10.0 + AGREE_PX / 2, np.float32)  # agrees on the left half
+    classical[:, 8:12] = 0.0  # rejected
+    classical[:, 12:] = 10.0 + 2 * AGREE_PX  # disagrees
+    disparity, mask = polished_target(polished, classical, (4, 8))  # the network runs at half size
+    assert disparity.shape == mask.shape == (1, 4, 8) and mask.dtype == torch.bool
+    assert torch.allclose(disparity, torch.full((1, 4, 8), 5.0))  # in the network's px
+    assert mask[0, :, :4].all() and not mask[0, :, 4:].any()
+    up, up_mask = polished_target(polished, classical, (16, 32))  # or at twice the size
+    assert torch.allclose(up, torch.full((1, 16, 32), 20.0)) and up_mask[0, :, :16].all() and not up_mask[0, :, 16:].any()

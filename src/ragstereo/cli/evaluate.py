@@ -43,6 +43,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from ragstereo.core.memory import keep_freed_memory
     from ragstereo.data.benchmarks import disparity_range
     from ragstereo.inference.adaptation import refined
+    from ragstereo.inference.api import Model
     from ragstereo.inference.model import load_model, model_scenes
     from ragstereo.inference.polish import PolishSettings
     from ragstereo.inference.tiling import auto_scaled, polished, rescaled
@@ -66,15 +67,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     args.benchmark = args.benchmark or (DETECTION_BENCHMARK if task.output == "boxes" else "synthetic-weather")
     stream = load_stream(args.benchmark, args.data_root, args.preset, args.seed)
     trained = model_scenes(manifest)
-    network = refined(model, model, args.refine, args.refine_lr)
-    scaled_run = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
-        rescaled(network, args.scale, disparity=task.scales_with_width)
-    predict = polished(scaled_run, PolishSettings()) if args.polish else scaled_run
+    if args.refine and args.polish:  # as predict refines: towards the polished answer, pair by pair
+        predict = scaled_run = _as_predict(Model(model, manifest, device), args)
+    else:
+        network = refined(model, model, args.refine, args.refine_lr)
+        scaled_run = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
+            rescaled(network, args.scale, disparity=task.scales_with_width)
+        predict = polished(scaled_run, PolishSettings()) if args.polish else scaled_run
     rows, beside = {}, {}
     with torch.inference_mode():
         for scene in stream:
             if model.per_scene_paths:  # each known scene's own path; a scene it never learned is routed
                 model.select(scene.name if scene.name in model.scenes else None)
+                if hasattr(predict, "scene"):  # it selects the path itself, each pair
+                    predict.scene = scene.name if scene.name in model.scenes else None
             records = list(getattr(scene, args.split))[:args.limit]
             bands = [BandMeter(edges)] if edges else []
             rows[scene.name] = evaluate(predict, records, device, desc=f"{args.split} {scene.name}",
@@ -136,3 +142,22 @@ def _print_bands(network: list[dict], sgbm: list[dict] | None) -> None:
     for label, bands in (("network EPE / bias", network), ("SGBM EPE / bias", sgbm)):
         if bands:
             line(label, ["{:.2f} / {:+.2f}".format(b["epe"], b["bias"]) for b in bands])
+
+
+def _as_predict(model, args):
+    """A predictor of the evaluation's (1, 3, H, W) pairs that answers each as ``predict`` would with these
+    options (:meth:`ragstereo.inference.api.Model.predict`, polished); ``run.scales`` lists the scales used and
+    ``run.scene`` is the path it forces (None: the router's)."""
+    import torch
+
+    def run(left, right):
+        if left.shape[0] != 1:
+            raise ValueError("--refine with --polish answers one pair at a time")
+        views = [x[0].permute(1, 2, 0).cpu().numpy() for x in (left, right)]
+        answer = model.predict(*views, scene=run.scene, scale=None if args.auto_scale else args.scale,
+                               refine=args.refine, refine_lr=args.refine_lr, bf16=args.bf16)
+        run.scales.append(model.last.scale)
+        return torch.from_numpy(answer)[None].to(left.device)
+
+    run.scales, run.scene = [], None
+    return run

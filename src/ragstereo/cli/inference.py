@@ -58,9 +58,11 @@ DEPTH_REFINE = ("--refine adapts a stereo network by rebuilding the left view fr
 
 def refine_options(p: argparse.ArgumentParser, per: str = "the pair") -> None:
     p.add_argument("--refine", type=number(int, at_least=0), default=0, metavar="STEPS",
-                   help=f"before answering, adapt the network to {per} for this many steps of the self-supervised "
-                   "loss (photometric + smoothness; no ground truth), from the saved weights each time; the saved "
-                   "model does not change (default 0: off; about 2 s a step for 370 x 250 on 2 CPU cores)")
+                   help=f"before answering, adapt the network to {per} for this many steps with no ground truth: "
+                   "towards its own polished answer where SGBM agrees with it within 1 px, or, the answer not "
+                   "polished, by the self-supervised loss (photometric + smoothness); from the saved weights each "
+                   "time, the saved model does not change (default 0: off; about 1-2 s a step for 370 x 250 on 2 "
+                   "CPU cores)")
     p.add_argument("--refine-lr", type=number(above=0, at_most=1), default=1e-3, help="Adam learning rate of --refine")
 
 

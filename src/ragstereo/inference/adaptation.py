@@ -23,7 +23,11 @@ place forgets, which is what ``learn`` avoids.
 
 Per pair, :func:`refined` takes a number of Adam steps on every weight with the same loss on the
 one pair it answers, answers with the adapted weights and then restores the model's: each pair
-starts from the model as saved, and nothing is learned across pairs.
+starts from the model as saved, and nothing is learned across pairs. Where the answer is polished
+(``predict``'s default), the loss is instead the network's distance from its own polished answer on the
+pixels where SGBM agrees with it within :data:`AGREE_PX` (:func:`polished_target`): the photometric
+loss raised the shipped base's error on the Motorcycle pair, the polished answer is a better teacher
+than the views (docs/results.md, "--refine towards the polished answer").
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from ragstereo.tasks.losses import self_supervised_loss
 from ragstereo.core.seeds import derive_seed
 
 MODES = ("none", "full", "mad")
+AGREE_PX = 1.0  # a polished pixel teaches --refine where SGBM's accepted answer lies within this of it
 
 
 def mad_blocks(layers: list[str]) -> list[list[str]]:
@@ -131,14 +136,16 @@ def save_adapted(source: str | Path, model, out: str | Path, adaptation: dict) -
 
 
 def refined(predict, module: torch.nn.Module, steps: int, lr: float = 1e-3, smooth_weight: float = 0.1,
-            progress: bool = False):
+            progress: bool = False, target: tuple[torch.Tensor, torch.Tensor] | None = None):
     """A predictor that adapts ``module`` to each pair before answering it.
 
     ``predict(left, right)`` answers with ``module``'s weights; for every call, ``steps`` Adam steps
     (learning rate ``lr``) of the self-supervised loss of its answer on that pair (photometric +
     ``smooth_weight`` x edge-aware smoothness, no ground truth) move every weight of ``module``,
-    the adapted network answers, and ``module``'s weights are restored. BatchNorm keeps its running
-    statistics. A batch of pairs is adapted to jointly. ``steps`` 0 returns ``predict`` itself.
+    the adapted network answers, and ``module``'s weights are restored. With ``target`` (a disparity
+    and a mask of the answer's shape, :func:`polished_target`) the loss is the smooth L1 distance from that
+    disparity on the mask's pixels instead. BatchNorm keeps its running statistics. A batch of pairs is
+    adapted to jointly. ``steps`` 0 returns ``predict`` itself.
     """
     if steps < 0 or int(steps) != steps:
         raise ValueError(f"the refinement steps must be a whole number >= 0, got {steps}")
@@ -155,6 +162,7 @@ def refined(predict, module: torch.nn.Module, steps: int, lr: float = 1e-3, smoo
             flags = [p.requires_grad for p in params]
             was_training = module.training
             left, right = left.clone(), right.clone()  # inference tensors cannot be saved for backward
+            goal = None if target is None else (target[0].clone(), target[1].clone())
             try:
                 module.eval()
                 for p in params:
@@ -163,7 +171,9 @@ def refined(predict, module: torch.nn.Module, steps: int, lr: float = 1e-3, smoo
                 with torch.enable_grad():
                     for _ in tqdm(range(steps), desc="refine on the pair", unit="step", leave=False,
                                   disable=not progress):
-                        loss = self_supervised_loss(predict(left, right).float(), left, right, smooth_weight)
+                        answer = predict(left, right).float()
+                        loss = self_supervised_loss(answer, left, right, smooth_weight) if target is None else \
+                            torch.nn.functional.smooth_l1_loss(answer[goal[1]], goal[0][goal[1]])
                         optimizer.zero_grad(set_to_none=True)
                         loss.backward()
                         optimizer.step()
@@ -176,3 +186,17 @@ def refined(predict, module: torch.nn.Module, steps: int, lr: float = 1e-3, smoo
                 module.train(was_training)
 
     return run
+
+
+def polished_target(polished: np.ndarray, classical: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """What :func:`refined` adapts a network to: the (H, W) ``polished`` answer of a pair and the mask of its
+    pixels where SGBM's accepted answer ``classical`` (0 where rejected) lies within :data:`AGREE_PX` of it,
+    both resized to the network's input ``size`` (h, w): the disparity bilinearly and in the network's px,
+    the mask kept where every pixel under it agreed. (1, h, w) float32 and bool tensors."""
+    import torch.nn.functional as F
+
+    agree = (classical > 0) & (np.abs(polished - classical) < AGREE_PX)
+    disparity = torch.from_numpy(np.ascontiguousarray(polished, np.float32))[None, None]
+    disparity = F.interpolate(disparity, size=size, mode="bilinear", align_corners=False)[0] * (size[1] / polished.shape[1])
+    mask = F.interpolate(torch.from_numpy(agree.astype(np.float32))[None, None], size=size, mode="area")[0] > 0.99
+    return disparity, mask

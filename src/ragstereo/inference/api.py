@@ -18,11 +18,11 @@ import numpy as np
 import torch
 
 from ragstereo.core.memory import keep_freed_memory
-from ragstereo.inference.adaptation import refined
+from ragstereo.inference.adaptation import polished_target, refined
 from ragstereo.inference.model import ContinualModel, load_model as load_checkpointed, model_folder
 from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_answer, forward_in_strips,
                                          plan_strips, rescaled, scaled_size)
-from ragstereo.inference.polish import PolishSettings, polish as polish_disparity, polish_settings
+from ragstereo.inference.polish import PolishSettings, classical_answer, polish as polish_disparity, polish_settings
 from ragstereo.inference.pretrained import shipped_base_model
 from ragstereo.inference.sizing import Prediction, image_array
 from ragstereo.tasks.task import task_of
@@ -57,7 +57,9 @@ class Model:
         may then be None). ``scene`` forces that scene's path (default: the router's choice); ``scale`` runs
         the network on the pair resized (answers up to ``maxdisp / scale`` px; default: chosen from a coarse
         pass, :func:`~ragstereo.inference.tiling.choose_scale`; a depth model runs at 1); ``refine`` adapts a copy of
-        the weights to the pair for that many self-supervised steps first; ``strip_rows`` runs horizontal
+        the weights to the pair for that many steps first, with no ground truth: towards its own polished
+        answer where SGBM agrees with it (:func:`~ragstereo.inference.adaptation.polished_target`), or without
+        the polish by the photometric loss; ``strip_rows`` runs horizontal
         strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs; ``polish``
         refines a disparity at the pair's own size by local census matching around it
         (:mod:`~ragstereo.inference.polish`; True: its default settings, False: the network's answer as it is)."""
@@ -87,14 +89,22 @@ class Model:
             raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
                              "to fit the memory; shrink it with --scale (or leave --refine out)")
         run = self.network if rows is None else (lambda l, r: forward_in_strips(self.network, l, r, rows))
-        run = refined(run, self.network, refine, refine_lr, progress=True)
+        settings = polish_settings(polish) if task.output == "disparity" else None
+        views = [x[0].cpu().numpy().transpose(1, 2, 0) for x in pair]
         start = time.perf_counter()
+        target = None
+        if refine and settings is not None:  # the network adapts to its own polished answer where SGBM agrees
+            with torch.inference_mode(), precision(self.device, bf16):
+                first = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
+            first = finite_answer(first, None)
+            target = polished_target(polish_disparity(*views, first, settings), classical_answer(*views, first),
+                                     (height, width))
+        run = refined(run, self.network, refine, refine_lr, progress=True, target=target)
         with torch.inference_mode(), precision(self.device, bf16):
             disp = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
         disp = finite_answer(disp, "refine_lr" if refine else None)
-        settings = polish_settings(polish) if task.output == "disparity" else None
         if settings is not None:
-            disp = polish_disparity(*(x[0].cpu().numpy().transpose(1, 2, 0) for x in pair), disp, settings)
+            disp = polish_disparity(*views, disp, settings)
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen,
                                settings is not None)
         return np.clip(disp, 0.0, None)
