@@ -78,7 +78,7 @@ def test_predict_any_size_png_reads_back_within_quantisation(trained, tmp_path, 
     # by default the answer is the network's polished at the pair's size, and says so
     assert main(["predict", "--model", str(trained), "--left", str(left), "--right", str(right),
                  "--out", str(tmp_path / "polished.npy")]) == 0
-    assert "; polished (local census matching" in capsys.readouterr().out
+    assert "; polished (SGBM's answer competing, local census matching" in capsys.readouterr().out
     from ragstereo.inference.polish import polish
 
     polished, _ = formats.read_npy_disparity(tmp_path / "polished.npy")
@@ -224,7 +224,7 @@ def test_predict_and_evaluate_refine_on_each_pair_and_leave_the_model_as_saved(t
     args = ["predict", "--model", str(trained), "--left", str(left), "--right", str(right)]
     assert main(args + ["--out", str(tmp_path / "plain.npy")]) == 0
     assert main(args + ["--out", str(tmp_path / "refined.npy"), "--refine", "2"]) == 0
-    assert "refined on the pair for 2 steps (lr 0.001)" in capsys.readouterr().out
+    assert "refined on the pair for 2 steps (lr 0.001) towards its polished answer" in capsys.readouterr().out
     plain, _ = formats.read_npy_disparity(tmp_path / "plain.npy")
     refined, _ = formats.read_npy_disparity(tmp_path / "refined.npy")
     assert refined.shape == plain.shape and not np.array_equal(refined, plain)

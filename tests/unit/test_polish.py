@@ -1,4 +1,4 @@
-"""predict's polish: local census matching within a few px of the network's answer, at the pair's size."""
+"""predict's polish: SGBM's answer competing, local census matching within a few px, at the pair's size."""
 
 from dataclasses import replace
 

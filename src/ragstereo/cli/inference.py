@@ -161,8 +161,9 @@ def cmd_predict(args: argparse.Namespace) -> int:
         note += f"; run at {width}x{height} (scale {scale:g})"
     if args.refine:
         note += f"; refined on the pair for {args.refine} steps (lr {args.refine_lr:g})"
+        note += " towards its polished answer" if api.last.polished else " by the photometric loss"
     if api.last.polished:
-        note += "; polished (local census matching around it; --no-polish: the network's own answer)"
+        note += "; polished (SGBM's answer competing, local census matching around it; --no-polish: the network's own answer)"
     if rows is not None:
         from ragstereo.inference.tiling import STRIP_OVERLAP
 

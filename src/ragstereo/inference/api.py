@@ -61,7 +61,7 @@ class Model:
         answer where SGBM agrees with it (:func:`~ragstereo.inference.adaptation.polished_target`), or without
         the polish by the photometric loss; ``strip_rows`` runs horizontal
         strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs; ``polish``
-        refines a disparity at the pair's own size by local census matching around it
+        refines a disparity at the pair's own size, SGBM's answer competing, by local census matching around it
         (:mod:`~ragstereo.inference.polish`; True: its default settings, False: the network's answer as it is)."""
         import time
 

@@ -1,4 +1,4 @@
-"""Polish: a network's disparity refined at the pair's own resolution by local census matching around it.
+"""Polish: a network's disparity refined at the pair's own resolution, SGBM's competing, by local census matching.
 
 The network matches on a cost volume at a third of the size it runs at, so its answer is smooth: on the
 Middlebury Motorcycle pair about twice SGBM's error on surfaces away from depth edges, and blurred for
