@@ -91,18 +91,20 @@ class Model:
         run = self.network if rows is None else (lambda l, r: forward_in_strips(self.network, l, r, rows))
         settings = polish_settings(polish) if task.output == "disparity" else None
         views = [x[0].cpu().numpy().transpose(1, 2, 0) for x in pair]
+
+        def answer(predict, hint: str | None) -> np.ndarray:
+            with torch.inference_mode(), precision(self.device, bf16):
+                disp = rescaled(predict, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
+            return finite_answer(disp, hint)
+
         start = time.perf_counter()
         target = None
         if refine and settings is not None:  # the network adapts to its own polished answer where SGBM agrees
-            with torch.inference_mode(), precision(self.device, bf16):
-                first = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
-            first = finite_answer(first, None)
-            target = polished_target(polish_disparity(*views, first, settings), classical_answer(*views, first),
-                                     (height, width))
-        run = refined(run, self.network, refine, refine_lr, progress=True, target=target)
-        with torch.inference_mode(), precision(self.device, bf16):
-            disp = rescaled(run, scale, disparity=task.scales_with_width)(*pair)[0].float().cpu().numpy()
-        disp = finite_answer(disp, "refine_lr" if refine else None)
+            first = answer(run, None)
+            classical = classical_answer(*views, first)
+            target = polished_target(polish_disparity(*views, first, settings, classical), classical, (height, width))
+        disp = answer(refined(run, self.network, refine, refine_lr, progress=True, target=target),
+                      "refine_lr" if refine else None)
         if settings is not None:
             disp = polish_disparity(*views, disp, settings)
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen,

@@ -264,14 +264,16 @@ def cheapest(match: Matcher, candidates: list[np.ndarray], window: int) -> np.nd
 
 
 def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-           settings: PolishSettings = PolishSettings()) -> np.ndarray:
+           settings: PolishSettings = PolishSettings(), classical: np.ndarray | None = None) -> np.ndarray:
     """``disparity`` (H, W, px) of the pair (H, W, 3) refined by local census matching around it (the
-    module's steps); the same shape, float32."""
+    module's steps); the same shape, float32. ``classical``: SGBM's answer where the caller has it already
+    (:func:`classical_answer` of this pair and disparity); computed here when the settings need it."""
     disparity = np.asarray(disparity, dtype=np.float32)
     gl, gr = grey(left), grey(right)
     if gl.shape != disparity.shape or gr.shape != gl.shape:
         raise ValueError(f"the views {gl.shape} / {gr.shape} and the disparity {disparity.shape} differ in size")
-    classical = classical_answer(left, right, disparity) if settings.needs_sgbm else None
+    if classical is None and settings.needs_sgbm:
+        classical = classical_answer(left, right, disparity)
     height, width = gl.shape
     rows = max(1, STRIP_PIXELS // width)
     if height <= rows:
@@ -304,8 +306,10 @@ def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classic
     for _ in range(settings.propagations):
         polished = search_around(match, propagate(match, polished))
     if settings.occlusion != "none":
-        hidden = {"sgbm": lambda: classical <= 0, "network": lambda: occluded_mask(disparity),
-                  "polished": lambda: occluded_mask(polished)}[settings.occlusion]()
+        if settings.occlusion == "sgbm":
+            hidden = classical <= 0
+        else:
+            hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
         seen = ~grown(hidden, settings.occlusion_grow)
         polished = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
         # nothing seen (a textureless one SGBM rejects whole) keeps its answers
