@@ -104,19 +104,11 @@ def test_refine_adapts_to_the_polished_answer_unless_the_polish_is_off(monkeypat
     targets = []
     real = api.polished_target
     monkeypatch.setattr(api, "polished_target", lambda *a: targets.append(real(*a)) or targets[-1])
-    from ragstereo.inference import polish as polish_module
-
-    sgbm_calls = []
-    counted = lambda *a: sgbm_calls.append(1) or polish_module.sgbm_disparity(
-        polish_module.unit_image(a[0]), polish_module.unit_image(a[1]), 40, fill=False)
-    monkeypatch.setattr(api, "classical_answer", counted)
-    monkeypatch.setattr(polish_module, "classical_answer", counted)
     before = {k: v.clone() for k, v in model.network.state_dict().items()}
     answer = model.predict(left, right, scale=1.0, refine=2)
     disparity, mask = targets[0]
     assert disparity.shape == mask.shape == (1, 48, 96) and mask.float().mean() > 0.5  # SGBM agrees on most dots
     assert abs(float(np.median(answer[8:-8, 24:-8])) - 12) < 1
-    assert len(sgbm_calls) == 1  # the target and the adapted answer's polish meet one SGBM answer
     model.predict(left, right, scale=1.0, refine=2, polish=False)  # the photometric loss: no target
     assert len(targets) == 1
     assert all(torch.equal(v, model.network.state_dict()[k]) for k, v in before.items())  # the weights as loaded

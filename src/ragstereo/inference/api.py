@@ -98,15 +98,15 @@ class Model:
             return finite_answer(disp, hint)
 
         start = time.perf_counter()
-        target = classical = None
+        target = None
         if refine and settings is not None:  # the network adapts to its own polished answer where SGBM agrees
             first = answer(run, None)
             classical = classical_answer(*views, first)
             target = polished_target(polish_disparity(*views, first, settings, classical), classical, (height, width))
         disp = answer(refined(run, self.network, refine, refine_lr, progress=True, target=target),
                       "refine_lr" if refine else None)
-        if settings is not None:  # the adapted answer meets the same SGBM answer its target did
-            disp = polish_disparity(*views, disp, settings, classical)
+        if settings is not None:
+            disp = polish_disparity(*views, disp, settings)
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen,
                                settings is not None)
         return np.clip(disp, 0.0, None)
