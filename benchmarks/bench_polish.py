@@ -50,6 +50,17 @@ SIZES = {"quarter": "middlebury-motorcycle-quarter", "half": "middlebury-motorcy
 PHOTO = ("synthetic-photo-planes", 3, 2000)  # the shipped base's last stage: its benchmark, seed and pairs
 
 
+def tuning_records(pairs: int) -> dict[str, list]:
+    """The held-out synthetic records that tune, by set: the first ``pairs`` training pairs of every weather
+    scene and up to ``4 * pairs`` photo-planes validation pairs."""
+    name, seed, count = PHOTO
+    photo = load_benchmark(name, synthetic_root(name, "cpu", seed, count), "cpu", seed, progress=False)[0]
+    sets = {"photo-planes val": list(photo.val)[: 4 * pairs]}
+    for scene in load_benchmark("synthetic-weather", preset="cpu", progress=False):
+        sets[f"{scene.name} train"] = list(scene.train)[:pairs]
+    return sets
+
+
 def answered(model, records) -> list[tuple]:
     """(left, right, the network's disparity, truth, valid) per record, the network run as predict runs it."""
     pairs = []
@@ -91,11 +102,7 @@ def main() -> None:
     parser.add_argument("--top", type=int, default=5, help="settings shown and scored on Motorcycle")
     args = parser.parse_args()
     model = ragstereo.load_model(args.model)
-    name, seed, count = PHOTO
-    photo = load_benchmark(name, synthetic_root(name, "cpu", seed, count), "cpu", seed, progress=False)[0]
-    sets = {"photo-planes val": answered(model, list(photo.val)[: 4 * args.pairs])}
-    for scene in load_benchmark("synthetic-weather", preset="cpu", progress=False):
-        sets[f"{scene.name} train"] = answered(model, list(scene.train)[: args.pairs])
+    sets = {k: answered(model, v) for k, v in tuning_records(args.pairs).items()}
     raw = {k: score(v, None)["epe"] for k, v in sets.items()}
     print(f"tuning on {', '.join(f'{len(v)} {k}' for k, v in sets.items())} pairs; the network alone: "
           + ", ".join(f"{k} {e:.3f} px" for k, e in raw.items()))

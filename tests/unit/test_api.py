@@ -63,14 +63,17 @@ def test_predict_chooses_a_scale_that_holds_disparities_beyond_the_network_range
 
 
 def test_predict_enlarges_a_pair_whose_disparities_fill_little_of_the_range():
-    from ragstereo.inference.tiling import MAX_UPSCALE
+    from ragstereo.inference.tiling import MAX_UPSCALE, POLISHED_UPSCALE
 
     model = ragstereo.load_model("pretrained")
     left, right = _dots_pair(8, height=96, width=192)  # 8 px: under a quarter of the shipped base's 36
-    disparity = model.predict(left, right)
+    disparity = model.predict(left, right, polish=False)
     assert model.last.chosen and model.last.scale == MAX_UPSCALE and model.last.estimate < 12
     assert model.last.size == (240, 480)  # what the network ran on
     assert abs(float(np.median(disparity[20:-20, 40:-20])) - 8) < 1  # answered at the input's size and px
+    polished = model.predict(left, right)  # a polished answer is enlarged less
+    assert model.last.chosen and model.last.scale == POLISHED_UPSCALE < MAX_UPSCALE and model.last.size == (144, 288)
+    assert abs(float(np.median(polished[20:-20, 40:-20])) - 8) < 0.5
 
 
 def test_predict_keeps_about_scale_1_where_the_range_is_filled():

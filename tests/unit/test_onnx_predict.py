@@ -55,6 +55,7 @@ def test_onnxruntime_answers_as_pytorch_does_until_the_weights_change(tmp_path, 
     got, want = fast.predict(left, right), model.predict(left, right)  # both engines polish the same answer
     assert fast.last.polished and model.last.polished and np.abs(got - want).mean() < 1e-3
     assert fast.last.chosen and fast.last.estimate == pytest.approx(model.last.estimate, rel=1e-5)
+    assert fast.last.scale == pytest.approx(model.last.scale, rel=1e-5)  # the polished answer's limit on both
 
     with torch.no_grad():
         next(sensitive_net.parameters()).add_(0.01)

@@ -46,6 +46,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from ragstereo.inference.api import Model
     from ragstereo.inference.model import load_model, model_scenes
     from ragstereo.inference.polish import PolishSettings
+    from ragstereo.inference.sizing import upscale_limit
     from ragstereo.inference.tiling import auto_scaled, polished, rescaled
     from ragstereo.tasks.metrics import BandMeter
     from ragstereo.train.trainer import evaluate
@@ -71,7 +72,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         predict = scaled_run = _as_predict(Model(model, manifest, device), args)
     else:
         network = refined(model, model, args.refine, args.refine_lr)
-        scaled_run = auto_scaled(network, model.config.maxdisp) if args.auto_scale else \
+        scaled_run = auto_scaled(network, model.config.maxdisp, upscale_limit(args.polish)) if args.auto_scale else \
             rescaled(network, args.scale, disparity=task.scales_with_width)
         predict = polished(scaled_run, PolishSettings()) if args.polish else scaled_run
     rows, beside = {}, {}

@@ -46,7 +46,7 @@ def _predict_options(p: argparse.ArgumentParser) -> None:
 def scale_option(p: argparse.ArgumentParser, more: str = "", auto: bool = False) -> None:
     chosen = ("; default: chosen per pair from a coarse pass at quarter size, which estimates the pair's largest "
               "disparity: the scale that brings it to 85 %% of the network's range (a pair of small disparities is "
-              "enlarged, at most 2.5x and to 200,000 pixels), and printed") if auto else ""
+              "enlarged, at most 1.5x where the answer is polished, else 2.5x, and to 200,000 pixels), and printed") if auto else ""
     p.add_argument("--scale", type=number(at_least=1 / 16, at_most=16), default=None if auto else 1.0, help="run the network "
                    "on the pair resized by this factor and answer at the input size (0.5: half size, so disparities "
                    f"up to twice the network's maxdisp{more}){chosen}")

@@ -24,7 +24,7 @@ from ragstereo.inference.tiling import (check_min_size, choose_scale, finite_ans
                                          plan_strips, rescaled, scaled_size)
 from ragstereo.inference.polish import PolishSettings, classical_answer, polish as polish_disparity, polish_settings
 from ragstereo.inference.pretrained import shipped_base_model
-from ragstereo.inference.sizing import Prediction, image_array
+from ragstereo.inference.sizing import Prediction, image_array, upscale_limit
 from ragstereo.tasks.task import task_of
 from ragstereo.train.precision import precision
 
@@ -77,19 +77,19 @@ class Model:
         if scale is not None and not 0 < scale <= 16:
             raise ValueError(f"the scale must be above 0 and at most 16, got {scale}")
         self.network.select(scene)
+        settings = polish_settings(polish) if task.output == "disparity" else None
         chosen, estimate = scale is None, None
         if chosen:
             scale = 1.0
             if task.scales_with_width:  # a depth model runs at 1
                 with precision(self.device, bf16):
-                    scale, estimate = choose_scale(self.network, *pair, self.maxdisp)
+                    scale, estimate = choose_scale(self.network, *pair, self.maxdisp, upscale_limit(settings is not None))
         height, width = scaled_size(*pair[0].shape[2:], scale)  # what the network runs on
         rows = plan_strips(self.network.config, height, width, max_pixels, strip_rows)
         if rows is not None and refine:
             raise ValueError(f"--refine adapts on the whole pair at once, and this one runs in strips of {rows} rows "
                              "to fit the memory; shrink it with --scale (or leave --refine out)")
         run = self.network if rows is None else (lambda l, r: forward_in_strips(self.network, l, r, rows))
-        settings = polish_settings(polish) if task.output == "disparity" else None
         views = [x[0].cpu().numpy().transpose(1, 2, 0) for x in pair]
 
         def answer(predict, hint: str | None) -> np.ndarray:

@@ -24,7 +24,7 @@ from ragstereo.core.checkpoint import read_manifest
 from ragstereo.inference.polish import PolishSettings, polish as polish_disparity, polish_settings
 from ragstereo.inference.sizing import (PROBE_QUANTILE, Prediction, available_memory, check_min_size, finite_answer,
                                         image_array, largest_scale, probe_scale, probe_step, resize, scale_for,
-                                        scaled_size)
+                                        scaled_size, upscale_limit)
 
 GRAPHS = "onnx"  # the export's folder inside a model folder
 # Above this many pixels at the size the network runs, PyTorch's quicker forward pass outweighs its slower
@@ -146,7 +146,7 @@ class OnnxStereo:
             if probe is not None:
                 coarse = self._rescaled(*pair, probe).ravel()
                 estimate = float(np.quantile(coarse[:: probe_step(coarse.size)], PROBE_QUANTILE))
-                scale = scale_for(estimate, height, width, self.graph.maxdisp, probe)
+                scale = scale_for(estimate, height, width, self.graph.maxdisp, probe, upscale_limit(settings is not None))
         size = scaled_size(height, width, scale)
         if max_pixels is not None and size[0] * size[1] > max_pixels:
             raise ValueError(f"a {size[1]} x {size[0]} pair has more than --max-pixels {max_pixels} pixels; resize it")

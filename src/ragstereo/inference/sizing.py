@@ -39,6 +39,8 @@ PROBE_MIN_SIDE = 48    # the probe runs at the smallest scale from PROBE_SCALE u
 PROBE_SAMPLES = 100_000  # the quantile is taken over every k-th pixel of the coarse answer, k giving about this many
 FILL = 0.85            # the chosen scale puts the estimate at this share of the network's range
 MAX_UPSCALE = 2.5      # a pair whose disparities fill less of the range is enlarged, at most this much,
+POLISHED_UPSCALE = 1.5  # or this much where the answer is polished: benchmarks/bench_upscale.py ranks the polished
+                        # answer's error on held-out synthetic pairs lowest there (docs/results.md, "Enlarging less")
 UPSCALE_PIXELS = 200_000  # and never past this many pixels (about 1 s of the shipped base on 2 cores)
 
 
@@ -87,20 +89,26 @@ def probe_step(pixels: int) -> int:
     return max(1, pixels // PROBE_SAMPLES)
 
 
-def scale_for(estimate: float, height: int, width: int, maxdisp: int, probe: float) -> float:
+def scale_for(estimate: float, height: int, width: int, maxdisp: int, probe: float, most: float = MAX_UPSCALE) -> float:
     """The scale that brings the estimated largest disparity ``estimate`` (px at the input size) to
-    ``FILL * maxdisp``: never below the probe's own scale, and when enlarging at most
-    :data:`MAX_UPSCALE` and :data:`UPSCALE_PIXELS` pixels."""
+    ``FILL * maxdisp``: never below the probe's own scale, and when enlarging at most ``most``
+    (:data:`MAX_UPSCALE`; :data:`POLISHED_UPSCALE` for a polished answer, :func:`upscale_limit`) and
+    :data:`UPSCALE_PIXELS` pixels."""
     fill = FILL * maxdisp / max(estimate, 1e-3)
     if fill < 1:
         return max(probe, fill)
-    return min(fill, largest_scale(height, width))
+    return min(fill, largest_scale(height, width, most))
 
 
-def largest_scale(height: int, width: int) -> float:
-    """The most :func:`scale_for` enlarges a ``height`` x ``width`` pair: :data:`MAX_UPSCALE`, and
+def largest_scale(height: int, width: int, most: float = MAX_UPSCALE) -> float:
+    """The most :func:`scale_for` enlarges a ``height`` x ``width`` pair: ``most``, and
     :data:`UPSCALE_PIXELS` pixels, never below 1."""
-    return max(1.0, min(MAX_UPSCALE, (UPSCALE_PIXELS / (height * width)) ** 0.5))
+    return max(1.0, min(most, (UPSCALE_PIXELS / (height * width)) ** 0.5))
+
+
+def upscale_limit(polished: bool) -> float:
+    """How much :func:`scale_for` may enlarge a pair whose answer is (or is not) polished."""
+    return POLISHED_UPSCALE if polished else MAX_UPSCALE
 
 
 def image_array(image: np.ndarray) -> np.ndarray:

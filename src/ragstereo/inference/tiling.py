@@ -6,9 +6,9 @@ import numpy as np
 import torch
 
 from ragstereo.inference.model import ContinualModel
-from ragstereo.inference.sizing import (MAX_UPSCALE, MIN_SIDE, PROBE_QUANTILE, PROBE_SCALE,  # noqa: F401 (re-exported)
-                                        UPSCALE_PIXELS, available_memory, check_min_size, finite_answer,
-                                        probe_scale, probe_step, scale_for, scaled_size)
+from ragstereo.inference.sizing import (MAX_UPSCALE, MIN_SIDE, POLISHED_UPSCALE, PROBE_QUANTILE,  # noqa: F401 (re-exported)
+                                        PROBE_SCALE, UPSCALE_PIXELS, available_memory, check_min_size,
+                                        finite_answer, probe_scale, probe_step, scale_for, scaled_size)
 from ragstereo.nn.network import NetConfig, inference_bytes
 
 
@@ -99,12 +99,13 @@ def rescaled(predict, scale: float, disparity: bool = True):
     return run
 
 
-def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int) -> tuple[float, float | None]:
+def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int,
+                 most: float = MAX_UPSCALE) -> tuple[float, float | None]:
     """The scale to run ``predict`` (a network answering up to ``maxdisp`` px) at on this pair, and the
     coarse estimate of its disparity range (the :data:`PROBE_QUANTILE` quantile, px at the input size;
     None where the pair is too small to probe). A pass at :data:`PROBE_SCALE` (larger for a small pair, up to
     1) estimates the range, and the pair runs at the scale that brings the estimate to ``FILL * maxdisp``:
-    smaller where the range exceeds that, larger where it falls short (at most :data:`MAX_UPSCALE`, and at
+    smaller where the range exceeds that, larger where it falls short (at most ``most``, and at
     most :data:`UPSCALE_PIXELS` pixels). Enlarging spreads the disparities over more of the network's levels:
     its error is about the same in its own pixels at every scale (the shipped base on Motorcycle at quarter
     size: 1.87 px at scale 1, 0.93 px at 2.2), so in the input's pixels it shrinks by the scale."""
@@ -115,7 +116,7 @@ def choose_scale(predict, left: torch.Tensor, right: torch.Tensor, maxdisp: int)
     with torch.inference_mode():
         coarse = rescaled(predict, probe)(left, right).float()
     estimate = float(torch.quantile(coarse.flatten()[:: probe_step(coarse.numel())], PROBE_QUANTILE))
-    return scale_for(estimate, height, width, maxdisp, probe), estimate
+    return scale_for(estimate, height, width, maxdisp, probe, most), estimate
 
 
 def polished(predict, settings):
@@ -132,13 +133,14 @@ def polished(predict, settings):
     return run
 
 
-def auto_scaled(predict, maxdisp: int):
+def auto_scaled(predict, maxdisp: int, most: float = MAX_UPSCALE):
     """A predictor that runs ``predict`` at the scale :func:`choose_scale` picks for each pair (one pair
-    per call), as ``ragstereo predict`` does without ``--scale``; ``run.scales`` lists the scales used."""
+    per call; enlarging at most ``most``), as ``ragstereo predict`` does without ``--scale``; ``run.scales``
+    lists the scales used."""
     def run(left: torch.Tensor, right: torch.Tensor) -> torch.Tensor:
         if left.shape[0] != 1:
             raise ValueError("the scale is chosen per pair: one pair at a time")
-        scale, _ = choose_scale(predict, left, right, maxdisp)
+        scale, _ = choose_scale(predict, left, right, maxdisp, most)
         run.scales.append(scale)
         return rescaled(predict, scale)(left, right)
 
