@@ -40,15 +40,16 @@ def scored(model, records, limits: list[float]) -> dict[float, tuple[float, floa
         left, right = (sample[k].permute(1, 2, 0).numpy() for k in ("left", "right"))
         pair = model._tensor(left), model._tensor(right)
         height, width = left.shape[:2]
-        _, estimate = choose_scale(model.network, *pair, model.maxdisp)
+        truth, valid = sample["disparity"].numpy(), sample["valid"].numpy()
+        _, estimate = choose_scale(model.network, *pair, model.maxdisp)  # one coarse pass serves every limit
+        probe = probe_scale(height, width, model.maxdisp)
         answers = {}  # limits that give the same scale share its answer
         for limit in limits:
-            probe = probe_scale(height, width, model.maxdisp)
             scale = 1.0 if estimate is None else scale_for(estimate, height, width, model.maxdisp, probe, limit)
             if scale not in answers:
                 start = time.perf_counter()
                 answers[scale] = (model.predict(left, right, scale=scale), time.perf_counter() - start)
-            meters[limit].update(answers[scale][0], sample["disparity"].numpy(), sample["valid"].numpy())
+            meters[limit].update(answers[scale][0], truth, valid)
             scales[limit].append(scale)
             seconds[limit] += answers[scale][1]
     return {limit: (meters[limit].result()["epe"], float(np.mean(scales[limit])), seconds[limit] / len(records))
