@@ -4,6 +4,7 @@ results of a run that was never interrupted."""
 import pytest
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -38,11 +39,19 @@ def test_killed_runs_resume_to_the_uninterrupted_result(tmp_path):
     duration = time.perf_counter() - start
     rng = np.random.default_rng(7)
     out = tmp_path / "killed"
-    kills = 0
-    for fraction in rng.uniform(0.3, 0.9, size=3):
-        if _run(out, env, kill_after=fraction * duration):
-            break
+    kills, estimate = 0, duration
+    for fraction in rng.uniform(0.3, 0.9, size=8):
+        if _run(out, env, kill_after=fraction * estimate):
+            if kills:
+                break  # resumed and finished
+            # The uninterrupted run was timed while the other test worker loaded the cores; this one
+            # finished before its kill, so start over and kill earlier.
+            shutil.rmtree(out, ignore_errors=True)
+            estimate /= 2
+            continue
         kills += 1
+        if kills == 3:
+            break
     assert kills >= 1, "no kill landed before the run finished"
     _run(out, env)  # the same command once more: resumes, or finds the run done
     again = json.loads((out / "results.json").read_text())
