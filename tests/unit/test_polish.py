@@ -88,7 +88,8 @@ def test_polish_refuses_bad_input():
     with pytest.raises(ValueError, match="differ in size"):
         polish(left, right[:, :-1], truth)
     for bad in ({"search": 0}, {"window": 2.5}, {"census": True}, {"eps": 0}, {"softness": -1}, {"hops": (0,)},
-                {"occlusion": "mine"}, {"sgbm": 1}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0}):
+                {"occlusion": "mine"}, {"sgbm": 1}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0},
+                {"fill": "nearest"}, {"fill_margin": -1.0}, {"fill_margin": float("nan")}, {"fill_reach": 0}):
         with pytest.raises(ValueError):
             PolishSettings(**bad)
     assert polish_settings(True) == PolishSettings() and polish_settings(False) is None
@@ -134,9 +135,12 @@ def test_occluded_pixels_take_the_far_surface_s_answer():
     assert set(np.unique(np.nonzero(hidden)[1])) == set(range(6)) | set(range(32, 40))
     rough = truth + np.random.default_rng(8).normal(0, 0.3, truth.shape).astype(np.float32)
     matched = polish(left, right, rough, replace(LOCAL, occlusion="none"))  # no true match there: a wrong one
-    filled = polish(left, right, rough, LOCAL)  # the farther of the nearest seen answers along the row
+    filled = polish(left, right, rough, replace(LOCAL, fill="row"))  # the farther of the nearest seen answers along the row
     assert np.abs(matched - truth)[hidden].mean() > 1.5 and np.abs(filled - truth)[hidden].mean() < 0.4
     assert np.abs(filled - truth)[~hidden].mean() == pytest.approx(np.abs(matched - truth)[~hidden].mean(), abs=0.02)
+    kept_hidden = polish(left, right, rough, replace(LOCAL, fill="hidden"))  # the same here: the band's row has the wall
+    assert np.abs(kept_hidden - truth)[hidden].mean() < 0.4
+    assert np.abs(kept_hidden - truth)[~hidden].mean() == pytest.approx(np.abs(matched - truth)[~hidden].mean(), abs=0.03)
 
 
 def test_shifted_moves_a_field_and_repeats_its_edge():
@@ -213,3 +217,50 @@ def test_a_row_with_nothing_seen_keeps_its_answers():
     rough = np.random.default_rng(5).random((30, 40)).astype(np.float32) * 10 + 2
     out = polish(flat, flat, rough, PolishSettings(median=0))
     assert np.array_equal(out, rough)
+
+
+def _gap_scene():
+    """A wall at 10 px with two bars at 30 px in front of it in rows 5-14, 6 px apart: the wall seen between them
+    is hidden from the right view (the parallax, 20 px, is wider than the gap). (disparity, seen)."""
+    disparity = np.full((20, 80), 10.0, np.float32)
+    disparity[5:15, 40:48] = disparity[5:15, 54:62] = 30.0
+    seen = np.ones_like(disparity, bool)
+    seen[5:15, 48:54] = False
+    return disparity, seen
+
+
+def test_a_gap_narrower_than_the_parallax_takes_the_answer_above_or_below_it():
+    from ragstereo.inference.occlusion import covering_disparity, hidden_fill
+    from ragstereo.inference.sgbm import fill_gaps
+
+    disparity, seen = _gap_scene()
+    guess = np.where(seen, disparity, 0.0)  # what is not seen has no answer of its own
+    assert covering_disparity(guess, seen)[7, 50] == 50 - (54 - 30)  # the nearer bar covers it at 26 px and more
+    row = fill_gaps(guess, seen)
+    assert np.all(row[~seen] == 30.0)  # the row's farther neighbour is a bar: the right view would see the gap
+    filled = hidden_fill(guess, seen, row, margin=4.0, reach=32)
+    assert np.all(filled[~seen] == 10.0) and np.array_equal(filled[seen], disparity[seen])
+    blind = hidden_fill(guess, seen, row, margin=4.0, reach=2)  # the wall above and below lies beyond 2 px
+    assert np.all(blind[7:13, 48:54] == 30.0) and np.all(blind[5:7, 48:54] == 10.0)
+
+
+def test_the_hidden_fill_keeps_an_answer_that_matches_outside_the_right_view():
+    from ragstereo.inference.occlusion import hidden_fill
+    from ragstereo.inference.sgbm import fill_gaps
+
+    disparity = np.full((6, 40), 12.0, np.float32)
+    seen = np.ones_like(disparity, bool)
+    seen[:, :8] = False  # the left border: at 12 px these match left of the right view's first column
+    filled = hidden_fill(disparity, seen, fill_gaps(disparity, seen), margin=4.0, reach=32)
+    assert np.array_equal(filled, disparity)
+
+
+def test_strips_with_the_hidden_fill_answer_as_the_whole(monkeypatch):
+    from ragstereo.inference import polish as module
+
+    left, right, truth = _step_pair(height=96)
+    rough = truth + np.random.default_rng(7).normal(0, 1.0, truth.shape).astype(np.float32)
+    settings = PolishSettings(fill="hidden", fill_reach=40)  # a column's answers 40 px away: past the strip's 20 rows
+    whole = polish(left, right, rough, settings)
+    monkeypatch.setattr(module, "STRIP_PIXELS", 128 * 20)
+    assert np.mean(np.abs(polish(left, right, rough, settings) - whole) < 1e-4) > 0.999

@@ -18,8 +18,14 @@ offsets ``-search .. search`` px around each pixel's answer on the full-size vie
    times, so that an answer travels further than the largest hop;
 5. pixels the right view does not see have no match to find (``occlusion``: those SGBM's uniqueness and
    left-right checks reject, "sgbm"; or those the network's or the polished answer hides by its own
-   geometry): they take the farther of the nearest seen answers along their row (the KITTI devkit's
-   background fill; an occluded band lies beside a nearer surface, on the far one);
+   geometry): they take the farther of the nearest seen answers along their row (``fill`` "row", the KITTI
+   devkit's background fill; an occluded band lies beside a nearer surface, on the far one), or (``fill``
+   "hidden", the default) the nearest of the seen answers nearest to them left, right, above and below (up
+   to ``fill_reach`` px along a column) under which they stay hidden: at least ``fill_margin`` px farther than
+   the disparity at which a seen pixel to their right would cover them, or a match outside the right view;
+   the row's fill where none is. Background seen through a gap narrower than the parallax (between a bike's
+   parts) has only the nearer surface left and right of it, which would show it to the right view; the
+   answer above or below the gap does not;
 6. a weighted median over ``median`` px either side, each neighbour weighted by its grey level's likeness to
    the centre's, replaces the pixels that matched wrongly by their surface's answer and keeps depth edges
    where the image has them (the weighted median of Hosni et al.'s occlusion filling).
@@ -33,10 +39,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ragstereo.inference.occlusion import grown, hidden_fill, occluded_mask
 from ragstereo.inference.sgbm import fill_gaps, sgbm_disparity
 
 
 OCCLUSIONS = ("sgbm", "network", "polished", "none")
+FILLS = ("row", "hidden")
 STRIP_PIXELS = 500_000  # larger pairs are polished in strips of rows (the census alone holds 80 floats a pixel)
 
 
@@ -47,7 +55,9 @@ class PolishSettings:
     chose before the median was in).
     One choice there was made with the Motorcycle pair in view: its occlusion fills leave out the polished
     answer's own geometry, which the synthetic pairs once picked (grown by 2 px) and which erased structures a
-    few px thin that they lack and Motorcycle has (docs/results.md, "Polishing the network's answer")."""
+    few px thin that they lack and Motorcycle has (docs/results.md, "Polishing the network's answer").
+    The "hidden" fill came after that search, ranked by ``benchmarks/bench_fill.py`` on the same tuning pairs
+    with the other settings as they are."""
 
     sgbm: bool = True        # step 0: SGBM's answer competes with the network's per pixel
     search: int = 4          # offsets -search .. search px around the network's answer
@@ -59,6 +69,9 @@ class PolishSettings:
     hop_window: int = 7      # guided filter radius of step 4's costs
     occlusion: str = "sgbm"  # step 5's occlusions: SGBM's rejects, hidden by the network's or the polished answer, "none"
     occlusion_grow: int = 1  # the occluded pixels' mask grown by this many px
+    fill: str = "hidden"     # step 5's fill: the nearest answer that keeps the pixel hidden, or the row's farther one
+    fill_margin: float = 6.0  # "hidden": how many px farther than the covering disparity an answer must be
+    fill_reach: int = 32     # "hidden": how far up and down a column it looks for a seen answer (px)
     rounds: int = 1          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
     median: int = 4          # step 6's weighted median radius (px); 0 leaves it out
     median_sigma: float = 0.1  # the grey-level difference at which a neighbour's weight there falls to 1/e
@@ -71,7 +84,8 @@ class PolishSettings:
         search = 2 * self.window + self.census
         reach = search + (2 * self.hop_window + self.census if self.sgbm else 0)
         reach += self.propagations * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
-        reach += self.occlusion_grow if self.occlusion != "none" else 0  # the fill reads along rows only
+        if self.occlusion != "none":  # the row fill reads along rows only; "hidden" up and down columns too
+            reach += self.occlusion_grow + (self.fill_reach if self.fill == "hidden" else 0)
         return reach + self.median
 
     @property
@@ -91,7 +105,10 @@ class PolishSettings:
             raise ValueError(f"the polish's sgbm is True or False, got {self.sgbm!r}")
         if self.occlusion not in OCCLUSIONS:
             raise ValueError(f"the polish's occlusion must be one of {OCCLUSIONS}, got {self.occlusion!r}")
-        for least, names in ((0, ("occlusion_grow", "rounds", "median")), (1, ("search", "window", "census", "hop_window"))):
+        if self.fill not in FILLS:
+            raise ValueError(f"the polish's fill must be one of {FILLS}, got {self.fill!r}")
+        for least, names in ((0, ("occlusion_grow", "rounds", "median")),
+                             (1, ("search", "window", "census", "hop_window", "fill_reach"))):
             for name in names:
                 if not _whole(getattr(self, name), least):
                     raise ValueError(f"the polish's {name} must be a whole number of at least {least}, "
@@ -99,6 +116,8 @@ class PolishSettings:
         if not (self.eps > 0 and self.softness > 0 and self.median_sigma > 0):
             raise ValueError(f"the polish's eps, softness and median_sigma must be positive, got {self.eps}, "
                              f"{self.softness}, {self.median_sigma}")
+        if not (np.isfinite(self.fill_margin) and self.fill_margin >= 0):
+            raise ValueError(f"the polish's fill_margin must be a number of px >= 0, got {self.fill_margin!r}")
 
 
 def _whole(value, least: int) -> bool:
@@ -311,22 +330,20 @@ def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classic
         else:
             hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
         seen = ~grown(hidden, settings.occlusion_grow)
-        polished = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
+        filled = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
         # nothing seen (a textureless one SGBM rejects whole) keeps its answers
+        if settings.fill == "hidden":
+            filled = hidden_fill(polished, seen, filled, settings.fill_margin, settings.fill_reach)
+        polished = filled
     return weighted_median(polished, gl, settings.median, settings.median_sigma)
 
 
-def occluded_mask(disparity: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
-    """(H, W) bool: left-view pixels the right view does not see at ``disparity``. A pixel is hidden when a
-    pixel to its right lands within half a pixel of its own target column or left of it (a nearer surface
-    in front), or when its target column is outside the right view; ``valid`` False pixels hide nothing and
-    are not hidden."""
-    h, w = disparity.shape
-    valid = np.ones((h, w), bool) if valid is None else valid
-    target = np.arange(w)[None, :] - np.where(valid, disparity, -np.inf)
-    right_min = np.minimum.accumulate(target[:, ::-1], axis=1)[:, ::-1]  # min over x' >= x
-    beyond = np.concatenate([right_min[:, 1:], np.full((h, 1), np.inf)], axis=1)  # min over x' > x
-    return valid & ((beyond < target + 0.5) | (target < 0))
+
+
+
+
+
+
 
 
 def weighted_median(field: np.ndarray, guide: np.ndarray, radius: int, sigma: float, rows: int = 64) -> np.ndarray:
@@ -350,11 +367,3 @@ def weighted_median(field: np.ndarray, guide: np.ndarray, radius: int, sigma: fl
         middle = (below < below[..., -1:] / 2).sum(axis=-1)  # the first value whose weights below reach half the total
         out[top:top + n] = np.take_along_axis(window, np.take_along_axis(order, middle[..., None], -1), -1)[..., 0]
     return out
-
-
-def grown(mask: np.ndarray, radius: int) -> np.ndarray:
-    """``mask`` dilated by a (2 radius + 1)^2 square."""
-    if radius == 0:
-        return mask
-    k = 2 * radius + 1
-    return np.lib.stride_tricks.sliding_window_view(np.pad(mask, radius), (k, k)).any(axis=(-2, -1))
