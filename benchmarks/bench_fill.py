@@ -20,29 +20,14 @@ import time
 from dataclasses import replace
 
 import numpy as np
-import torch
 
 import ragstereo
-from bench_polish import SIZES, in_place_of_network, score, tuning_records
+from bench_polish import SIZES, answered, in_place_of_network, score, tuning_records
 from ragstereo.data.benchmarks import load_benchmark
-from ragstereo.data.dataset import load_record
 from ragstereo.inference.polish import PolishSettings
 from ragstereo.inference.sizing import upscale_limit
-from ragstereo.inference.tiling import choose_scale
 
-
-def answered(model, records) -> list[tuple]:
-    """(left, right, the network's disparity, truth, valid) per record, at the scale ``predict`` polishes from."""
-    pairs = []
-    for record in records:
-        sample = load_record(record)
-        left, right = (sample[k].permute(1, 2, 0).numpy() for k in ("left", "right"))
-        with torch.inference_mode():
-            scale, _ = choose_scale(model.network, model._tensor(left), model._tensor(right), model.maxdisp,
-                                    upscale_limit(True))
-        pairs.append((left, right, model.predict(left, right, scale=scale, polish=False), sample["disparity"].numpy(),
-                      sample["valid"].numpy()))
-    return pairs
+POLISHED = upscale_limit(True)  # pairs answered at the scale predict polishes from
 
 
 def main() -> None:
@@ -54,10 +39,10 @@ def main() -> None:
     args = parser.parse_args()
     model = ragstereo.load_model(args.model)
     start = time.perf_counter()
-    tuning = {k: answered(model, v) for k, v in tuning_records(args.pairs).items()}
-    held = {f"{scene.name} test": answered(model, list(scene.test))
+    tuning = {k: answered(model, v, POLISHED) for k, v in tuning_records(args.pairs).items()}
+    held = {f"{scene.name} test": answered(model, list(scene.test), POLISHED)
             for scene in load_benchmark("synthetic-weather", preset="cpu", progress=False)}
-    held |= {f"Motorcycle {size}": answered(model, load_benchmark(name, progress=False)[0].test) for size, name in SIZES.items()}
+    held |= {f"Motorcycle {size}": answered(model, load_benchmark(name, progress=False)[0].test, POLISHED) for size, name in SIZES.items()}
     print(f"answered {sum(map(len, tuning.values()))} tuning and {sum(map(len, held.values()))} held-out pairs in "
           f"{time.perf_counter() - start:.0f} s")
     base = PolishSettings()

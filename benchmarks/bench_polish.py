@@ -28,12 +28,14 @@ import time
 from dataclasses import asdict, replace
 
 import numpy as np
+import torch
 
 import ragstereo
 from ragstereo.data.benchmarks import disparity_range, load_benchmark, synthetic_root
 from ragstereo.data.dataset import load_record
 from ragstereo.inference.polish import PolishSettings, classical_answer, polish
 from ragstereo.inference.sgbm import fill_gaps, sgbm_disparity
+from ragstereo.inference.tiling import choose_scale
 from ragstereo.tasks.metrics import StereoMeter
 
 GRID = {"sgbm": (False, True), "search": (3, 4), "window": (5, 7, 9), "census": (3, 4), "softness": (0.015, 0.03), "eps": (0.01,)}
@@ -61,13 +63,18 @@ def tuning_records(pairs: int) -> dict[str, list]:
     return sets
 
 
-def answered(model, records) -> list[tuple]:
-    """(left, right, the network's disparity, truth, valid) per record, the network run as predict runs it."""
+def answered(model, records, most: float | None = None) -> list[tuple]:
+    """(left, right, the network's disparity, truth, valid) per record, the network run as predict runs it
+    with ``--no-polish`` (its own scale, enlarging at most ``MAX_UPSCALE``), or enlarging at most ``most``."""
     pairs = []
     for record in records:
         sample = load_record(record)
         left, right = (sample[k].permute(1, 2, 0).numpy() for k in ("left", "right"))
-        pairs.append((left, right, model.predict(left, right, polish=False), sample["disparity"].numpy(),
+        scale = None
+        if most is not None:
+            with torch.inference_mode():
+                scale, _ = choose_scale(model.network, model._tensor(left), model._tensor(right), model.maxdisp, most)
+        pairs.append((left, right, model.predict(left, right, scale=scale, polish=False), sample["disparity"].numpy(),
                       sample["valid"].numpy()))
     return pairs
 

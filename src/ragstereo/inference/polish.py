@@ -330,20 +330,11 @@ def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classic
         else:
             hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
         seen = ~grown(hidden, settings.occlusion_grow)
-        filled = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
+        row = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
         # nothing seen (a textureless one SGBM rejects whole) keeps its answers
-        if settings.fill == "hidden":
-            filled = hidden_fill(polished, seen, filled, settings.fill_margin, settings.fill_reach)
-        polished = filled
+        polished = row if settings.fill == "row" else \
+            hidden_fill(polished, seen, row, settings.fill_margin, settings.fill_reach)
     return weighted_median(polished, gl, settings.median, settings.median_sigma)
-
-
-
-
-
-
-
-
 
 
 def weighted_median(field: np.ndarray, guide: np.ndarray, radius: int, sigma: float, rows: int = 64) -> np.ndarray:
