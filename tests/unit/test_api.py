@@ -104,12 +104,15 @@ def test_refine_adapts_to_the_polished_answer_unless_the_polish_is_off(monkeypat
 
     model = ragstereo.load_model("pretrained")
     left, right = _dots_pair(12, height=48, width=96)
-    targets = []
-    real = api.polished_target
+    targets, polished = [], []
+    real, real_polish = api.polished_target, api.polish_disparity
     monkeypatch.setattr(api, "polished_target", lambda *a: targets.append(real(*a)) or targets[-1])
+    monkeypatch.setattr(api, "polish_disparity", lambda *a, **k: polished.append((real_polish(*a, **k), k)) or polished[-1][0])
     before = {k: v.clone() for k, v in model.network.state_dict().items()}
     answer = model.predict(left, right, scale=1.0, refine=2)
     disparity, mask = targets[0]
+    (taught, _), (_, last) = polished  # the answer the network was taught competes in the last polish
+    assert len(last["candidates"]) == 1 and last["candidates"][0] is taught
     assert disparity.shape == mask.shape == (1, 48, 96) and mask.float().mean() > 0.5  # SGBM agrees on most dots
     assert abs(float(np.median(answer[8:-8, 24:-8])) - 12) < 1
     model.predict(left, right, scale=1.0, refine=2, polish=False)  # the photometric loss: no target

@@ -9,7 +9,8 @@ from ragstereo.inference.polish import (PolishSettings, box_mean, census_bits, c
                                         polish_settings, warp_row, weighted_median)
 
 
-LOCAL = PolishSettings(sgbm=False, occlusion="network", occlusion_grow=0)  # the network's answer alone, as it starts
+LOCAL = PolishSettings(sgbm=False, occlusion="network", occlusion_grow=0, passes=1)  # the network's answer alone,
+# as it starts, one pass
 
 
 def _slanted_pair(height=60, width=120, seed=0):
@@ -89,7 +90,8 @@ def test_polish_refuses_bad_input():
         polish(left, right[:, :-1], truth)
     for bad in ({"search": 0}, {"window": 2.5}, {"census": True}, {"eps": 0}, {"softness": -1}, {"hops": (0,)},
                 {"occlusion": "mine"}, {"sgbm": 1}, {"occlusion_grow": -1}, {"rounds": -1}, {"median": 1.5}, {"median_sigma": 0},
-                {"fill": "nearest"}, {"fill_margin": -1.0}, {"fill_margin": float("nan")}, {"fill_reach": 0}):
+                {"fill": "nearest"}, {"fill_margin": -1.0}, {"fill_margin": float("nan")}, {"fill_reach": 0},
+                {"passes": 0}, {"passes": 1.5}):
         with pytest.raises(ValueError):
             PolishSettings(**bad)
     assert polish_settings(True) == PolishSettings() and polish_settings(False) is None
@@ -188,6 +190,35 @@ def test_sgbm_s_answer_mends_what_the_search_cannot_reach():
     assert np.abs(alone - truth)[seen].mean() > 5 and np.abs(helped - truth)[seen].mean() < 0.3
 
 
+def test_a_candidate_answer_competes_where_the_search_cannot_reach(monkeypatch):
+    from ragstereo.inference import polish as module
+
+    left, right, truth = _step_pair(height=96)
+    seen = (slice(4, -4), slice(44, -4))
+    wrong = np.full_like(truth, truth.max() + 9.0)  # 9 px or more off: beyond the search and every hop
+    settings = replace(LOCAL, occlusion="none")
+    helped = polish(left, right, wrong, settings, candidates=(truth + 0.4,))
+    assert np.abs(helped - truth)[seen].mean() < 0.3
+    assert np.array_equal(polish(left, right, wrong, settings, candidates=(wrong,)), polish(left, right, wrong, settings))
+    monkeypatch.setattr(module, "STRIP_PIXELS", 128 * 20)  # the strips read their rows of the candidate
+    strips = polish(left, right, wrong, settings, candidates=(truth + 0.4,))
+    assert np.mean(np.abs(strips - helped) < 1e-4) > 0.999
+    with pytest.raises(ValueError, match="candidates"):
+        polish(left, right, wrong, settings, candidates=(truth[:, :-1],))
+
+
+def test_each_pass_polishes_the_answer_of_the_one_before():
+    from ragstereo.inference.polish import classical_answer
+
+    left, right, truth = _step_pair()
+    rough = truth + np.random.default_rng(9).normal(0, 1.0, truth.shape).astype(np.float32)
+    classical = classical_answer(left, right, rough)  # SGBM answers once, from the network's answer
+    one = PolishSettings(passes=1)
+    twice = polish(left, right, rough, PolishSettings(passes=2), classical)
+    assert np.array_equal(twice, polish(left, right, polish(left, right, rough, one, classical), one, classical))
+    assert PolishSettings(passes=2).reach == 2 * one.reach  # strips read as far around as two passes do
+
+
 def test_sgbm_s_rejects_mark_the_band_the_right_view_does_not_see():
     from ragstereo.inference.polish import classical_answer, occluded_mask
 
@@ -199,6 +230,22 @@ def test_sgbm_s_rejects_mark_the_band_the_right_view_does_not_see():
     matched = polish(left, right, rough, replace(LOCAL, occlusion="none"))[:, 20:]
     filled = polish(left, right, rough, replace(LOCAL, occlusion="sgbm"))[:, 20:]
     assert np.abs(filled - truth[:, 20:])[hidden].mean() < 0.5 * np.abs(matched - truth[:, 20:])[hidden].mean()
+
+
+def test_sgbm_s_matches_beyond_the_range_asked_for_are_rejects():
+    """SGBM searches its range rounded up to 16 px; what it finds in that padding is not taken."""
+    from ragstereo.inference.polish import classical_answer
+
+    rng = np.random.default_rng(3)
+    texture = rng.random((48, 160)).astype(np.float32)
+    xs = np.arange(120, dtype=np.float32)[None, :].repeat(48, 0)
+    right = np.repeat(texture[:, 20:140, None], 3, axis=2)
+    left = np.repeat(warp_row(texture, xs + 20 - 20.0)[..., None], 3, axis=2)  # 20 px everywhere
+    inside = (slice(8, -8), slice(40, -8))
+    low = classical_answer(left, right, np.full((48, 120), 8.0, np.float32))  # range 18 px, searched to 32
+    wide = classical_answer(left, right, np.full((48, 120), 12.0, np.float32))  # range 23 px
+    assert low.max() <= 18 and (low[inside] == 0).all()
+    assert np.abs(wide[inside] - 20).mean() < 0.3
 
 
 def test_strips_with_sgbm_answer_as_the_whole(monkeypatch):

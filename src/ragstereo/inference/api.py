@@ -58,8 +58,9 @@ class Model:
         the network on the pair resized (answers up to ``maxdisp / scale`` px; default: chosen from a coarse
         pass, :func:`~ragstereo.inference.tiling.choose_scale`; a depth model runs at 1); ``refine`` adapts a copy of
         the weights to the pair for that many steps first, with no ground truth: towards its own polished
-        answer where SGBM agrees with it (:func:`~ragstereo.inference.adaptation.polished_target`), or without
-        the polish by the photometric loss; ``strip_rows`` runs horizontal
+        answer where SGBM agrees with it (:func:`~ragstereo.inference.adaptation.polished_target`), that answer
+        then competing with the refined network's in the polish, or without the polish by the photometric loss;
+        ``strip_rows`` runs horizontal
         strips (default: whole where the memory holds it); ``max_pixels`` refuses larger pairs; ``polish``
         refines a disparity at the pair's own size, SGBM's answer competing, by local census matching around it
         (:mod:`~ragstereo.inference.polish`; True: its default settings, False: the network's answer as it is)."""
@@ -98,15 +99,16 @@ class Model:
             return finite_answer(disp, hint)
 
         start = time.perf_counter()
-        target = None
+        target, taught = None, ()
         if refine and settings is not None:  # the network adapts to its own polished answer where SGBM agrees
             first = answer(run, None)
             classical = classical_answer(*views, first)
-            target = polished_target(polish_disparity(*views, first, settings, classical), classical, (height, width))
+            taught = (polish_disparity(*views, first, settings, classical),)
+            target = polished_target(taught[0], classical, (height, width))
         disp = answer(refined(run, self.network, refine, refine_lr, progress=True, target=target),
                       "refine_lr" if refine else None)
-        if settings is not None:
-            disp = polish_disparity(*views, disp, settings)
+        if settings is not None:  # what the refined network was taught competes with its answer
+            disp = polish_disparity(*views, disp, settings, candidates=taught)
         self.last = Prediction((height, width), rows, time.perf_counter() - start, scale, estimate, chosen,
                                settings is not None)
         return np.clip(disp, 0.0, None)

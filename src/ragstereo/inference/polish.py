@@ -28,7 +28,10 @@ offsets ``-search .. search`` px around each pixel's answer on the full-size vie
    answer above or below the gap does not;
 6. a weighted median over ``median`` px either side, each neighbour weighted by its grey level's likeness to
    the centre's, replaces the pixels that matched wrongly by their surface's answer and keeps depth edges
-   where the image has them (the weighted median of Hosni et al.'s occlusion filling).
+   where the image has them (the weighted median of Hosni et al.'s occlusion filling);
+7. steps 0-6 run again from the polished answer (``passes``, SGBM's answer the same): a pixel whose first search
+   started too far from its match to reach it starts the second from what its neighbours found (polishing
+   twice lowered the error on 33 of the 42 tuning pairs, docs/results.md, "Polishing twice").
 
 NumPy and OpenCV (for SGBM) only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
 """
@@ -57,7 +60,7 @@ class PolishSettings:
     answer's own geometry, which the synthetic pairs once picked (grown by 2 px) and which erased structures a
     few px thin that they lack and Motorcycle has (docs/results.md, "Polishing the network's answer").
     The "hidden" fill came after that search, ranked by ``benchmarks/bench_fill.py`` on the same tuning pairs
-    with the other settings as they are."""
+    with the other settings as they are, and the second pass after that (``bench_fill.py --passes 1``)."""
 
     sgbm: bool = True        # step 0: SGBM's answer competes with the network's per pixel
     search: int = 4          # offsets -search .. search px around the network's answer
@@ -75,18 +78,20 @@ class PolishSettings:
     rounds: int = 1          # step 4's propagation and search, repeated; 0 leaves it out as hops=() does
     median: int = 4          # step 6's weighted median radius (px); 0 leaves it out
     median_sigma: float = 0.1  # the grey-level difference at which a neighbour's weight there falls to 1/e
+    passes: int = 2          # steps 0-6 run this many times, each from the one before's answer (SGBM's the same)
 
     @property
     def reach(self) -> int:
         """How many px away an answer's inputs lie at most: a cost reads the census window and is filtered twice
         over the window (the guided filter's two box passes); step 0 and propagation read their own window,
-        propagation its hops too (SGBM answers the whole pair, so its reach is not counted)."""
+        propagation its hops too (SGBM answers the whole pair, so its reach is not counted); every pass reads
+        that far around the one before's answer."""
         search = 2 * self.window + self.census
         reach = search + (2 * self.hop_window + self.census if self.sgbm else 0)
         reach += self.propagations * (search + 2 * self.hop_window + self.census + max(self.hops, default=0))
         if self.occlusion != "none":  # the row fill reads along rows only; "hidden" up and down columns too
             reach += self.occlusion_grow + (self.fill_reach if self.fill == "hidden" else 0)
-        return reach + self.median
+        return (reach + self.median) * self.passes
 
     @property
     def needs_sgbm(self) -> bool:
@@ -108,7 +113,7 @@ class PolishSettings:
         if self.fill not in FILLS:
             raise ValueError(f"the polish's fill must be one of {FILLS}, got {self.fill!r}")
         for least, names in ((0, ("occlusion_grow", "rounds", "median")),
-                             (1, ("search", "window", "census", "hop_window", "fill_reach"))):
+                             (1, ("search", "window", "census", "hop_window", "fill_reach", "passes"))):
             for name in names:
                 if not _whole(getattr(self, name), least):
                     raise ValueError(f"the polish's {name} must be a whole number of at least {least}, "
@@ -283,26 +288,33 @@ def cheapest(match: Matcher, candidates: list[np.ndarray], window: int) -> np.nd
 
 
 def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
-           settings: PolishSettings = PolishSettings(), classical: np.ndarray | None = None) -> np.ndarray:
+           settings: PolishSettings = PolishSettings(), classical: np.ndarray | None = None,
+           candidates: tuple[np.ndarray, ...] = ()) -> np.ndarray:
     """``disparity`` (H, W, px) of the pair (H, W, 3) refined by local census matching around it (the
     module's steps); the same shape, float32. ``classical``: SGBM's answer where the caller has it already
-    (:func:`classical_answer` of this pair and disparity); computed here when the settings need it."""
+    (:func:`classical_answer` of this pair and disparity); computed here when the settings need it.
+    ``candidates``: other (H, W) answers that compete per pixel in step 0 with the network's and SGBM's
+    (``--refine`` passes the first polished answer, so the refined network can add answers but not lose them)."""
     disparity = np.asarray(disparity, dtype=np.float32)
+    candidates = tuple(np.asarray(c, dtype=np.float32) for c in candidates)
     gl, gr = grey(left), grey(right)
-    if gl.shape != disparity.shape or gr.shape != gl.shape:
-        raise ValueError(f"the views {gl.shape} / {gr.shape} and the disparity {disparity.shape} differ in size")
+    if gl.shape != disparity.shape or gr.shape != gl.shape or any(c.shape != gl.shape for c in candidates):
+        shapes = " / ".join(str(c.shape) for c in candidates)
+        raise ValueError(f"the views {gl.shape} / {gr.shape}, the disparity {disparity.shape} and the candidates "
+                         f"[{shapes}] differ in size")
     if classical is None and settings.needs_sgbm:
         classical = classical_answer(left, right, disparity)
     height, width = gl.shape
     rows = max(1, STRIP_PIXELS // width)
     if height <= rows:
-        return _polish_whole(gl, gr, disparity, classical, settings)
+        return _polish_whole(gl, gr, disparity, classical, settings, candidates)
     margin = settings.reach  # rows beyond a strip that its answers depend on: strips answer as the whole does
     out = np.empty_like(disparity)
     for top in range(0, height, rows):
         low, high = max(0, top - margin), min(height, top + rows + margin)
         part = _polish_whole(gl[low:high], gr[low:high], disparity[low:high],
-                             None if classical is None else classical[low:high], settings)
+                             None if classical is None else classical[low:high], settings,
+                             tuple(c[low:high] for c in candidates))
         out[top:top + rows] = part[top - low:top - low + rows]
     return out
 
@@ -310,17 +322,29 @@ def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
 def classical_answer(left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> np.ndarray:
     """(H, W) SGBM's answer for the pair (``ragstereo sgbm``'s settings, the whole pair at once), 0 where its
     uniqueness, left-right or speckle checks reject a match or it lands outside the right view. Its range is
-    1.25 times the 99.9th percentile of the network's ``disparity`` plus 8 px (rounded up to 16 by SGBM)."""
+    1.25 times the 99.9th percentile of the network's ``disparity`` plus 8 px; SGBM searches that rounded up to
+    16 px, and a match in the rounding's padding, beyond the range asked for, is rejected too: it would let
+    the answer's percentile move SGBM's false matches in and out by 16 px (docs/results.md, "SGBM's range")."""
     top = float(np.percentile(disparity, 99.9))
-    return sgbm_disparity(unit_image(left), unit_image(right), int(np.ceil(1.25 * max(top, 0.0))) + 8, fill=False)
+    limit = int(np.ceil(1.25 * max(top, 0.0))) + 8
+    answer = sgbm_disparity(unit_image(left), unit_image(right), limit, fill=False)
+    return np.where(answer <= limit, answer, 0.0).astype(np.float32)
 
 
 def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classical: np.ndarray | None,
-                  settings: PolishSettings) -> np.ndarray:
+                  settings: PolishSettings, candidates: tuple[np.ndarray, ...] = ()) -> np.ndarray:
     match = Matcher(gl, gr, settings)
-    start = disparity
-    if settings.sgbm:  # step 0
-        start = cheapest(match, [disparity, np.where(classical > 0, classical, disparity)], settings.hop_window)
+    answer = disparity
+    for _ in range(settings.passes):
+        answer = _one_pass(match, gl, answer, disparity, classical, settings, candidates)
+    return answer
+
+
+def _one_pass(match: Matcher, gl: np.ndarray, start: np.ndarray, network: np.ndarray, classical: np.ndarray | None,
+              settings: PolishSettings, candidates: tuple[np.ndarray, ...]) -> np.ndarray:
+    """Steps 0-6 from ``start`` (the network's answer, or the pass before's); ``network`` for its occlusions."""
+    starts = [start, *([np.where(classical > 0, classical, start)] if settings.sgbm else []), *candidates]
+    start = cheapest(match, starts, settings.hop_window) if len(starts) > 1 else start  # step 0
     polished = search_around(match, start)
     for _ in range(settings.propagations):
         polished = search_around(match, propagate(match, polished))
@@ -328,7 +352,7 @@ def _polish_whole(gl: np.ndarray, gr: np.ndarray, disparity: np.ndarray, classic
         if settings.occlusion == "sgbm":
             hidden = classical <= 0
         else:
-            hidden = occluded_mask(disparity if settings.occlusion == "network" else polished)
+            hidden = occluded_mask(network if settings.occlusion == "network" else polished)
         seen = ~grown(hidden, settings.occlusion_grow)
         row = np.where(seen.any(axis=1, keepdims=True), fill_gaps(polished, seen), polished)  # a row with
         # nothing seen (a textureless one SGBM rejects whole) keeps its answers
