@@ -31,7 +31,8 @@ offsets ``-search .. search`` px around each pixel's answer on the full-size vie
    where the image has them (the weighted median of Hosni et al.'s occlusion filling);
 7. steps 0-6 run again from the polished answer (``passes``, SGBM's answer the same): a pixel whose first search
    started too far from its match to reach it starts the second from what its neighbours found (polishing
-   twice lowered the error on 33 of the 42 tuning pairs, docs/results.md, "Polishing twice").
+   twice lowered the error on 33 of the 42 tuning pairs, docs/results.md, "Polishing twice, SGBM held to the
+   range asked for").
 
 NumPy and OpenCV (for SGBM) only, so both of ``predict``'s engines (PyTorch and onnxruntime) run it.
 """
@@ -294,7 +295,8 @@ def polish(left: np.ndarray, right: np.ndarray, disparity: np.ndarray,
     module's steps); the same shape, float32. ``classical``: SGBM's answer where the caller has it already
     (:func:`classical_answer` of this pair and disparity); computed here when the settings need it.
     ``candidates``: other (H, W) answers that compete per pixel in step 0 with the network's and SGBM's
-    (``--refine`` passes the first polished answer, so the refined network can add answers but not lose them)."""
+    (``--refine`` passes the polished answer it adapted the network to: the adapted network's answer adds
+    candidates rather than replacing the one it learned from)."""
     disparity = np.asarray(disparity, dtype=np.float32)
     candidates = tuple(np.asarray(c, dtype=np.float32) for c in candidates)
     gl, gr = grey(left), grey(right)
@@ -324,7 +326,7 @@ def classical_answer(left: np.ndarray, right: np.ndarray, disparity: np.ndarray)
     uniqueness, left-right or speckle checks reject a match or it lands outside the right view. Its range is
     1.25 times the 99.9th percentile of the network's ``disparity`` plus 8 px; SGBM searches that rounded up to
     16 px, and a match in the rounding's padding, beyond the range asked for, is rejected too: it would let
-    the answer's percentile move SGBM's false matches in and out by 16 px (docs/results.md, "SGBM's range")."""
+    the answer's percentile move SGBM's false matches in and out by 16 px (docs/results.md, "Polishing twice, SGBM held to the range asked for")."""
     top = float(np.percentile(disparity, 99.9))
     limit = int(np.ceil(1.25 * max(top, 0.0))) + 8
     answer = sgbm_disparity(unit_image(left), unit_image(right), limit, fill=False)
