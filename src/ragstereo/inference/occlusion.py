@@ -11,15 +11,20 @@ from __future__ import annotations
 import numpy as np
 
 
+def _landings(disparity: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) where each ``mask`` pixel lands in the right view (x - d; inf off the mask), and the leftmost
+    landing of the mask pixels to the right of each pixel in its row (inf where none is)."""
+    h, w = disparity.shape
+    landing = np.where(mask, np.arange(w)[None, :] - disparity, np.inf)
+    leftmost = np.minimum.accumulate(landing[:, ::-1], axis=1)[:, ::-1]  # over x' >= x
+    return landing, np.concatenate([leftmost[:, 1:], np.full((h, 1), np.inf)], axis=1)  # over x' > x
+
+
 def covering_disparity(disparity: np.ndarray, seen: np.ndarray) -> np.ndarray:
     """(H, W) per pixel the disparity at which the ``seen`` pixels to its right in its row would hide it: a
     pixel x at disparity d lands at x - d in the right view, and a seen x' > x covers it where x' - d(x') <= x - d.
     -inf where no seen pixel lies to its right."""
-    h, w = disparity.shape
-    landing = np.where(seen, np.arange(w)[None, :] - disparity, np.inf)
-    leftmost = np.minimum.accumulate(landing[:, ::-1], axis=1)[:, ::-1]  # over x' >= x
-    beyond = np.concatenate([leftmost[:, 1:], np.full((h, 1), np.inf)], axis=1)  # over x' > x
-    return np.arange(w)[None, :] - beyond
+    return np.arange(disparity.shape[1])[None, :] - _landings(disparity, seen)[1]
 
 
 def nearest_seen(field: np.ndarray, seen: np.ndarray, axis: int, backwards: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -59,11 +64,8 @@ def occluded_mask(disparity: np.ndarray, valid: np.ndarray | None = None) -> np.
     pixel to its right lands within half a pixel of its own target column or left of it (a nearer surface
     in front), or when its target column is outside the right view; ``valid`` False pixels hide nothing and
     are not hidden."""
-    h, w = disparity.shape
-    valid = np.ones((h, w), bool) if valid is None else valid
-    target = np.arange(w)[None, :] - np.where(valid, disparity, -np.inf)
-    right_min = np.minimum.accumulate(target[:, ::-1], axis=1)[:, ::-1]  # min over x' >= x
-    beyond = np.concatenate([right_min[:, 1:], np.full((h, 1), np.inf)], axis=1)  # min over x' > x
+    valid = np.ones(disparity.shape, bool) if valid is None else valid
+    target, beyond = _landings(disparity, valid)
     return valid & ((beyond < target + 0.5) | (target < 0))
 
 
